@@ -1,0 +1,26 @@
+# Two commands matter: `make demo` (main job) and `make test` (the suite).
+# Both create .venv from nothing and install the project with its dependencies.
+PYTHON ?= python3
+VENV ?= .venv
+BIN = $(VENV)/bin
+
+.PHONY: demo test lint bench clean
+
+$(BIN)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --upgrade pip
+	$(BIN)/python -m pip install -e '.[dev]'
+	touch $@
+
+demo: $(BIN)/.installed
+	$(BIN)/esail run E --out bags/case_E_batch.npz
+
+test: $(BIN)/.installed
+	$(BIN)/ruff check esail_ros msgs_util tests bench
+	$(BIN)/python -m pytest -q
+
+bench: $(BIN)/.installed
+	$(BIN)/python bench/bench_case_e.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,1 @@
+"""esail_ros: E-sail radial deployment simulator and ROS 2 service."""

@@ -1,0 +1,440 @@
+"""The paper's case study: run cases in batch in parallel, then one report.
+
+:func:`run_study` runs the chosen cases (default A..J) with
+:func:`esail_ros.batch.run_case`, several at once in worker processes, prints
+a progress line as each case finishes, then writes ``report.md`` with the
+figures embedded and the summary table, organised as the paper's study:
+
+* A: validation (no deployment: the spin is held and the remote units
+  co-rotate);
+* B vs C: no thrust, one element against many (the tethers lag and wrap);
+* D vs E: tangential thrust, one element against many (flexural modes);
+* E..I: deployment speed and thrust;
+* E vs J: a jammed tether.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import os
+import sys
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import TextIO
+
+from esail_ros.analysis.plots import plot_all
+from esail_ros.analysis.reader import RunSeries, read_batch_result
+from esail_ros.analysis.summary import DEFAULT_LENGTHS_M, summary_markdown, write_summary
+
+__all__ = [
+    "ALL_CASES",
+    "CaseOutcome",
+    "STUDY_SECTIONS",
+    "StudySection",
+    "parse_cases",
+    "run_cases",
+    "run_study",
+    "write_report",
+]
+
+ALL_CASES: tuple[str, ...] = tuple("ABCDEFGHIJ")
+
+
+@dataclass(frozen=True)
+class StudySection:
+    """One comparison of the study: which cases, which figures, what to see."""
+
+    key: str
+    title: str
+    cases: tuple[str, ...]
+    figures: tuple[str, ...]
+    text: str
+
+
+#: The paper's study, in order. Figures are keys of plots.FIGURES.
+STUDY_SECTIONS: tuple[StudySection, ...] = (
+    StudySection(
+        "A",
+        "Case A: validation (no deployment, no thrust)",
+        ("A",),
+        ("spin_vs_time", "libration_vs_time", "hub", "solver"),
+        "With nothing deployed, the PD controller should hold the hub spin at 0.48 deg/s "
+        "and the remote units should co-rotate with it (their spin velocity on the hub's, "
+        "libration near zero). The solver panel shows the cost per step: the paper reports "
+        "at most 18 Newton iterations and a residual below 1e-10 for this case.",
+    ),
+    StudySection(
+        "BC",
+        "Cases B and C: deployment at 0.2 m/s without thrust, one element against many",
+        ("B", "C"),
+        ("libration_vs_time", "libration_vs_length", "geometry", "tether_shape"),
+        "Without thrust the Coriolis force of reel-out makes every tether lag more and more "
+        "(α growing negative) until it wraps past 90° and the run stops. The paper finds B "
+        "(one element) and C (many) close to each other; the shape figure shows how much "
+        "the many-element tether bends where the one-element tether cannot.",
+    ),
+    StudySection(
+        "DE",
+        "Cases D and E: deployment with 0.005 N tangential thrust, one element against many",
+        ("D", "E"),
+        ("libration_vs_length", "tension", "tether_shape", "spin_vs_length"),
+        "The constant tangential thrust cancels most of the Coriolis force: both cases "
+        "should reach about 160 m with an in-plane libration of the order of a degree "
+        "(lagging). E, with elements inserted every 20 m, shows flexural modes (ripples in "
+        "α and in the tension, a bent tether in the shape figure) that D cannot.",
+    ),
+    StudySection(
+        "EI",
+        "Cases E to I: deployment speed and thrust",
+        ("E", "F", "G", "H", "I"),
+        ("libration_vs_length", "spin_vs_length", "tension"),
+        "F (0.1 m/s) and G (0.4 m/s) change the deployment speed at 0.005 N; H (0.010 N) and "
+        "I (0.002 N) change the thrust at 0.2 m/s. The paper finds that both change the "
+        "libration substantially: compare the lag at equal deployed lengths in the table.",
+    ),
+    StudySection(
+        "EJ",
+        "Cases E and J: tether 1 jams at 100 s",
+        ("E", "J"),
+        ("tension", "spin_vs_time", "libration_vs_time", "deployment"),
+        "At the jam tether 1 stops reeling and loses its thrust: its tension and remote-unit "
+        "spin velocity should change sharply at t = 100 s (dotted line) while tethers 2..4 "
+        "behave as in E.",
+    ),
+)
+
+
+@dataclass
+class CaseOutcome:
+    """What one batch run of the study produced."""
+
+    case: str
+    result_path: Path
+    ok: bool
+    message: str = ""
+    stop_reason: str | None = None
+    stop_time_s: float = math.nan
+    wall_time_s: float = math.nan
+    real_time_factor: float = math.nan
+    reused: bool = False
+
+
+@dataclass
+class StudyResult:
+    """Outcome of :func:`run_study`."""
+
+    report_path: Path
+    outcomes: list[CaseOutcome]
+    runs: list[RunSeries] = field(default_factory=list)
+    wall_time_s: float = math.nan
+
+
+def parse_cases(spec: str | Sequence[str] | None) -> list[str]:
+    """Case letters from ``"A-J"``, ``"BCE"``, ``"B,C,E"`` or a list of these.
+
+    Parameters
+    ----------
+    spec : str, sequence of str or None
+        ``None`` or empty means every case A..J.
+
+    Returns
+    -------
+    list of str
+        Upper-case letters in the order given, without repeats.
+
+    Raises
+    ------
+    ValueError
+        On a letter outside A..J or a malformed range.
+    """
+    if spec is None:
+        return list(ALL_CASES)
+    parts = [spec] if isinstance(spec, str) else list(spec)
+    out: list[str] = []
+    for part in parts:
+        for token in part.replace(",", " ").split():
+            token = token.upper()
+            if len(token) == 3 and token[1] == "-":
+                a, b = token[0], token[2]
+                if a not in ALL_CASES or b not in ALL_CASES or a > b:
+                    raise ValueError(f"cases: bad range {token!r} (use e.g. A-J)")
+                letters = [c for c in ALL_CASES if a <= c <= b]
+            else:
+                letters = list(token)
+                bad = [c for c in letters if c not in ALL_CASES]
+                if bad:
+                    raise ValueError(f"cases: unknown case {''.join(bad)!r} (known: A..J)")
+            for c in letters:
+                if c not in out:
+                    out.append(c)
+    return out or list(ALL_CASES)
+
+
+def _run_one(
+    case: str,
+    out_path: str,
+    duration_s: float | None,
+    dt_s: float | None,
+    control: str,
+) -> dict:
+    """Worker: one batch run. Returns plain data (pickled back to the parent)."""
+    from esail_ros.batch import run_case
+
+    kwargs = {
+        "duration_s": duration_s,
+        "dt_s": dt_s,
+        "control": control,
+        "out_path": out_path,
+        "progress": False,
+    }
+    accepted = inspect.signature(run_case).parameters
+    kwargs = {k: v for k, v in kwargs.items() if k in accepted}
+    t0 = time.perf_counter()
+    result = run_case(case, **kwargs)
+    wall = time.perf_counter() - t0
+    summary = getattr(result, "summary", None)
+    if not isinstance(summary, dict):
+        summary = {}
+
+    def pick(name: str, default: object = None) -> object:
+        if name in summary:
+            return summary[name]
+        return getattr(result, name, default)
+
+    return {
+        "stop_reason": pick("stop_reason"),
+        "stop_time_s": float(pick("stop_time_s", math.nan)),
+        "wall_time_s": float(pick("wall_time_s", wall)),
+        "real_time_factor": float(pick("real_time_factor", math.nan)),
+    }
+
+
+def run_cases(
+    cases: Sequence[str],
+    out_dir: str | Path,
+    duration_s: float | None = None,
+    dt_s: float | None = None,
+    control: str = "continuous",
+    jobs: int | None = None,
+    reuse: bool = False,
+    stream: TextIO | None = None,
+) -> list[CaseOutcome]:
+    """Run cases in batch, ``jobs`` at a time, one progress line per case.
+
+    Parameters
+    ----------
+    cases : sequence of str
+        Case letters (or parameter-file paths).
+    out_dir : str or Path
+        Result files go to ``out_dir/case_X.npz`` (+ ``.json``).
+    duration_s, dt_s : float, optional
+        Override the cases' T_end and step, s.
+    control : str
+        ``"continuous"`` or ``"sampled"``.
+    jobs : int, optional
+        Worker processes; default ``os.cpu_count()``.
+    reuse : bool
+        Keep an existing result file of a case instead of running it again.
+    stream : text stream, optional
+        Where progress lines go; default ``sys.stdout``.
+
+    Returns
+    -------
+    list of CaseOutcome
+        In the order of ``cases``.
+    """
+    stream = stream or sys.stdout
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = max(1, int(jobs or os.cpu_count() or 1))
+    total = len(cases)
+    outcomes: dict[str, CaseOutcome] = {}
+    todo: list[tuple[str, Path]] = []
+    for case in cases:
+        path = out / f"case_{Path(case).stem if len(case) > 1 else case}.npz"
+        if reuse and path.exists() and path.with_suffix(".json").exists():
+            outcomes[case] = CaseOutcome(case, path, ok=True, reused=True)
+        else:
+            todo.append((case, path))
+    done = 0
+    for case, oc in outcomes.items():
+        done += 1
+        print(f"[{done}/{total}] case {case}: reusing {oc.result_path}", file=stream, flush=True)
+    if todo:
+        print(
+            f"running {len(todo)} case(s) on {min(jobs, len(todo))} process(es): "
+            f"{' '.join(c for c, _ in todo)}",
+            file=stream,
+            flush=True,
+        )
+    ctx = get_context("spawn")  # no fork of a parent holding threads (numba, BLAS)
+    t_start = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=min(jobs, max(1, len(todo))), mp_context=ctx) as pool:
+        pending: dict[Future, tuple[str, Path]] = {
+            pool.submit(_run_one, case, str(path), duration_s, dt_s, control): (case, path)
+            for case, path in todo
+        }
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                case, path = pending.pop(fut)
+                done += 1
+                elapsed = time.perf_counter() - t_start
+                try:
+                    info = fut.result()
+                except Exception as exc:  # a failed case must not stop the study
+                    outcomes[case] = CaseOutcome(case, path, ok=False, message=repr(exc))
+                    print(
+                        f"[{done}/{total}] case {case}: FAILED ({exc!r}) [{elapsed:.0f} s]",
+                        file=stream,
+                        flush=True,
+                    )
+                    continue
+                oc = CaseOutcome(case, path, ok=True, **info)
+                outcomes[case] = oc
+                print(
+                    f"[{done}/{total}] case {case}: {oc.stop_reason} at t = "
+                    f"{oc.stop_time_s:.1f} s, wall {oc.wall_time_s:.1f} s, "
+                    f"RTF {oc.real_time_factor:.2f} [{elapsed:.0f} s elapsed]",
+                    file=stream,
+                    flush=True,
+                )
+    return [outcomes[c] for c in cases]
+
+
+def _rel(path: Path, base: Path) -> str:
+    return os.path.relpath(path, base).replace(os.sep, "/")
+
+
+def write_report(
+    runs: Sequence[RunSeries],
+    out_dir: str | Path,
+    lengths_m: Sequence[float] = DEFAULT_LENGTHS_M,
+    header_lines: Sequence[str] = (),
+    failures: Sequence[CaseOutcome] = (),
+    sections: Sequence[StudySection] = STUDY_SECTIONS,
+) -> Path:
+    """Write ``report.md`` (figures in ``figures/``) and the summary table.
+
+    Sections whose cases are all missing are left out; a section missing
+    some of its cases is drawn with the others and says which are missing.
+
+    Returns
+    -------
+    Path
+        The report file.
+    """
+    out = Path(out_dir)
+    figdir = out / "figures"
+    by_case = {(r.case or r.label).upper(): r for r in runs}
+    lines = ["# E-sail radial deployment: case study", ""]
+    lines += list(header_lines)
+    if header_lines:
+        lines.append("")
+    for oc in failures:
+        lines.append(f"**Case {oc.case} failed**: {oc.message}")
+    if failures:
+        lines.append("")
+    lines += ["## Summary of all runs", "", summary_markdown(runs, lengths_m)]
+    _, csv_path = write_summary(runs, out, lengths_m)
+    lines += [f"Machine-readable: [{csv_path.name}]({_rel(csv_path, out)}).", ""]
+    for sec in sections:
+        present = [by_case[c] for c in sec.cases if c in by_case]
+        if not present:
+            continue
+        missing = [c for c in sec.cases if c not in by_case]
+        lines += [f"## {sec.title}", "", sec.text, ""]
+        if missing:
+            lines += [f"*Not run: {', '.join(missing)}.*", ""]
+        lines += [summary_markdown(present, lengths_m)]
+        figs = plot_all(present, figdir, prefix=f"{sec.key}_", names=sec.figures)
+        for name, path in figs.items():
+            lines += [f"![{sec.key}: {name}]({_rel(path, out)})", ""]
+    report = out / "report.md"
+    report.write_text("\n".join(lines))
+    return report
+
+
+def run_study(
+    cases: Sequence[str] | None = None,
+    out_dir: str | Path = "results/study",
+    duration_s: float | None = None,
+    dt_s: float | None = None,
+    control: str = "continuous",
+    jobs: int | None = None,
+    lengths_m: Sequence[float] = DEFAULT_LENGTHS_M,
+    reuse: bool = False,
+    stream: TextIO | None = None,
+    runner: Callable[..., list[CaseOutcome]] = run_cases,
+) -> StudyResult:
+    """Run the study and write its report.
+
+    Parameters
+    ----------
+    cases : sequence of str, optional
+        Case letters; default A..J.
+    out_dir : str or Path
+        Report, figures and result files (``runs/``) go here.
+    duration_s, dt_s : float, optional
+        Override T_end and the step of every case, s.
+    control : str
+        ``"continuous"`` or ``"sampled"``.
+    jobs : int, optional
+        Parallel worker processes; default ``os.cpu_count()``.
+    lengths_m : sequence of float
+        Deployed lengths of the libration table, m.
+    reuse : bool
+        Reuse result files already in ``out_dir/runs``.
+    stream : text stream, optional
+        Progress output; default ``sys.stdout``.
+    runner : callable
+        Runs the cases (the default :func:`run_cases`).
+
+    Returns
+    -------
+    StudyResult
+    """
+    stream = stream or sys.stdout
+    chosen = list(cases) if cases else list(ALL_CASES)
+    out = Path(out_dir)
+    t0 = time.perf_counter()
+    outcomes = runner(
+        chosen,
+        out / "runs",
+        duration_s=duration_s,
+        dt_s=dt_s,
+        control=control,
+        jobs=jobs,
+        reuse=reuse,
+        stream=stream,
+    )
+    t_runs = time.perf_counter() - t0
+    runs: list[RunSeries] = []
+    failures = [oc for oc in outcomes if not oc.ok]
+    for oc in outcomes:
+        if not oc.ok:
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            run = read_batch_result(oc.result_path, label=oc.case)
+        run.case = run.case or oc.case
+        run.label = oc.case
+        runs.append(run)
+    header = [
+        f"Cases: {' '.join(chosen)}; duration: "
+        f"{'case default' if duration_s is None else f'{duration_s:g} s'}; step: "
+        f"{'case default' if dt_s is None else f'{dt_s:g} s'}; control: {control}; "
+        f"parallel jobs: {jobs or os.cpu_count()}.",
+        f"Batch runs took {t_runs:.0f} s of wall time in total (per-run wall time and "
+        "real-time factor are in the table).",
+    ]
+    report = write_report(runs, out, lengths_m, header_lines=header, failures=failures)
+    total = time.perf_counter() - t0
+    print(f"report: {report} ({total:.0f} s in all)", file=stream, flush=True)
+    return StudyResult(report_path=report, outcomes=outcomes, runs=runs, wall_time_s=total)

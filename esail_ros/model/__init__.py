@@ -1,0 +1,1 @@
+"""Physics of the hub and the tethers (no ROS)."""

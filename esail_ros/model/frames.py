@@ -1,0 +1,185 @@
+"""Attitude kinematics: Z-Y-X Euler angles Θ = (φ, θ, ψ), the body-to-global matrix
+T_b2g(Θ) (spec Eq. 15), the kinematic matrix J(Θ) with Θ̇ = J(Θ) ω, and quaternions.
+
+Every function is written for scalars and small arrays and compiled with numba, so the
+same code serves the integrator kernels and plain-numpy callers. They also accept complex
+arguments (complex-step differentiation of the control law uses that).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def rotation_b2g(euler):
+    """T_b2g(Θ), shape (3, 3): maps body-frame vectors to the global frame (spec Eq. 15)."""
+    phi, theta, psi = euler[0], euler[1], euler[2]
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct, st = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    R = np.empty((3, 3), dtype=euler.dtype)
+    R[0, 0] = cp * ct
+    R[0, 1] = cp * st * sf - cf * sp
+    R[0, 2] = cf * cp * st + sf * sp
+    R[1, 0] = ct * sp
+    R[1, 1] = cf * cp + st * sf * sp
+    R[1, 2] = -cp * sf + cf * st * sp
+    R[2, 0] = -st
+    R[2, 1] = ct * sf
+    R[2, 2] = ct * cf
+    return R
+
+
+@njit(cache=True)
+def rotation_b2g_derivatives(euler):
+    """∂T_b2g/∂Θ_k for k = 0, 1, 2, shape (3, 3, 3) indexed [k, row, col]."""
+    phi, theta, psi = euler[0], euler[1], euler[2]
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct, st = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    d = np.zeros((3, 3, 3), dtype=euler.dtype)
+    # d/dphi
+    d[0, 0, 1] = cp * st * cf + sf * sp
+    d[0, 0, 2] = -sf * cp * st + cf * sp
+    d[0, 1, 1] = -sf * cp + st * cf * sp
+    d[0, 1, 2] = -cp * cf - sf * st * sp
+    d[0, 2, 1] = ct * cf
+    d[0, 2, 2] = -ct * sf
+    # d/dtheta
+    d[1, 0, 0] = -cp * st
+    d[1, 0, 1] = cp * ct * sf
+    d[1, 0, 2] = cf * cp * ct
+    d[1, 1, 0] = -st * sp
+    d[1, 1, 1] = ct * sf * sp
+    d[1, 1, 2] = cf * ct * sp
+    d[1, 2, 0] = -ct
+    d[1, 2, 1] = -st * sf
+    d[1, 2, 2] = -st * cf
+    # d/dpsi
+    d[2, 0, 0] = -ct * sp
+    d[2, 0, 1] = -sp * st * sf - cf * cp
+    d[2, 0, 2] = -cf * sp * st + sf * cp
+    d[2, 1, 0] = ct * cp
+    d[2, 1, 1] = -cf * sp + st * sf * cp
+    d[2, 1, 2] = sp * sf + cf * st * cp
+    return d
+
+
+@njit(cache=True)
+def kinematic_matrix(euler):
+    """J(Θ), shape (3, 3), with Θ̇ = J(Θ) ω (ω in the body frame). Singular at θ = ±90°."""
+    phi, theta = euler[0], euler[1]
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct, st = np.cos(theta), np.sin(theta)
+    J = np.empty((3, 3), dtype=euler.dtype)
+    J[0, 0] = 1.0
+    J[0, 1] = sf * st / ct
+    J[0, 2] = cf * st / ct
+    J[1, 0] = 0.0
+    J[1, 1] = cf
+    J[1, 2] = -sf
+    J[2, 0] = 0.0
+    J[2, 1] = sf / ct
+    J[2, 2] = cf / ct
+    return J
+
+
+@njit(cache=True)
+def kinematic_matrix_inverse(euler):
+    """J₁(Θ) = J(Θ)⁻¹, shape (3, 3), with ω = J₁(Θ) Θ̇."""
+    phi, theta = euler[0], euler[1]
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct, st = np.cos(theta), np.sin(theta)
+    J1 = np.zeros((3, 3), dtype=euler.dtype)
+    J1[0, 0] = 1.0
+    J1[0, 2] = -st
+    J1[1, 1] = cf
+    J1[1, 2] = ct * sf
+    J1[2, 1] = -sf
+    J1[2, 2] = ct * cf
+    return J1
+
+
+@njit(cache=True)
+def kinematic_matrix_inverse_rate(euler, euler_rate):
+    """J̇₁ = dJ₁/dt for the Euler rates Θ̇, shape (3, 3)."""
+    phi, theta = euler[0], euler[1]
+    dphi, dtheta = euler_rate[0], euler_rate[1]
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct, st = np.cos(theta), np.sin(theta)
+    D = np.zeros((3, 3), dtype=euler.dtype)
+    D[0, 2] = -ct * dtheta
+    D[1, 1] = -sf * dphi
+    D[1, 2] = -st * sf * dtheta + ct * cf * dphi
+    D[2, 1] = -cf * dphi
+    D[2, 2] = -st * cf * dtheta - ct * sf * dphi
+    return D
+
+
+@njit(cache=True)
+def euler_from_rotation(R):
+    """Z-Y-X Euler angles (φ, θ, ψ) of a rotation matrix, ψ in (−π, π]."""
+    out = np.empty(3)
+    s = -R[2, 0]
+    if s > 1.0:
+        s = 1.0
+    elif s < -1.0:
+        s = -1.0
+    out[1] = np.arcsin(s)
+    out[0] = np.arctan2(R[2, 1], R[2, 2])
+    out[2] = np.arctan2(R[1, 0], R[0, 0])
+    return out
+
+
+@njit(cache=True)
+def axis_angle_rotation(axis_unit, angle_rad):
+    """Rotation matrix of a right-handed rotation by angle about a unit axis (Rodrigues)."""
+    kx, ky, kz = axis_unit[0], axis_unit[1], axis_unit[2]
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    v = 1.0 - c
+    R = np.empty((3, 3))
+    R[0, 0] = c + kx * kx * v
+    R[0, 1] = kx * ky * v - kz * s
+    R[0, 2] = kx * kz * v + ky * s
+    R[1, 0] = ky * kx * v + kz * s
+    R[1, 1] = c + ky * ky * v
+    R[1, 2] = ky * kz * v - kx * s
+    R[2, 0] = kz * kx * v - ky * s
+    R[2, 1] = kz * ky * v + kx * s
+    R[2, 2] = c + kz * kz * v
+    return R
+
+
+def wrap_to_pi(angle_rad):
+    """Wrap angles to (−π, π]."""
+    return np.pi - np.mod(np.pi - np.asarray(angle_rad), 2.0 * np.pi)
+
+
+def quaternion_xyzw_from_euler(euler_rad: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of T_b2g(Θ) for Z-Y-X Euler angles (rad)."""
+    phi, theta, psi = (0.5 * float(a) for a in euler_rad)
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct, st = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    w = cf * ct * cp + sf * st * sp
+    x = sf * ct * cp - cf * st * sp
+    y = cf * st * cp + sf * ct * sp
+    z = cf * ct * sp - sf * st * cp
+    q = np.array([x, y, z, w])
+    return q / np.linalg.norm(q)
+
+
+def euler_from_quaternion_xyzw(q_xyzw: np.ndarray) -> np.ndarray:
+    """Z-Y-X Euler angles (φ, θ, ψ) in rad of a quaternion (x, y, z, w); ψ in (−π, π]."""
+    x, y, z, w = (float(a) for a in q_xyzw)
+    n = np.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    R20 = 2.0 * (x * z - w * y)
+    R21 = 2.0 * (y * z + w * x)
+    R22 = 1.0 - 2.0 * (x * x + y * y)
+    R10 = 2.0 * (x * y + w * z)
+    R00 = 1.0 - 2.0 * (y * y + z * z)
+    theta = np.arcsin(np.clip(-R20, -1.0, 1.0))
+    return np.array([np.arctan2(R21, R22), theta, np.arctan2(R10, R00)])

@@ -1,0 +1,299 @@
+"""Physical and numerical parameters of the model (spec/model.md §1), their defaults,
+validation, and loading from a ROS 2 parameter file (`/**: ros__parameters:`).
+
+Validation happens once, here, at the edge: the core then trusts its inputs. Every error
+names the parameter and the value that is wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+ASTRONOMICAL_UNIT_M = 1.495978707e11
+CASE_LETTERS = "ABCDEFGHIJ"
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+
+
+class ParameterError(ValueError):
+    """A parameter value (or file) is invalid; the message names the parameter."""
+
+
+@dataclass(frozen=True)
+class ModelParameters:
+    """Every physical and numerical parameter of the model, SI units.
+
+    The defaults are the paper's (Li, Zhu & Du 2021, Table 1-3) and spec/model.md §1.
+    """
+
+    case: str = "E"
+    # hub (central spacecraft): a cylinder
+    hub_mass_kg: float = 400.0
+    hub_radius_m: float = 2.0
+    hub_height_m: float = 2.0
+    # tethers
+    tether_count: int = 4
+    anchor_radius_m: float = 2.0
+    tether_density_kg_m3: float = 1440.0
+    tether_diameter_m: float = 7.38e-5
+    youngs_modulus_pa: float = 70.0e9
+    initial_length_m: float = 10.0
+    remote_unit_mass_kg: float = 1.5
+    # orbit and gravity
+    sun_gravity: bool = True
+    sun_mu_m3_s2: float = 1.3271244e20
+    initial_distance_m: float = ASTRONOMICAL_UNIT_M
+    # attitude
+    initial_euler_rad: tuple = (0.0, 0.0, 0.0)
+    initial_omega_deg_s: tuple = (1.141e-5, 0.0, 0.48)
+    desired_omega_deg_s: tuple = (1.141e-5, 0.0, 0.48)
+    # control: "continuous" (paper, PD at every stage), "sampled" (ZOH), "off"
+    control: str = "continuous"
+    continuous_kp: float = 1.0e6
+    continuous_kd: float = 1.0e6
+    control_period_s: float = 0.01
+    sampled_natural_frequency_rad_s: float = 2.0
+    sampled_damping_ratio: float = 1.0
+    # deployment, thrust, element division
+    deploy_speed_m_s: float = 0.2
+    thrust_n: float = 0.005
+    multiple_elements: bool = True
+    standard_element_length_m: float = 20.0
+    division_factor: float = 1.65
+    element_length_step: float = 0.01
+    # jam: tether index (1-based, 0 = no jam) and time
+    jam_tether: int = 0
+    jam_time_s: float = 100.0
+    # integration
+    dt_s: float = 0.0005
+    end_time_s: float = 750.0
+    stages: int = 2
+    newton_tolerance: float = 1.0e-10
+    newton_max_iterations: int = 100
+    max_step_halvings: int = 4
+    wrap_angle_deg: float = 90.0
+    # output sampling
+    output_interval_s: float = 0.1
+    snapshot_interval_s: float = 10.0
+    extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    # ---- derived quantities -------------------------------------------------
+    @property
+    def tether_area_m2(self) -> float:
+        return math.pi * self.tether_diameter_m**2 / 4.0
+
+    @property
+    def rho_a_kg_m(self) -> float:
+        """Tether mass per unstretched length ρA (kg/m)."""
+        return self.tether_density_kg_m3 * self.tether_area_m2
+
+    @property
+    def ea_n(self) -> float:
+        """Axial stiffness EA (N)."""
+        return self.youngs_modulus_pa * self.tether_area_m2
+
+    @property
+    def hub_inertia_kg_m2(self) -> np.ndarray:
+        """Principal inertia diag(I_X, I_Y, I_Z) of the hub cylinder (kg m²)."""
+        m, r, h = self.hub_mass_kg, self.hub_radius_m, self.hub_height_m
+        ixy = m * (3.0 * r * r + h * h) / 12.0
+        return np.diag([ixy, ixy, 0.5 * m * r * r])
+
+    @property
+    def anchor_positions_body_m(self) -> np.ndarray:
+        """Anchor points in the body frame, shape (m, 3), equally spaced in the spin plane."""
+        ang = 2.0 * np.pi * np.arange(self.tether_count) / self.tether_count
+        r = self.anchor_radius_m
+        pos = np.stack([r * np.cos(ang), r * np.sin(ang), np.zeros_like(ang)], axis=1)
+        pos[np.abs(pos) < 1e-12 * r] = 0.0
+        return pos
+
+    @property
+    def standard_lengths_m(self) -> np.ndarray:
+        """Per-tether standard element length L_s,j = [1 + 0.01 (j − 1)] L_s (m)."""
+        j = np.arange(self.tether_count)
+        return (1.0 + self.element_length_step * j) * self.standard_element_length_m
+
+    @property
+    def division_lengths_m(self) -> np.ndarray:
+        """Per-tether division threshold L_max,j = factor · L_s,j (m); inf if one element."""
+        if not self.multiple_elements:
+            return np.full(self.tether_count, np.inf)
+        return self.division_factor * self.standard_lengths_m
+
+    @property
+    def initial_omega_rad_s(self) -> np.ndarray:
+        return np.deg2rad(np.asarray(self.initial_omega_deg_s, dtype=float))
+
+    @property
+    def desired_omega_rad_s(self) -> np.ndarray:
+        return np.deg2rad(np.asarray(self.desired_omega_deg_s, dtype=float))
+
+    @property
+    def sampled_gains(self) -> tuple[np.ndarray, np.ndarray]:
+        """(K_P, K_D) of the sampled PD law: critically damped per axis at ω_n.
+
+        K_P = I ω_n², K_D = 2 ζ I ω_n with I the hub's principal inertia; ω_n T_c = 0.02 at the
+        defaults, so the zero-order hold costs under 1° of phase margin.
+        """
+        inertia = np.diag(self.hub_inertia_kg_m2)
+        wn, zeta = self.sampled_natural_frequency_rad_s, self.sampled_damping_ratio
+        return inertia * wn * wn, 2.0 * zeta * inertia * wn
+
+    def replace(self, **changes: Any) -> ModelParameters:
+        """A copy with some fields changed, validated."""
+        new = dataclasses.replace(self, **changes)
+        validate(new)
+        return new
+
+
+_FIELDS = {f.name: f for f in dataclasses.fields(ModelParameters) if f.name != "extra"}
+_VECTOR3 = {"initial_euler_rad", "initial_omega_deg_s", "desired_omega_deg_s"}
+_POSITIVE = {
+    "hub_mass_kg", "hub_radius_m", "hub_height_m", "anchor_radius_m", "tether_density_kg_m3",
+    "tether_diameter_m", "youngs_modulus_pa", "initial_length_m", "remote_unit_mass_kg",
+    "sun_mu_m3_s2", "initial_distance_m", "control_period_s", "standard_element_length_m",
+    "dt_s", "end_time_s", "newton_tolerance", "output_interval_s", "snapshot_interval_s",
+    "sampled_natural_frequency_rad_s", "sampled_damping_ratio", "wrap_angle_deg",
+}
+_NON_NEGATIVE = {"deploy_speed_m_s", "thrust_n", "continuous_kp", "continuous_kd",
+                 "element_length_step", "jam_time_s", "max_step_halvings"}
+
+
+def _fail(name: str, value: Any, why: str) -> None:
+    raise ParameterError(f"parameter '{name}' = {value!r}: {why}")
+
+
+def validate(p: ModelParameters) -> None:
+    """Raise ParameterError naming the first invalid parameter of p."""
+    for name in _POSITIVE:
+        v = getattr(p, name)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            _fail(name, v, "must be a finite number > 0")
+    for name in _NON_NEGATIVE:
+        v = getattr(p, name)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            _fail(name, v, "must be a finite number >= 0")
+    for name in _VECTOR3:
+        v = getattr(p, name)
+        if len(v) != 3 or not all(math.isfinite(float(x)) for x in v):
+            _fail(name, v, "must be a list of 3 finite numbers")
+    if p.case and not isinstance(p.case, str):
+        _fail("case", p.case, "must be a string")
+    if p.tether_count < 2:
+        _fail("tether_count", p.tether_count, "at least two tethers are needed")
+    if p.stages not in (1, 2, 3):
+        _fail("stages", p.stages, "Gauss-Legendre stages must be 1, 2 or 3")
+    if p.control not in ("continuous", "sampled", "off"):
+        _fail("control", p.control, "must be 'continuous', 'sampled' or 'off'")
+    if p.division_factor <= 1.0:
+        _fail("division_factor", p.division_factor, "must be > 1 (L_max > L_s)")
+    if p.newton_max_iterations < 1:
+        _fail("newton_max_iterations", p.newton_max_iterations, "must be >= 1")
+    if not 0 <= p.jam_tether <= p.tether_count:
+        _fail("jam_tether", p.jam_tether,
+              f"no such tether: must be 0 (no jam) or 1..{p.tether_count}")
+    if p.dt_s > p.control_period_s and p.control == "sampled":
+        _fail("dt_s", p.dt_s, f"must not exceed control_period_s = {p.control_period_s}")
+    if abs(p.initial_euler_rad[1]) >= math.radians(80.0):
+        _fail("initial_euler_rad", p.initial_euler_rad, "pitch must stay far from ±90°")
+    if p.wrap_angle_deg > 180.0:
+        _fail("wrap_angle_deg", p.wrap_angle_deg, "must be <= 180")
+
+
+def _coerce(name: str, value: Any) -> Any:
+    """Convert a YAML value to the field's type, refusing the wrong kind."""
+    default = _FIELDS[name].default
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            _fail(name, value, "must be true or false")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            _fail(name, value, "must be an integer")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            _fail(name, value, "must be a number")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            _fail(name, value, "must be a string")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)) or any(
+            isinstance(x, bool) or not isinstance(x, (int, float)) for x in value
+        ):
+            _fail(name, value, "must be a list of numbers")
+        return tuple(float(x) for x in value)
+    return value
+
+
+def parameters_from_dict(values: dict, source: str = "<dict>") -> ModelParameters:
+    """ModelParameters from a flat dict of parameter names; unknown names are refused."""
+    kwargs = {}
+    for name, value in values.items():
+        if name not in _FIELDS:
+            raise ParameterError(f"parameter '{name}' in {source}: unknown parameter")
+        kwargs[name] = _coerce(name, value)
+    params = ModelParameters(**kwargs)
+    validate(params)
+    return params
+
+
+def resolve_parameter_file(case_or_path: str | Path) -> Path:
+    """A case letter A..J (config/case_X.yaml) or a path to a parameter file."""
+    text = str(case_or_path)
+    if len(text) == 1 and text.upper() in CASE_LETTERS:
+        return CONFIG_DIR / f"case_{text.upper()}.yaml"
+    path = Path(text)
+    if not path.exists():
+        if len(text) <= 2 and text.isalpha():
+            raise ParameterError(f"parameter 'case' = {text!r}: unknown case (use A..J)")
+        raise ParameterError(f"parameter file {text!r} does not exist")
+    return path
+
+
+def _read_yaml(path: Path) -> dict:
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ParameterError(f"parameter file {path}: not valid YAML ({exc})") from exc
+    if not isinstance(data, dict):
+        raise ParameterError(f"parameter file {path}: expected a mapping of node names")
+    return data
+
+
+def _section(data: dict, key: str, path: Path) -> dict:
+    section = data.get(key) or {}
+    if not isinstance(section, dict):
+        raise ParameterError(f"parameter file {path}: section '{key}' is not a mapping")
+    values = section.get("ros__parameters", {}) or {}
+    if not isinstance(values, dict):
+        raise ParameterError(f"parameter file {path}: '{key}.ros__parameters' is not a mapping")
+    return values
+
+
+def load_parameter_file(case_or_path: str | Path) -> ModelParameters:
+    """Load and validate the shared (`/**`) model parameters of a ROS parameter file.
+
+    Parameters
+    ----------
+    case_or_path : a case letter A..J or a path to a YAML file in ROS parameter layout.
+    """
+    path = resolve_parameter_file(case_or_path)
+    data = _read_yaml(path)
+    return parameters_from_dict(_section(data, "/**", path), source=str(path))
+
+
+def load_node_parameters(case_or_path: str | Path, node_name: str) -> dict:
+    """The node's own section of a parameter file (plain dict, not validated here)."""
+    path = resolve_parameter_file(case_or_path)
+    data = _read_yaml(path)
+    return dict(_section(data, node_name, path))

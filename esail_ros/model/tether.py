@@ -1,0 +1,202 @@
+"""The state of the hub and the tethers, its initial value (spec §12), and element
+division (spec §6).
+
+Precision at 1 AU (spec §15): the hub's heliocentric position X_s is the only
+heliocentric coordinate. Tether nodes are stored relative to the hub's centre of mass
+(global axes), so strains never come from differences of 1.5e11 m numbers; the Sun acts
+on them through the hub's acceleration and the tidal tensor.
+
+Layout: the nodes of all tethers are concatenated; tether j owns nodes
+node_start[j] .. node_start[j] + node_count[j] − 1, the first being the moving node at
+its anchor and the last the remote unit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import fsolve
+
+from .frames import rotation_b2g
+from .parameters import ModelParameters
+
+
+@dataclass
+class SystemState:
+    """Everything that evolves in time, SI units.
+
+    Attributes
+    ----------
+    t_s : simulation time (s).
+    hub : (12,) X_s (m, heliocentric), V_s (m/s), Θ (rad, Z-Y-X), ω (rad/s, body).
+    x, v : (Nn, 3) node positions and velocities relative to the hub CoM, global axes.
+      For the moving node, v is the mesh (anchor) velocity; material velocity adds
+      −ṗ₁ (x₂ − x₁)/L₁.
+    p : (Nn,) material (unstretched arc-length) coordinate of every node (m).
+    pdot : (m,) reel rate ṗ₁ of each tether (m/s, < 0 while deploying, 0 when jammed).
+    node_start, node_count : (m,) node layout.
+    p1_initial : (m,) p₁ at t = 0 (to get the material that has left the hub).
+    Ua, Uh : stage unknowns of the last step, the predictor of the next.
+    """
+
+    t_s: float
+    hub: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    p: np.ndarray
+    pdot: np.ndarray
+    node_start: np.ndarray
+    node_count: np.ndarray
+    p1_initial: np.ndarray
+    Ua: np.ndarray
+    Uh: np.ndarray
+
+    def copy(self) -> SystemState:
+        return SystemState(
+            self.t_s, self.hub.copy(), self.x.copy(), self.v.copy(), self.p.copy(),
+            self.pdot.copy(), self.node_start.copy(), self.node_count.copy(),
+            self.p1_initial.copy(), self.Ua.copy(), self.Uh.copy(),
+        )
+
+    @property
+    def tether_count(self) -> int:
+        return self.node_start.shape[0]
+
+    def nodes_of(self, j: int) -> slice:
+        """Slice of tether j's nodes (moving node first, remote unit last)."""
+        return slice(int(self.node_start[j]), int(self.node_start[j] + self.node_count[j]))
+
+
+def anchor_frames(params: ModelParameters) -> np.ndarray:
+    """Rows X', Y', Z' of each anchor frame in body axes, shape (m, 3, 3) (spec §2)."""
+    frames = []
+    for r in params.anchor_positions_body_m:
+        xh = r / np.linalg.norm(r)
+        zh = np.array([0.0, 0.0, 1.0])
+        yh = np.cross(zh, xh)
+        frames.append(np.stack([xh, yh, zh]))
+    return np.array(frames)
+
+
+def initial_mesh(params: ModelParameters, j: int) -> np.ndarray:
+    """Material coordinates of tether j's nodes at t = 0: p₁ = 0 … p_tip = L0.
+
+    Constant-length elements of L_s,j are laid from the tip until the first
+    (variable-length) element is shorter than L_max,j.
+    """
+    L0 = params.initial_length_m
+    Ls = params.standard_lengths_m[j]
+    Lmax = params.division_lengths_m[j]
+    inner = [L0]
+    while inner[0] >= Lmax:
+        inner.insert(0, inner[0] - Ls)
+    return np.array([0.0] + inner)
+
+
+def _radial_equilibrium(params: ModelParameters, p: np.ndarray, omega_spin: float) -> np.ndarray:
+    """Stretched radial distances s_k from the anchor of the free nodes, in centrifugal
+    equilibrium of a spin omega_spin about Z_b (consistent mass, remote unit lumped)."""
+    rho_a, ea, m_ru = params.rho_a_kg_m, params.ea_n, params.remote_unit_mass_kg
+    r0 = params.anchor_radius_m
+    Lp = np.diff(p)
+    w2 = omega_spin**2
+
+    def residual(s_free: np.ndarray) -> np.ndarray:
+        s = np.concatenate([[0.0], s_free])
+        rad = r0 + s
+        res = np.zeros(s.size)
+        for e in range(Lp.size):
+            T = max(ea * ((s[e + 1] - s[e]) / Lp[e] - 1.0), 0.0)
+            me = rho_a * Lp[e]
+            # inertial (−centripetal) force minus elastic force, radial components
+            res[e] += -w2 * (me / 3.0 * rad[e] + me / 6.0 * rad[e + 1]) - T
+            res[e + 1] += -w2 * (me / 6.0 * rad[e] + me / 3.0 * rad[e + 1]) + T
+        res[-1] += -w2 * m_ru * rad[-1]
+        return res[1:] / ea
+
+    guess = p[1:] - p[0]
+    sol, info, ier, msg = fsolve(residual, guess, xtol=1e-14, full_output=True)
+    if ier != 1 and np.max(np.abs(residual(sol))) > 1e-12:
+        raise RuntimeError(f"initial centrifugal equilibrium not found: {msg}")
+    return sol
+
+
+def initial_state(params: ModelParameters) -> SystemState:
+    """The state at t = 0 (spec §12): hub on its circular orbit, tethers straight along
+    their anchors' radial directions, co-rotating, pre-strained to the centrifugal
+    equilibrium, and (when deploying) in steady reel-out at the deployment speed."""
+    m = params.tether_count
+    s = params.stages
+    R0 = params.initial_distance_m
+    mu = params.sun_mu_m3_s2 if params.sun_gravity else 0.0
+    v_orbit = np.sqrt(params.sun_mu_m3_s2 / R0)
+    euler0 = np.asarray(params.initial_euler_rad, dtype=float)
+    omega0 = params.initial_omega_rad_s
+    hub = np.concatenate([[R0, 0.0, 0.0], [0.0, v_orbit, 0.0], euler0, omega0])
+    R = rotation_b2g(euler0)
+    anchors = params.anchor_positions_body_m
+    xs, vs, ps, starts, counts = [], [], [], [], []
+    start = 0
+    for j in range(m):
+        p = initial_mesh(params, j)
+        s_free = _radial_equilibrium(params, p, omega0[2])
+        r = anchors[j]
+        u = r / np.linalg.norm(r)
+        body = np.vstack([r, r + s_free[:, None] * u])
+        x = body @ R.T
+        vel_body = np.cross(omega0, body)
+        vel_body[1:] += params.deploy_speed_m_s * u
+        xs.append(x)
+        vs.append(vel_body @ R.T)
+        ps.append(p)
+        starts.append(start)
+        counts.append(p.size)
+        start += p.size
+    x = np.vstack(xs)
+    v = np.vstack(vs)
+    Nn = x.shape[0]
+    # predictor: rigid-rotation centripetal accelerations, hub on its orbit
+    Ua = np.zeros((s, Nn, 3))
+    acc_body = np.cross(omega0, np.cross(omega0, x @ R))
+    Ua[:] = acc_body @ R.T
+    Uh = np.zeros((s, 9))
+    if mu > 0:
+        Uh[:, 0:3] = -mu * hub[0:3] / np.linalg.norm(hub[0:3]) ** 3
+    Uh[:, 3:6] = omega0  # Θ̇ = J(0) ω = ω at Θ = 0; refined by Newton otherwise
+    return SystemState(
+        t_s=0.0, hub=hub, x=x, v=v, p=np.concatenate(ps),
+        pdot=np.full(m, -params.deploy_speed_m_s), node_start=np.array(starts, dtype=np.int64),
+        node_count=np.array(counts, dtype=np.int64),
+        p1_initial=np.concatenate(ps)[np.array(starts)], Ua=Ua, Uh=Uh,
+    )
+
+
+def divide_first_element(state: SystemState, j: int, standard_length_m: float) -> SystemState:
+    """Insert a node at p_new = p₂ − L_s in tether j's variable-length element (spec §6).
+
+    The new node is a material node, so it receives the material position and
+    velocity of the point p_new: position N₁X₁ + N₂X₂ and velocity N₁Ẋ₁ + N₂Ẋ₂ −
+    N₁ṗ₁ (X₂ − X₁)/L₁ (**Decision**: the ALE term is included; interpolating the mesh
+    velocities alone would give the new node the anchor's velocity share and break the
+    continuity of kinetic energy). Returns a new state.
+    """
+    n1 = int(state.node_start[j])
+    p1, p2 = state.p[n1], state.p[n1 + 1]
+    L1 = p2 - p1
+    p_new = p2 - standard_length_m
+    xi = (2.0 * p_new - p1 - p2) / L1
+    N1, N2 = 0.5 * (1.0 - xi), 0.5 * (1.0 + xi)
+    x1, x2 = state.x[n1], state.x[n1 + 1]
+    v1, v2 = state.v[n1], state.v[n1 + 1]
+    x_new = N1 * x1 + N2 * x2
+    v_new = N1 * v1 + N2 * v2 - N1 * state.pdot[j] * (x2 - x1) / L1
+    at = n1 + 1
+    new = state.copy()
+    new.x = np.insert(state.x, at, x_new, axis=0)
+    new.v = np.insert(state.v, at, v_new, axis=0)
+    new.p = np.insert(state.p, at, p_new)
+    new.Ua = np.insert(state.Ua, at, state.Ua[:, at, :], axis=1)
+    new.node_count[j] += 1
+    new.node_start[j + 1:] += 1
+    return new

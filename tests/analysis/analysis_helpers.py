@@ -1,0 +1,416 @@
+"""Test helpers: result files and MCAP recordings built from real data.
+
+``write_recording_from_result`` turns a batch result (read with plain
+``np.load``, not with the reader under test) into a recording of the service's
+topics, using the real ROS message classes and ``mcap_ros2.writer`` with
+``ros2msg`` schemas assembled from the installed ``.msg`` files, as the
+recorder does. It stands in for the recorder until the live service exists,
+and is independent of the reader: quaternions come from the spec's T_b2g
+matrix, not from the reader's conversion.
+"""
+
+from __future__ import annotations
+
+import importlib
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+#: Short runs keep the suite fast: a few seconds of sim time.
+SHORT_DURATION_S = 2.0
+SHORT_DT_S = 0.002
+SHORT_CASE = "E"
+
+BUILTIN = {
+    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
+    "int32", "uint32", "int64", "uint64", "string", "wstring",
+}  # fmt: skip
+
+
+def _msg_file(pkg: str, name: str) -> Path:
+    return Path(sys.prefix) / "share" / pkg / "msg" / f"{name}.msg"
+
+
+def msgdef_text(type_name: str) -> str:
+    """ros2msg schema text of ``pkg/msg/Type``: the .msg and its dependencies."""
+    pkg, _, name = type_name.split("/")
+    seen: list[str] = []
+    order: list[tuple[str, str]] = []
+
+    def deps(p: str, n: str) -> list[tuple[str, str]]:
+        out = []
+        for line in _msg_file(p, n).read_text().splitlines():
+            line = line.split("#", 1)[0].strip()
+            if not line or "=" in line.split()[0]:
+                continue
+            ftype = re.sub(r"\[.*\]$", "", line.split()[0])
+            ftype = re.sub(r"<=\d+$", "", ftype)
+            if ftype in BUILTIN or "=" in line.split(maxsplit=1)[-1].split()[0]:
+                continue
+            if ftype == "Header":
+                out.append(("std_msgs", "Header"))
+            elif "/" in ftype:
+                a, b = ftype.split("/")[0], ftype.split("/")[-1]
+                out.append((a, b))
+            else:
+                out.append((p, ftype))
+        return out
+
+    def visit(p: str, n: str) -> None:
+        for d in deps(p, n):
+            key = f"{d[0]}/{d[1]}"
+            if key not in seen:
+                seen.append(key)
+                order.append(d)
+                visit(*d)
+
+    visit(pkg, name)
+    text = _msg_file(pkg, name).read_text()
+    for p, n in order:
+        text += "\n" + "=" * 80 + f"\nMSG: {p}/{n}\n" + _msg_file(p, n).read_text()
+    return text
+
+
+def rotation_b2g(euler: np.ndarray) -> np.ndarray:
+    """T_b2g of spec/model.md Eq. 15 for one (phi, theta, psi)."""
+    f, t, s = euler
+    cf, sf, ct, st, cp, sp = np.cos(f), np.sin(f), np.cos(t), np.sin(t), np.cos(s), np.sin(s)
+    return np.array(
+        [
+            [cp * ct, cp * st * sf - cf * sp, cf * cp * st + sf * sp],
+            [ct * sp, cf * cp + st * sf * sp, -cp * sf + cf * st * sp],
+            [-st, ct * sf, ct * cf],
+        ]
+    )
+
+
+def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a rotation matrix (Shepperd's method)."""
+    tr = np.trace(R)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        w, x, y, z = (
+            0.25 * s,
+            (R[2, 1] - R[1, 2]) / s,
+            (R[0, 2] - R[2, 0]) / s,
+            (R[1, 0] - R[0, 1]) / s,
+        )
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        w, x, y, z = (
+            (R[2, 1] - R[1, 2]) / s,
+            0.25 * s,
+            (R[0, 1] + R[1, 0]) / s,
+            (R[0, 2] + R[2, 0]) / s,
+        )
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        w, x, y, z = (
+            (R[0, 2] - R[2, 0]) / s,
+            (R[0, 1] + R[1, 0]) / s,
+            0.25 * s,
+            (R[1, 2] + R[2, 1]) / s,
+        )
+    else:
+        s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        w, x, y, z = (
+            (R[1, 0] - R[0, 1]) / s,
+            (R[0, 2] + R[2, 0]) / s,
+            (R[1, 2] + R[2, 1]) / s,
+            0.25 * s,
+        )
+    q = np.array([x, y, z, w])
+    return q / np.linalg.norm(q)
+
+
+def to_plain(msg):
+    """A ROS message object as nested dicts and lists (numpy/array fields to lists)."""
+    if hasattr(msg, "get_fields_and_field_types"):
+        out = {}
+        for name, ftype in msg.get_fields_and_field_types().items():
+            value = getattr(msg, name)
+            if ftype == "octet" and isinstance(value, bytes):  # a `byte` scalar
+                value = int.from_bytes(value, "little")
+            out[name] = to_plain(value)
+        return out
+    if isinstance(msg, (bytes, bytearray)):
+        return bytes(msg)
+    if isinstance(msg, (list, tuple)):
+        return [to_plain(v) for v in msg]
+    if hasattr(msg, "tolist"):  # numpy arrays, array.array
+        return msg.tolist()
+    return msg
+
+
+def _stamp(t_s: float):
+    Time = importlib.import_module("builtin_interfaces.msg").Time
+    ns = int(round(t_s * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def write_recording_from_result(
+    npz_path: Path, mcap_path: Path, stride: int = 1, chunk_size: int = 1024 * 1024
+) -> dict[str, int]:
+    """Write an MCAP recording of the service's topics from a batch result.
+
+    Parameters
+    ----------
+    npz_path : Path
+        Batch result (arrays named as in the README's result-file section).
+    mcap_path : Path
+        Output recording.
+    stride : int
+        Publish every ``stride``-th sample (a control period of several steps).
+    chunk_size : int
+        MCAP chunk size, bytes (small values make many chunks).
+
+    Returns
+    -------
+    dict
+        Messages written per topic.
+    """
+    from mcap_ros2.writer import Writer
+
+    sensor = importlib.import_module("sensor_msgs.msg")
+    nav = importlib.import_module("nav_msgs.msg")
+    geo = importlib.import_module("geometry_msgs.msg")
+    diag = importlib.import_module("diagnostic_msgs.msg")
+    std = importlib.import_module("std_msgs.msg")
+    rosgraph = importlib.import_module("rosgraph_msgs.msg")
+
+    a = dict(np.load(npz_path, allow_pickle=False))
+    t = a["t"]
+    m = a["deployed_length"].shape[1]
+    rates_a = np.gradient(a["libration_in_plane"], t, axis=0)
+    rates_b = np.gradient(a["libration_out_of_plane"], t, axis=0)
+    reel = np.gradient(a["deployed_length"], t, axis=0)
+    jammed = a.get("jammed", np.zeros((t.size, m), dtype=bool))
+    counts: dict[str, int] = {}
+    snap_t = a.get("snapshot_t", np.zeros(0))
+    snap_at = {int(round(ts * 1e9)): k for k, ts in enumerate(snap_t)}
+
+    with open(mcap_path, "wb") as f, Writer(f, chunk_size=chunk_size) as w:
+        schemas = {}
+
+        def write(topic: str, type_name: str, msg, t_s: float) -> None:
+            if type_name not in schemas:
+                schemas[type_name] = w.register_msgdef(type_name, msgdef_text(type_name))
+            log_ns = int(round(t_s * 1e9)) + 1_700_000_000_000_000_000
+            w.write_message(
+                topic, schemas[type_name], to_plain(msg), log_time=log_ns, publish_time=log_ns
+            )
+            counts[topic] = counts.get(topic, 0) + 1
+
+        last_jam = None
+        for i in range(0, t.size, stride):
+            ts = float(t[i])
+            stamp = _stamp(ts)
+            write("/clock", "rosgraph_msgs/msg/Clock", rosgraph.Clock(clock=stamp), ts)
+
+            odom = nav.Odometry()
+            odom.header.stamp = stamp
+            odom.header.frame_id = "heliocentric"
+            odom.child_frame_id = "esail_body"
+            q = quaternion_from_matrix(rotation_b2g(a["hub_euler"][i]))
+            odom.pose.pose.orientation = geo.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
+            wx, wy, wz = (float(v) for v in a["hub_omega"][i])
+            odom.twist.twist.angular = geo.Vector3(x=wx, y=wy, z=wz)
+            write("/esail/hub/odom", "nav_msgs/msg/Odometry", odom, ts)
+
+            reels = sensor.JointState()
+            reels.header.stamp = stamp
+            reels.name = [f"tether_{j + 1}" for j in range(m)]
+            reels.position = [float(v) for v in a["deployed_length"][i]]
+            reels.velocity = [float(v) for v in reel[i]]
+            reels.effort = [float(v) for v in a["tension_hub"][i]]
+            write("/esail/tethers/reels", "sensor_msgs/msg/JointState", reels, ts)
+
+            lib = sensor.JointState()
+            lib.header.stamp = stamp
+            # out-of-plane first: the reader must go by name, not by position
+            lib.name = [f"tether_{j + 1}/out_of_plane" for j in range(m)] + [
+                f"tether_{j + 1}/in_plane" for j in range(m)
+            ]
+            lib.position = [float(v) for v in a["libration_out_of_plane"][i]] + [
+                float(v) for v in a["libration_in_plane"][i]
+            ]
+            lib.velocity = [float(v) for v in rates_b[i]] + [float(v) for v in rates_a[i]]
+            write("/esail/tethers/libration", "sensor_msgs/msg/JointState", lib, ts)
+
+            ru = sensor.JointState()
+            ru.header.stamp = stamp
+            ru.name = [f"remote_unit_{j + 1}" for j in range(m)]
+            ru.position = [0.0] * m
+            ru.velocity = [float(v) for v in a["remote_unit_spin_rate"][i]]
+            ru.effort = [float(v) for v in a["tension_remote_unit"][i]]
+            write("/esail/remote_units", "sensor_msgs/msg/JointState", ru, ts)
+
+            if "control_torque" in a:
+                wr = geo.WrenchStamped()
+                wr.header.stamp = stamp
+                wr.header.frame_id = "esail_body"
+                tx, ty, tz = (float(v) for v in a["control_torque"][i])
+                wr.wrench.torque = geo.Vector3(x=tx, y=ty, z=tz)
+                write("/esail/cmd/torque", "geometry_msgs/msg/WrenchStamped", wr, ts)
+            if "thrust" in a:
+                th = sensor.JointState()
+                th.header.stamp = stamp
+                th.name = [f"tether_{j + 1}" for j in range(m)]
+                th.effort = [float(v) for v in a["thrust"][i]]
+                write("/esail/cmd/thrust", "sensor_msgs/msg/JointState", th, ts)
+
+            arr = diag.DiagnosticArray()
+            arr.header.stamp = stamp
+            status = diag.DiagnosticStatus(name="esail_simulator: solver", hardware_id="esail")
+            status.values = [
+                diag.KeyValue(key="newton_iterations", value=str(int(a["newton_iterations"][i]))),
+                diag.KeyValue(key="residual", value=repr(float(a["residual"][i]))),
+                diag.KeyValue(
+                    key="constraint_violation", value=repr(float(a["constraint_violation"][i]))
+                ),
+                diag.KeyValue(key="real_time_factor", value="1.5"),
+                diag.KeyValue(key="stop_reason", value=""),
+            ]
+            arr.status = [status]
+            write("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", arr, ts)
+
+            jam_now = tuple(int(v) for v in jammed[i])
+            if jam_now != last_jam:
+                fs = std.UInt8MultiArray()
+                fs.data = list(jam_now)
+                write("/esail/fault/status", "std_msgs/msg/UInt8MultiArray", fs, ts)
+                last_jam = jam_now
+
+            k = snap_at.get(int(round(ts * 1e9)))
+            if k is not None:
+                write(
+                    "/esail/tethers/points", "sensor_msgs/msg/PointCloud2", _cloud(a, k, stamp), ts
+                )
+    return counts
+
+
+def _cloud(a: dict, k: int, stamp):
+    sensor = importlib.import_module("sensor_msgs.msg")
+    rows = np.flatnonzero(a["snapshot_row_index"] == k)
+    pf = sensor.PointField
+    fields = [
+        pf(name="x", offset=0, datatype=pf.FLOAT32, count=1),
+        pf(name="y", offset=4, datatype=pf.FLOAT32, count=1),
+        pf(name="z", offset=8, datatype=pf.FLOAT32, count=1),
+        pf(name="tension", offset=12, datatype=pf.FLOAT32, count=1),
+        pf(name="tether", offset=16, datatype=pf.UINT32, count=1),
+        pf(name="node", offset=20, datatype=pf.UINT32, count=1),
+    ]
+    dtype = np.dtype(
+        {
+            "names": ["x", "y", "z", "tension", "tether", "node"],
+            "formats": ["<f4", "<f4", "<f4", "<f4", "<u4", "<u4"],
+            "offsets": [0, 4, 8, 12, 16, 20],
+            "itemsize": 24,
+        }
+    )
+    pts = np.zeros(rows.size, dtype=dtype)
+    pos = a["node_position_body"][rows]
+    pts["x"], pts["y"], pts["z"] = pos[:, 0], pos[:, 1], pos[:, 2]
+    pts["tension"] = a["node_tension"][rows] if "node_tension" in a else 0.0
+    pts["tether"] = a["node_tether"][rows] + 1  # 1-based, like the topic names
+    pts["node"] = a["node_index"][rows]
+    msg = sensor.PointCloud2()
+    msg.header.stamp = stamp
+    msg.header.frame_id = "esail_body"
+    msg.height = 1
+    msg.width = int(rows.size)
+    msg.fields = fields
+    msg.is_bigendian = False
+    msg.point_step = 24
+    msg.row_step = 24 * int(rows.size)
+    msg.data = pts.tobytes()
+    msg.is_dense = True
+    return msg
+
+
+def write_synthetic_result(
+    path: Path, duration_s: float = 20.0, dt_s: float = 0.01, m: int = 4, case: str = "S"
+) -> Path:
+    """A small kinematic result file (tethers reeling out and lagging).
+
+    Only for format tests that must not depend on the physics core (a file
+    missing an array, a damaged file); its numbers are not physics.
+    """
+    import json
+
+    t = np.arange(0.0, duration_s + 0.5 * dt_s, dt_s)
+    n = t.size
+    speed = 5.0  # m/s, fast so that a short file passes 110-160 m
+    L = 10.0 + speed * t[:, None] * (1.0 + 0.01 * np.arange(m))[None, :]
+    alpha = -0.02 * (L - 10.0) / 150.0 + 0.002 * np.sin(0.7 * t)[:, None]
+    beta = 1e-4 * np.cos(0.3 * t)[:, None] * np.ones((1, m))
+    omega = np.column_stack([np.full(n, 2e-7), np.zeros(n), np.full(n, np.radians(0.48))])
+    euler = np.column_stack([np.zeros(n), np.zeros(n), omega[:, 2] * t])
+    snap_t = t[:: max(1, n // 5)]
+    rows, tether, node, pos, tension = [], [], [], [], []
+    for k, ts in enumerate(snap_t):
+        i = int(round(ts / dt_s))
+        for j in range(m):
+            az = j * 2 * np.pi / m
+            nodes = np.linspace(0.0, L[i, j], 6)
+            for q, s in enumerate(nodes):
+                r = 2.0 + s
+                lag = alpha[i, j] * (s / max(L[i, j], 1e-9)) + 0.001 * np.sin(0.2 * s)
+                rows.append(k)
+                tether.append(j)
+                node.append(q)
+                pos.append([r * np.cos(az + lag), r * np.sin(az + lag), 0.0])
+                tension.append(0.1 + 0.001 * s)
+    arrays = {
+        "t": t,
+        "hub_euler": euler,
+        "hub_omega": omega,
+        "hub_mass": 400.0 - 6.16e-6 * (L - 10.0).sum(axis=1),
+        "libration_in_plane": alpha,
+        "libration_out_of_plane": beta,
+        "remote_unit_spin_rate": omega[:, 2:3] * (1 + alpha),
+        "deployed_length": L,
+        "tension_hub": 0.2 + 0.001 * L,
+        "tension_remote_unit": 0.1 + 0.001 * L,
+        "element_count": np.floor(L / 20.0) + 1,
+        "newton_iterations": 3 + (np.arange(n) % 4),
+        "residual": np.full(n, 1e-12),
+        "constraint_violation": np.full(n, 1e-13),
+        "control_torque": np.column_stack([np.sin(t), np.cos(t), 0.1 * t]),
+        "thrust": np.full((n, m), 0.005),
+        "jammed": np.zeros((n, m), dtype=bool),
+        "snapshot_t": snap_t,
+        "snapshot_row_index": np.asarray(rows),
+        "node_tether": np.asarray(tether),
+        "node_index": np.asarray(node),
+        "node_position": np.asarray(pos, dtype=float),
+        "node_position_body": np.asarray(pos, dtype=float),
+        "node_velocity": np.zeros((len(rows), 3)),
+        "node_p": np.zeros(len(rows)),
+        "node_p_rate": np.zeros(len(rows)),
+        "node_tension": np.asarray(tension),
+        "an_extra_array": np.arange(3),
+    }
+    np.savez(path, **arrays)
+    Path(path).with_suffix(".json").write_text(
+        json.dumps(
+            {
+                "case": case,
+                "stop_reason": "end_time",
+                "stop_time_s": float(t[-1]),
+                "wall_time_s": 1.0,
+                "real_time_factor": float(t[-1]),
+            }
+        )
+    )
+    return Path(path)
+
+
+def truncate_copy(src: Path, dst: Path, keep_fraction: float) -> Path:
+    """Copy the first ``keep_fraction`` of a file's bytes (a crashed writer)."""
+    data = Path(src).read_bytes()
+    Path(dst).write_bytes(data[: int(len(data) * keep_fraction)])
+    return Path(dst)
