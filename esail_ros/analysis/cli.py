@@ -165,8 +165,8 @@ def build_study_parser(prog: str = "esail study") -> argparse.ArgumentParser:
     ap.add_argument(
         "--control",
         choices=("continuous", "sampled"),
-        default="continuous",
-        help="control law of the batch runs (default: %(default)s)",
+        default=None,
+        help="control law of the batch runs (default: the case's, the paper's continuous PD)",
     )
     ap.add_argument(
         "--lengths",

@@ -46,6 +46,8 @@ MAX_LINE_POINTS = 6000
 DPI = 110
 #: Default number of instants shown in the geometry figures.
 SNAPSHOT_COUNT = 4
+#: Smallest half-range of the bending axis, m (a straight tether stays readable).
+MIN_DEFLECTION_RANGE_M = 1e-3
 
 _RUN_COLOURS = [
     "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple",
@@ -393,18 +395,26 @@ def _draw_spin_plane(ax, pos, tension, j, norm):
 
 
 def _draw_shape(ax, pos, tension, j, norm):
-    anchor = pos[0, :2]
-    u = anchor / max(float(np.linalg.norm(anchor)), 1e-12)  # radial direction of anchor j
-    v = np.array([-u[1], u[0]])  # spin direction at the anchor (Z_b x u)
-    s = pos[:, :2] @ u
-    w = pos[:, :2] @ v
+    xy = pos[:, :2]
+    chord = xy[-1] - xy[0]  # the virtual straight tether AB of the libration angles
+    u = chord / max(float(np.linalg.norm(chord)), 1e-12)
+    v = np.array([-u[1], u[0]])  # in the spin plane, towards the spin (Z_b x u)
+    s = (xy - xy[0]) @ u
+    w = (xy - xy[0]) @ v
     seg, value = _segments(np.column_stack([s, w]), tension)
     lc = LineCollection(seg, cmap=_TENSION_CMAP, norm=norm, linewidths=2.0)
     lc.set_array(value)
     ax.add_collection(lc)
-    ax.plot(s, w, ".", color="0.3", ms=2.5)
-    ax.annotate(str(j + 1), (s[-1], w[-1]), textcoords="offset points", xytext=(3, 3), fontsize=8)
+    ax.plot(s, w, ".", color="0.3", ms=3)
+    ax.annotate(
+        str(j + 1), (s[-1], w[-1]), textcoords="offset points", xytext=(3, 3 + 7 * j), fontsize=8
+    )
     ax.axhline(0.0, color="k", lw=0.6)
+    lo, hi = ax.get_ylim() if ax.lines[:-1] else (0.0, 0.0)
+    lo, hi = min(lo, float(w.min())), max(hi, float(w.max()))
+    half = max(0.5 * (hi - lo), MIN_DEFLECTION_RANGE_M)
+    mid = 0.5 * (hi + lo) if hi - lo > 2 * MIN_DEFLECTION_RANGE_M else 0.0
+    ax.set_ylim(mid - 1.1 * half, mid + 1.1 * half)
     return lc
 
 
@@ -422,17 +432,18 @@ def plot_geometry(runs: Sequence[RunSeries], path: Path, count: int = SNAPSHOT_C
 
 
 def plot_tether_shape(runs: Sequence[RunSeries], path: Path, count: int = SNAPSHOT_COUNT) -> Path:
-    """(e) Tether shape: spin-plane offset from the anchor's radial line vs radius.
+    """(e) Tether bending: offset from the straight line anchor-remote unit.
 
-    The offset along the spin direction at the anchor (negative = lagging)
-    is drawn against the radial distance, at an exaggerated scale that shows
-    the bending (flexural modes) invisible at equal axes.
+    In the spin plane, each node's distance from the chord AB (the virtual
+    straight tether of the libration angles, spec/model.md section 11) is drawn
+    against the distance along it, at a scale that shows the flexural modes of
+    a many-element tether, invisible at equal axes. Positive: towards the spin.
     """
     return _geometry_grid(
         runs, path, count,
-        "Tether shape: offset along the spin direction (− lags) vs radial distance",
-        _draw_shape, "radial distance from the hub CoM (m)", "offset along spin (m)",
-        equal=False,
+        "Tether bending in the spin plane: offset from the straight anchor–remote unit line",
+        _draw_shape, "distance along the anchor–remote unit line (m)",
+        "offset towards the spin (m)", equal=False,
     )  # fmt: skip
 
 

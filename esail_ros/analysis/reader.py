@@ -28,6 +28,7 @@ import zipfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -90,6 +91,9 @@ SNAPSHOT_BATCH_ARRAYS: tuple[str, ...] = (
     "node_index",
     "node_position_body",
 )
+
+#: Node clouds kept from a recording: the first of every interval, s.
+CLOUD_INTERVAL_S = 0.1
 
 # PointField datatypes (sensor_msgs/PointField) -> numpy scalar codes.
 _POINTFIELD_DTYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
@@ -476,7 +480,7 @@ def read_batch_result(path: str | Path, label: str | None = None) -> RunSeries:
 
     snapshots = _batch_snapshots(arrays, p)
     case = summary.get("case")
-    stop_time = float(summary.get("stop_time_s", t[-1]))
+    stop_time = _float(summary.get("stop_time_s"), float(t[-1]))
     run = RunSeries(
         label=label or (str(case) if case else p.stem),
         source=p,
@@ -504,14 +508,22 @@ def read_batch_result(path: str | Path, label: str | None = None) -> RunSeries:
         case=str(case) if case is not None else None,
         stop_reason=summary.get("stop_reason"),
         stop_time_s=stop_time,
-        wall_time_s=float(summary.get("wall_time_s", math.nan)),
-        real_time_factor=float(summary.get("real_time_factor", math.nan)),
+        wall_time_s=_float(summary.get("wall_time_s")),
+        real_time_factor=_float(summary.get("real_time_factor")),
         notes=notes,
         summary=summary,
     )
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return run
+
+
+def _float(value: Any, default: float = math.nan) -> float:
+    """A JSON number as float; None, missing or malformed -> default."""
+    try:
+        return default if value is None else float(value)
+    except (TypeError, ValueError):
+        return default
 
 
 def _as_matrix(a: Any, n: int, m: int | None, name: str, path: Path) -> np.ndarray:
@@ -635,7 +647,9 @@ def _iter_records(path: Path, notes: list[str]) -> tuple[Iterable[Any], list[boo
     return gen(), state
 
 
-def read_recording(path: str | Path, label: str | None = None) -> RunSeries:
+def read_recording(
+    path: str | Path, label: str | None = None, cloud_interval_s: float = CLOUD_INTERVAL_S
+) -> RunSeries:
     """Read an MCAP recording of the esail service.
 
     The file is read sequentially (without its summary section), so a
@@ -652,6 +666,9 @@ def read_recording(path: str | Path, label: str | None = None) -> RunSeries:
     label : str, optional
         Legend label; default: the case (from the diagnostics or the file's
         metadata), else the file stem.
+    cloud_interval_s : float
+        Keep the first node cloud of every interval of this length (s of
+        simulation time, aligned on multiples of it); 0 keeps every cloud.
 
     Returns
     -------
@@ -677,6 +694,9 @@ def read_recording(path: str | Path, label: str | None = None) -> RunSeries:
     metadata: dict[str, str] = {}
     seen_topics: set[str] = set()
     undecodable: dict[str, str] = {}
+    names_cache: dict[tuple[str, ...], tuple[str, ...]] = {}
+    cloud_interval_ns = int(round(cloud_interval_s * 1e9))
+    cloud_bins: set[int] = set()
 
     records, footer_seen = _iter_records(p, notes)
     for record in records:
@@ -710,11 +730,22 @@ def read_recording(path: str | Path, label: str | None = None) -> RunSeries:
             except Exception as exc:  # one damaged message must not stop the read
                 undecodable[channel.topic] = f"message decode failed: {exc}"
                 continue
-            bucket = topics.setdefault(channel.topic, _Topic())
             header = getattr(msg, "header", None)
-            bucket.stamp_ns.append(_stamp_ns(header) if header is not None else -1)
+            stamp_ns = _stamp_ns(header) if header is not None else -1
+            if channel.topic == TOPICS["points"]:
+                bin_ns = stamp_ns // cloud_interval_ns if cloud_interval_ns > 0 else stamp_ns
+                if bin_ns in cloud_bins:
+                    continue  # a cloud in this interval is kept already
+                cloud_bins.add(bin_ns)
+            try:
+                payload = _compact(channel.topic, msg, names_cache)
+            except (AttributeError, TypeError, ValueError, InputFormatError) as exc:
+                undecodable[channel.topic] = f"unexpected content: {exc}"
+                continue
+            bucket = topics.setdefault(channel.topic, _Topic())
+            bucket.stamp_ns.append(stamp_ns)
             bucket.log_ns.append(int(record.log_time))
-            bucket.msgs.append(msg)
+            bucket.msgs.append(payload)
 
     truncated = not footer_seen[0]
     if truncated and not notes:
@@ -733,6 +764,35 @@ def read_recording(path: str | Path, label: str | None = None) -> RunSeries:
         category = RecordingTruncatedWarning if "truncated" in note or "footer" in note else None
         warnings.warn(note, category or UserWarning, stacklevel=2)
     return run
+
+
+def _compact(topic: str, msg: Any, names_cache: dict) -> Any:
+    """The few fields the analysis uses, as plain tuples (small in memory)."""
+    if topic in (TOPICS["reels"], TOPICS["libration"], TOPICS["remote_units"], TOPICS["thrust"]):
+        names = tuple(str(n) for n in msg.name)
+        names = names_cache.setdefault(names, names)
+        return SimpleNamespace(
+            name=names,
+            position=tuple(msg.position),
+            velocity=tuple(msg.velocity),
+            effort=tuple(msg.effort),
+        )
+    if topic == TOPICS["odom"]:
+        return (_quat(msg.pose.pose.orientation), _vec(msg.twist.twist.angular))
+    if topic == TOPICS["torque"]:
+        return _vec(msg.wrench.torque)
+    if topic == TOPICS["diagnostics"]:
+        return _diagnostic_values(msg)
+    if topic == TOPICS["fault_status"]:
+        return tuple(int(v) for v in msg.data)
+    if topic == TOPICS["clock"]:
+        return int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
+    if topic == TOPICS["points"]:
+        pts = _cloud_array(msg)
+        return None if pts is None else pts.copy()
+    if topic == TOPICS["fault_jam"]:
+        return int(msg.data)
+    return None
 
 
 def _names_index(names: Sequence[str], pattern: re.Pattern[str]) -> dict[tuple, int]:
@@ -836,8 +896,8 @@ def _assemble_recording(
     if odom is not None:
         s = np.asarray(odom.stamp_ns, dtype=np.int64)
         mi, si = _align(t_ns, s, tol_ns)
-        q = np.array([_quat(odom.msgs[k].pose.pose.orientation) for k in si]).reshape(-1, 4)
-        w = np.array([_vec(odom.msgs[k].twist.twist.angular) for k in si]).reshape(-1, 3)
+        q = np.array([odom.msgs[k][0] for k in si]).reshape(-1, 4)
+        w = np.array([odom.msgs[k][1] for k in si]).reshape(-1, 3)
         if mi.size:
             euler[mi] = euler_zyx_from_quaternion(q)
             omega[mi] = w
@@ -849,7 +909,7 @@ def _assemble_recording(
         s = np.asarray(wrench.stamp_ns, dtype=np.int64)
         mi, si = _align(t_ns, s, tol_ns)
         if mi.size:
-            torque[mi] = np.array([_vec(wrench.msgs[k].wrench.torque) for k in si])
+            torque[mi] = np.array([wrench.msgs[k] for k in si])
 
     diag_keys: dict[str, Any] = {}
     newton = np.full(n, math.nan)
@@ -864,8 +924,7 @@ def _assemble_recording(
         s = np.asarray(diag.stamp_ns, dtype=np.int64)
         mi, si = _align(t_ns, s, tol_ns)
         where = dict(zip(si.tolist(), mi.tolist(), strict=True))
-        for k, msg in enumerate(diag.msgs):
-            values = _diagnostic_values(msg)
+        for k, values in enumerate(diag.msgs):
             diag_keys.update(values)
             i = where.get(k)
             if i is not None:
@@ -892,7 +951,7 @@ def _assemble_recording(
         order = np.argsort(t_status, kind="stable")
         flags = np.zeros((len(order), m), dtype=bool)
         for r, k in enumerate(order):
-            data = list(status.msgs[k].data)[:m]
+            data = list(status.msgs[k])[:m]
             flags[r, : len(data)] = np.asarray(data, dtype=bool)
         idx = np.searchsorted(t_status[order], t_ns, side="right") - 1
         have = idx >= 0
@@ -1002,7 +1061,7 @@ def _log_to_sim_ns(clock: _Topic | None, log_ns: Sequence[int], reels: _Topic) -
     if ref is not None:
         ref_log = np.asarray(ref.log_ns, dtype=np.int64)
         ref_sim = np.array(
-            [int(c.clock.sec) * 1_000_000_000 + int(c.clock.nanosec) for c in ref.msgs],
+            ref.msgs,
             dtype=np.int64,
         )
     else:
@@ -1023,13 +1082,11 @@ def _cloud_snapshots(
     column = {j: c for c, j in enumerate(ids)}
     order = np.argsort(np.asarray(bucket.stamp_ns, dtype=np.int64), kind="stable")
     times, rows, tethers, nodes, positions, tensions = [], [], [], [], [], []
+    lookup = np.full(max(ids) + 2, -1, dtype=np.int64)
+    for j, c in column.items():
+        lookup[j] = c
     for k in order:
-        msg = bucket.msgs[k]
-        try:
-            pts = _cloud_array(msg)
-        except InputFormatError as exc:
-            notes.append(f"{path}: point cloud skipped: {exc}")
-            continue
+        pts = bucket.msgs[k]
         if pts is None:
             continue
         raw_tether = np.asarray(pts["tether"]).astype(np.int64)
@@ -1037,10 +1094,11 @@ def _cloud_snapshots(
         if raw_tether.size and raw_tether.min() == 0 and 0 not in column:
             mapped = raw_tether  # a 0-based field: already a column index
         else:
-            mapped = np.array([column.get(int(j), -1) for j in raw_tether], dtype=np.int64)
+            ok = (raw_tether >= 0) & (raw_tether < lookup.size)
+            mapped = np.where(ok, lookup[np.clip(raw_tether, 0, lookup.size - 1)], -1)
         keep = mapped >= 0
         snap = len(times)
-        times.append(_stamp_ns(msg.header) * 1e-9)
+        times.append(bucket.stamp_ns[k] * 1e-9)
         rows.append(np.full(int(keep.sum()), snap, dtype=np.int64))
         tethers.append(mapped[keep])
         nodes.append(np.asarray(pts["node"]).astype(np.int64)[keep])

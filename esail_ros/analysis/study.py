@@ -181,7 +181,7 @@ def _run_one(
     out_path: str,
     duration_s: float | None,
     dt_s: float | None,
-    control: str,
+    control: str | None,
 ) -> dict:
     """Worker: one batch run. Returns plain data (pickled back to the parent)."""
     from esail_ros.batch import run_case
@@ -220,7 +220,7 @@ def run_cases(
     out_dir: str | Path,
     duration_s: float | None = None,
     dt_s: float | None = None,
-    control: str = "continuous",
+    control: str | None = None,
     jobs: int | None = None,
     reuse: bool = False,
     stream: TextIO | None = None,
@@ -235,8 +235,8 @@ def run_cases(
         Result files go to ``out_dir/case_X.npz`` (+ ``.json``).
     duration_s, dt_s : float, optional
         Override the cases' T_end and step, s.
-    control : str
-        ``"continuous"`` or ``"sampled"``.
+    control : str, optional
+        ``"continuous"`` or ``"sampled"``; default: the case's.
     jobs : int, optional
         Worker processes; default ``os.cpu_count()``.
     reuse : bool
@@ -366,7 +366,7 @@ def run_study(
     out_dir: str | Path = "results/study",
     duration_s: float | None = None,
     dt_s: float | None = None,
-    control: str = "continuous",
+    control: str | None = None,
     jobs: int | None = None,
     lengths_m: Sequence[float] = DEFAULT_LENGTHS_M,
     reuse: bool = False,
@@ -383,8 +383,8 @@ def run_study(
         Report, figures and result files (``runs/``) go here.
     duration_s, dt_s : float, optional
         Override T_end and the step of every case, s.
-    control : str
-        ``"continuous"`` or ``"sampled"``.
+    control : str, optional
+        ``"continuous"`` or ``"sampled"``; default: the case's.
     jobs : int, optional
         Parallel worker processes; default ``os.cpu_count()``.
     lengths_m : sequence of float
@@ -429,7 +429,8 @@ def run_study(
     header = [
         f"Cases: {' '.join(chosen)}; duration: "
         f"{'case default' if duration_s is None else f'{duration_s:g} s'}; step: "
-        f"{'case default' if dt_s is None else f'{dt_s:g} s'}; control: {control}; "
+        f"{'case default' if dt_s is None else f'{dt_s:g} s'}; "
+        f"control: {control or 'case default'}; "
         f"parallel jobs: {jobs or os.cpu_count()}.",
         f"Batch runs took {t_runs:.0f} s of wall time in total (per-run wall time and "
         "real-time factor are in the table).",

@@ -41,7 +41,8 @@ def libration_at_length(
 
     Linear interpolation between the last sample below ``length_m`` and the
     first at or above it (for a monotonic deployed length this is
-    ``np.interp(length_m, deployed_length_m, angle_rad)``).
+    ``np.interp(length_m, deployed_length_m, angle_rad)``); a tether already
+    that long at the first sample gives the first sample's angle.
 
     Parameters
     ----------
@@ -66,7 +67,7 @@ def libration_at_length(
         return math.nan
     i = int(hits[0])
     if i == 0 or L[i] == length_m:
-        return float(a[i]) if L[i] - length_m <= 1e-9 * max(1.0, length_m) else math.nan
+        return float(a[i])
     L0, L1 = L[i - 1], L[i]
     w = (length_m - L0) / (L1 - L0)
     return float(a[i - 1] + w * (a[i] - a[i - 1]))

@@ -130,7 +130,8 @@ def initial_state(params: ModelParameters) -> SystemState:
     s = params.stages
     R0 = params.initial_distance_m
     mu = params.sun_mu_m3_s2 if params.sun_gravity else 0.0
-    v_orbit = np.sqrt(params.sun_mu_m3_s2 / R0)
+    # free space (no Sun): the hub starts at rest, so momenta are not swamped by 30 km/s
+    v_orbit = np.sqrt(params.sun_mu_m3_s2 / R0) if params.sun_gravity else 0.0
     euler0 = np.asarray(params.initial_euler_rad, dtype=float)
     omega0 = params.initial_omega_rad_s
     hub = np.concatenate([[R0, 0.0, 0.0], [0.0, v_orbit, 0.0], euler0, omega0])

@@ -22,6 +22,8 @@ import numpy as np
 SHORT_DURATION_S = 2.0
 SHORT_DT_S = 0.002
 SHORT_CASE = "E"
+SHORT_OUTPUT_INTERVAL_S = 0.01  # every control period, as the service publishes
+SHORT_SNAPSHOT_INTERVAL_S = 0.5
 
 BUILTIN = {
     "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",

@@ -11,6 +11,8 @@ from analysis_helpers import (
     SHORT_CASE,
     SHORT_DT_S,
     SHORT_DURATION_S,
+    SHORT_OUTPUT_INTERVAL_S,
+    SHORT_SNAPSHOT_INTERVAL_S,
     write_recording_from_result,
     write_synthetic_result,
 )
@@ -22,7 +24,11 @@ def batch_available() -> bool:
 
 
 def run_short_case(out_path: Path, case: str = SHORT_CASE, control: str = "sampled") -> Path:
-    """Run a short real batch case and return its result file."""
+    """Run a short real batch case and return its result file.
+
+    Samples every control period (as the service publishes) and takes node
+    snapshots every 0.5 s, so that a short run has enough of both.
+    """
     from esail_ros.batch import run_case
 
     kwargs = {
@@ -31,9 +37,13 @@ def run_short_case(out_path: Path, case: str = SHORT_CASE, control: str = "sampl
         "control": control,
         "out_path": out_path,
         "progress": False,
+        "output_interval_s": SHORT_OUTPUT_INTERVAL_S,
+        "snapshot_interval_s": SHORT_SNAPSHOT_INTERVAL_S,
     }
-    accepted = inspect.signature(run_case).parameters
-    run_case(case, **{k: v for k, v in kwargs.items() if k in accepted})
+    params = inspect.signature(run_case).parameters
+    if not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        kwargs = {k: v for k, v in kwargs.items() if k in params}
+    run_case(case, **kwargs)
     assert out_path.exists(), f"run_case wrote no result at {out_path}"
     return out_path
 

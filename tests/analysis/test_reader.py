@@ -49,29 +49,39 @@ SERIES_ATOL = {
 }
 
 
-def assert_same_series(rec, bat) -> None:
-    """Every series of the recording equals the batch's on common stamps."""
-    t_rec_ns = np.round(rec.t_s * 1e9).astype(np.int64)
-    t_bat_ns = np.round(bat.t_s * 1e9).astype(np.int64)
-    common, i_rec, i_bat = np.intersect1d(t_rec_ns, t_bat_ns, return_indices=True)
-    assert common.size >= 0.9 * rec.t_s.size and common.size >= 10
+def _common(t_a_s: np.ndarray, t_b_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the samples of two time axes with the same stamp (to 1 µs)."""
+    a = np.round(np.asarray(t_a_s) * 1e6).astype(np.int64)
+    b = np.round(np.asarray(t_b_s) * 1e6).astype(np.int64)
+    _, i_a, i_b = np.intersect1d(a, b, return_indices=True)
+    return i_a, i_b
+
+
+def assert_same_series(rec, bat, series_atol=SERIES_ATOL, position_rtol=2e-7) -> None:
+    """Every series of the recording equals the batch's on common stamps.
+
+    The recording may hold more samples (every control period) than the
+    batch result (every output interval): only common stamps are compared.
+    """
+    i_rec, i_bat = _common(rec.t_s, bat.t_s)
+    assert i_rec.size >= 0.9 * min(rec.sample_count, bat.sample_count) and i_rec.size >= 10
     assert rec.tether_count == bat.tether_count
-    for name, atol in SERIES_ATOL.items():
+    for name, atol in series_atol.items():
         a = getattr(rec, name)[i_rec]
         b = getattr(bat, name)[i_bat]
         if not np.isfinite(b).any():
             continue  # the batch result has no such array
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=atol, err_msg=name)
     assert rec.jammed[i_rec].tolist() == bat.jammed[i_bat].tolist()
-    # node snapshots: the cloud carries float32 positions
-    assert len(rec.snapshots) == len(bat.snapshots)
-    np.testing.assert_allclose(rec.snapshots.t_s, bat.snapshots.t_s, atol=1e-9)
-    for k in range(len(bat.snapshots)):
+    # node snapshots at common instants: the cloud carries float32 positions
+    k_rec, k_bat = _common(rec.snapshots.t_s, bat.snapshots.t_s)
+    assert k_bat.size >= 1
+    for kr, kb in zip(k_rec, k_bat, strict=True):
         for j in range(bat.tether_count):
-            pr, tr = rec.snapshots.tether_nodes(k, j)
-            pb, tb = bat.snapshots.tether_nodes(k, j)
+            pr, tr = rec.snapshots.tether_nodes(kr, j)
+            pb, tb = bat.snapshots.tether_nodes(kb, j)
             scale = max(1.0, float(np.abs(pb).max(initial=0.0)))
-            np.testing.assert_allclose(pr, pb, atol=2e-7 * scale)
+            np.testing.assert_allclose(pr, pb, atol=position_rtol * scale)
             np.testing.assert_allclose(tr, tb, rtol=1e-6, atol=1e-9)
 
 

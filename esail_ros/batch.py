@@ -1,0 +1,262 @@
+"""Batch runner: one case, no ROS, the same stepping loop and control laws as the node.
+
+Writes the result file (NPZ, arrays documented in README.md) and a summary (JSON) with
+the headline figures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .model.parameters import ModelParameters, load_parameter_file
+from .simulation import Simulation, Snapshot
+
+LIBRATION_REPORT_LENGTHS_M = (110.0, 130.0, 160.0)
+
+# time series recorded at every output sample: result key -> Snapshot attribute
+SERIES = {
+    "hub_position": "hub_position_m",
+    "hub_velocity": "hub_velocity_mps",
+    "hub_euler": "hub_euler_rad",
+    "hub_omega": "hub_omega_radps",
+    "hub_mass": "hub_mass_kg",
+    "libration_in_plane": "libration_in_plane_rad",
+    "libration_out_of_plane": "libration_out_of_plane_rad",
+    "libration_in_plane_rate": "libration_in_plane_rate_radps",
+    "libration_out_of_plane_rate": "libration_out_of_plane_rate_radps",
+    "remote_unit_spin_rate": "remote_unit_spin_rate_radps",
+    "deployed_length": "deployed_length_m",
+    "reel_rate": "reel_rate_mps",
+    "tension_hub": "tension_hub_n",
+    "tension_remote_unit": "tension_remote_unit_n",
+    "element_count": "element_count",
+    "jammed": "jammed",
+    "newton_iterations": "newton_iterations",
+    "residual": "residual",
+    "constraint_violation": "constraint_violation_m",
+    "control_torque": "control_torque_body_nm",
+    "thrust": "thrust_n",
+}
+
+
+@dataclass
+class BatchResult:
+    """A finished batch run: time series, node snapshots and the summary."""
+
+    params: ModelParameters
+    arrays: dict
+    summary: dict
+    out_path: Path | None = None
+    extra: dict = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.arrays[key]
+
+
+class _Recorder:
+    """Collects output samples and node snapshots of a running simulation."""
+
+    def __init__(self) -> None:
+        self.series: dict[str, list] = {"t": []}
+        for key in SERIES:
+            self.series[key] = []
+        self.snap_rows: dict[str, list] = {k: [] for k in (
+            "snapshot_row_index", "node_tether", "node_index", "node_position",
+            "node_position_body", "node_velocity", "node_p", "node_p_rate", "node_tension")}
+        self.snap_t: list[float] = []
+        self.snap_hub: list[np.ndarray] = []
+        self.snap_inertia: list[np.ndarray] = []
+
+    def sample(self, snap: Snapshot) -> None:
+        self.series["t"].append(snap.t_s)
+        for key, attr in SERIES.items():
+            self.series[key].append(np.copy(getattr(snap, attr)))
+
+    def snapshot(self, sim: Simulation, snap: Snapshot) -> None:
+        k = len(self.snap_t)
+        self.snap_t.append(snap.t_s)
+        st = sim.state
+        n = snap.node_tether.size
+        pdot_nodes = np.zeros(n)
+        pdot_nodes[st.node_start] = st.pdot
+        rows = self.snap_rows
+        rows["snapshot_row_index"].append(np.full(n, k))
+        rows["node_tether"].append(snap.node_tether)
+        rows["node_index"].append(snap.node_index)
+        rows["node_position"].append(snap.node_position_m)
+        rows["node_position_body"].append(snap.node_position_body_m)
+        rows["node_velocity"].append(snap.node_velocity_mps)
+        rows["node_p"].append(snap.node_p_m)
+        rows["node_p_rate"].append(pdot_nodes)
+        rows["node_tension"].append(snap.node_tension_n)
+        self.snap_hub.append(st.hub.copy())
+        self.snap_inertia.append(snap.extra["hub_inertia_kg_m2"])
+
+    def arrays(self, params: ModelParameters) -> dict:
+        out = {k: np.asarray(v) for k, v in self.series.items()}
+        for k, v in self.snap_rows.items():
+            out[k] = np.concatenate(v) if v else np.zeros(0)
+        out["snapshot_t"] = np.asarray(self.snap_t)
+        out["snapshot_hub_state"] = np.asarray(self.snap_hub)
+        out["snapshot_hub_inertia"] = np.asarray(self.snap_inertia)
+        out["rho_a_kg_per_m"] = np.float64(params.rho_a_kg_m)
+        out["ea_n"] = np.float64(params.ea_n)
+        out["remote_unit_mass_kg"] = np.float64(params.remote_unit_mass_kg)
+        out["anchor_positions_body"] = params.anchor_positions_body_m
+        return out
+
+
+def libration_at_lengths(deployed_m: np.ndarray, libration_rad: np.ndarray,
+                         lengths_m=LIBRATION_REPORT_LENGTHS_M) -> list[float | None]:
+    """In-plane libration (deg) when the deployed length first reaches each length."""
+    out: list[float | None] = []
+    for L in lengths_m:
+        above = np.nonzero(deployed_m >= L)[0]
+        if above.size == 0:
+            out.append(None)
+            continue
+        k = int(above[0])
+        if k == 0:
+            out.append(math.degrees(float(libration_rad[0])))
+            continue
+        f = (L - deployed_m[k - 1]) / (deployed_m[k] - deployed_m[k - 1])
+        out.append(math.degrees(float(libration_rad[k - 1] + f * (libration_rad[k] - libration_rad[k - 1]))))
+    return out
+
+
+def _progress_bar(total_s: float, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=round(total_s, 3), unit="sim s", dynamic_ncols=True,
+                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s [{elapsed}<{remaining}{postfix}]")
+
+
+def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
+                   label: str = "") -> tuple[dict, dict]:
+    """Run sim until duration_s (or a stop); return (arrays, summary)."""
+    params = sim.params
+    rec = _Recorder()
+    out_every = max(1, int(round(params.output_interval_s / sim.control_period_s)))
+    snap_every = max(1, int(round(params.snapshot_interval_s / sim.control_period_s)))
+    n_periods = int(round(duration_s / sim.control_period_s))
+    bar = _progress_bar(n_periods * sim.control_period_s, progress)
+    if bar is not None and label:
+        bar.set_description(label)
+    wall0 = time.perf_counter()
+    snap = sim.snapshot()
+    rec.sample(snap)
+    rec.snapshot(sim, snap)
+    k = 0
+    last_bar_t = 0.0
+    while k < n_periods and not sim.finished:
+        sim.advance()
+        k += 1
+        if k % out_every == 0 or sim.finished or k == n_periods:
+            snap = sim.snapshot()
+            rec.sample(snap)
+            if k % snap_every == 0 or sim.finished or k == n_periods:
+                rec.snapshot(sim, snap)
+            if bar is not None and (sim.t_s - last_bar_t >= 1.0 or sim.finished):
+                wall = time.perf_counter() - wall0
+                bar.update(round(sim.t_s - last_bar_t, 3))
+                last_bar_t = sim.t_s
+                bar.set_postfix_str(
+                    f"RTF {sim.t_s / max(wall, 1e-9):.2f}, L {snap.deployed_length_m.mean():.1f} m, "
+                    f"elements {int(snap.element_count.sum())}")
+    wall = time.perf_counter() - wall0
+    if bar is not None:
+        bar.close()
+    stop_reason = sim.stop_reason or "end_time"
+    arrays = rec.arrays(params)
+    stats = sim.stats
+    steps = int(stats[0])
+    lib = libration_at_lengths(arrays["deployed_length"][:, 0],
+                               arrays["libration_in_plane"][:, 0])
+    summary = {
+        "case": params.case,
+        "control": sim.control,
+        "stop_reason": stop_reason,
+        "stop_time_s": float(sim.t_s),
+        "wall_time_s": wall,
+        "real_time_factor": float(sim.t_s / wall) if wall > 0 else None,
+        "dt_s": sim.dt_s,
+        "stages": params.stages,
+        "steps": steps,
+        "steps_per_second": steps / wall if wall > 0 else None,
+        "newton_iterations_mean": float(stats[1] / steps) if steps else 0.0,
+        "newton_iterations_max": int(stats[2]),
+        "jacobian_evaluations": int(stats[4]),
+        "residual_max": float(stats[3]),
+        "step_halvings": sim.halvings,
+        "divisions": sim.divisions,
+        "final_deployed_length_m": arrays["deployed_length"][-1].tolist(),
+        "final_element_count": arrays["element_count"][-1].tolist(),
+        "tension_hub_min_n": float(arrays["tension_hub"].min()),
+        "tension_hub_max_n": float(arrays["tension_hub"].max()),
+        "tension_remote_unit_min_n": float(arrays["tension_remote_unit"].min()),
+        "tension_remote_unit_max_n": float(arrays["tension_remote_unit"].max()),
+        "constraint_violation_max_m": float(arrays["constraint_violation"].max()),
+        "libration_in_plane_tether1_deg_at_m": dict(
+            zip([f"{L:g}" for L in LIBRATION_REPORT_LENGTHS_M], lib)),
+        "max_abs_libration_in_plane_deg": float(np.degrees(np.abs(arrays["libration_in_plane"]).max())),
+        "max_abs_libration_out_of_plane_deg": float(
+            np.degrees(np.abs(arrays["libration_out_of_plane"]).max())),
+        "hub_spin_rate_final_deg_s": float(np.degrees(arrays["hub_omega"][-1, 2])),
+    }
+    return arrays, summary
+
+
+def run_case(case_or_yaml: str | Path | ModelParameters, duration_s: float | None = None,
+             dt_s: float | None = None, control: str | None = None,
+             out_path: str | Path | None = None, progress: bool = True,
+             **overrides) -> BatchResult:
+    """Run one case in batch.
+
+    Parameters
+    ----------
+    case_or_yaml : case letter A..J, parameter-file path, or ModelParameters.
+    duration_s : simulated time (s); default the case's end_time_s.
+    dt_s : integration step (s); default the case's.
+    control : "continuous" | "sampled" | "off"; default the case's.
+    out_path : NPZ path to write (a .json summary is written beside it); None: no files.
+    overrides : further ModelParameters fields.
+    """
+    params = (case_or_yaml if isinstance(case_or_yaml, ModelParameters)
+              else load_parameter_file(case_or_yaml))
+    changes = dict(overrides)
+    if dt_s is not None:
+        changes["dt_s"] = float(dt_s)
+        if dt_s > params.control_period_s:
+            changes["control_period_s"] = float(dt_s)
+    if control is not None:
+        changes["control"] = control
+    if duration_s is not None:
+        changes["end_time_s"] = float(duration_s)
+    if changes:
+        params = params.replace(**changes)
+    sim = Simulation(params)
+    arrays, summary = run_simulation(sim, params.end_time_s, progress=progress,
+                                     label=f"case {params.case}")
+    result = BatchResult(params, arrays, summary)
+    if out_path is not None:
+        write_result(result, out_path)
+    return result
+
+
+def write_result(result: BatchResult, out_path: str | Path) -> Path:
+    """Write the NPZ result file and its JSON summary (same stem)."""
+    path = Path(out_path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **result.arrays)
+    npz = path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+    npz.with_suffix(".json").write_text(json.dumps(result.summary, indent=2) + "\n")
+    result.out_path = npz
+    return npz
