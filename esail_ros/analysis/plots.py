@@ -46,8 +46,8 @@ MAX_LINE_POINTS = 6000
 DPI = 110
 #: Default number of instants shown in the geometry figures.
 SNAPSHOT_COUNT = 4
-#: Smallest half-range of the bending axis, m (a straight tether stays readable).
-MIN_DEFLECTION_RANGE_M = 1e-3
+#: Smallest half-range of the bending axis, mm (a straight tether stays readable).
+MIN_DEFLECTION_RANGE_MM = 1.0
 
 _RUN_COLOURS = [
     "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple",
@@ -372,7 +372,15 @@ def _geometry_grid(
             ax.set_title(f"{run.label}, t = {run.snapshots.t_s[k]:.1f} s", fontsize=10)
             if equal:
                 ax.set_aspect("equal", adjustable="datalim")
-            ax.autoscale_view()
+                ax.autoscale_view()
+            else:
+                ax.autoscale_view()
+                lo, hi = ax.dataLim.intervaly
+                if hi - lo > 2 * MIN_DEFLECTION_RANGE_MM:
+                    mid, half = 0.5 * (hi + lo), 0.5 * (hi - lo)
+                else:  # centred on the chord, at least +-MIN_DEFLECTION_RANGE_MM
+                    mid, half = 0.0, max(abs(lo), abs(hi), MIN_DEFLECTION_RANGE_MM)
+                ax.set_ylim(mid - 1.1 * half, mid + 1.1 * half)
             if r == nrows - 1:
                 ax.set_xlabel(xlabel)
             if c == 0:
@@ -400,7 +408,7 @@ def _draw_shape(ax, pos, tension, j, norm):
     u = chord / max(float(np.linalg.norm(chord)), 1e-12)
     v = np.array([-u[1], u[0]])  # in the spin plane, towards the spin (Z_b x u)
     s = (xy - xy[0]) @ u
-    w = (xy - xy[0]) @ v
+    w = (xy - xy[0]) @ v * 1e3  # mm
     seg, value = _segments(np.column_stack([s, w]), tension)
     lc = LineCollection(seg, cmap=_TENSION_CMAP, norm=norm, linewidths=2.0)
     lc.set_array(value)
@@ -410,11 +418,6 @@ def _draw_shape(ax, pos, tension, j, norm):
         str(j + 1), (s[-1], w[-1]), textcoords="offset points", xytext=(3, 3 + 7 * j), fontsize=8
     )
     ax.axhline(0.0, color="k", lw=0.6)
-    lo, hi = ax.get_ylim() if ax.lines[:-1] else (0.0, 0.0)
-    lo, hi = min(lo, float(w.min())), max(hi, float(w.max()))
-    half = max(0.5 * (hi - lo), MIN_DEFLECTION_RANGE_M)
-    mid = 0.5 * (hi + lo) if hi - lo > 2 * MIN_DEFLECTION_RANGE_M else 0.0
-    ax.set_ylim(mid - 1.1 * half, mid + 1.1 * half)
     return lc
 
 
@@ -441,9 +444,9 @@ def plot_tether_shape(runs: Sequence[RunSeries], path: Path, count: int = SNAPSH
     """
     return _geometry_grid(
         runs, path, count,
-        "Tether bending in the spin plane: offset from the straight anchor–remote unit line",
-        _draw_shape, "distance along the anchor–remote unit line (m)",
-        "offset towards the spin (m)", equal=False,
+        "Tether bending in the spin plane: offset from the chord anchor–remote unit",
+        _draw_shape, "distance along the chord (m)", "offset towards the spin (mm)",
+        equal=False,
     )  # fmt: skip
 
 

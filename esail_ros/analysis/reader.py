@@ -725,6 +725,10 @@ def read_recording(
                     )
                     continue
                 decoders[record.channel_id] = decoder
+            if channel.topic == TOPICS["points"] and cloud_interval_ns > 0:
+                early = _cdr_header_stamp_ns(record.data)
+                if early is not None and early // cloud_interval_ns in cloud_bins:
+                    continue  # skip decoding a cloud of an interval already kept
             try:
                 msg = decoder(record.data)
             except Exception as exc:  # one damaged message must not stop the read
@@ -764,6 +768,18 @@ def read_recording(
         category = RecordingTruncatedWarning if "truncated" in note or "footer" in note else None
         warnings.warn(note, category or UserWarning, stacklevel=2)
     return run
+
+
+def _cdr_header_stamp_ns(data: bytes) -> int | None:
+    """Stamp of a CDR message that starts with std_msgs/Header, without decoding it.
+
+    The 4-byte encapsulation header is followed by the stamp (int32 sec,
+    uint32 nanosec) in the byte order it names; None if it is not CDR.
+    """
+    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    sec, nanosec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 def _compact(topic: str, msg: Any, names_cache: dict) -> Any:

@@ -2,10 +2,12 @@
 exact Jacobian of esail_ros.model.kernels, many steps per call, compiled.
 
 A step is a transaction: the state arrays are written only when Newton has converged
-(RMS residual ≤ tolerance after at least one correction). The Jacobian is evaluated at
-the predicted stage values at the start of each step and reused over the iterations
-(simplified Newton, as scipy's Radau does); it is re-evaluated at the current iterate
-when an iteration contracts the residual by less than JACOBIAN_REFRESH_RATIO.
+(RMS residual ≤ tolerance after at least one correction). The exact Jacobian is
+evaluated at the predicted stage values and its factorization reused over the
+iterations and over up to `jac_reuse` steps (simplified Newton, as scipy's Radau
+does); it is re-evaluated at the current iterate when an iteration contracts the
+residual by less than JACOBIAN_REFRESH_RATIO. The predictor of a step's stage values is
+the linear extrapolation of the two previous steps' values.
 """
 
 from __future__ import annotations
@@ -76,7 +78,7 @@ def libration_check(hub, x, node_start, node_count, anchor_frames, wrap_rad):
 def advance(n_steps, t, dt, A, Ab, b, c, bA,
             hub, x, v, p, pdot, node_start, node_count, anchor, yprime, thrust, p1_init,
             prm, H0, ctrl_mode, torque_held, kp, kd, Hctrl, Rd0, omega_d,
-            tol, qmax, Lmax, anchor_frames, wrap_rad, Ua, Uh, stats):
+            tol, qmax, jac_reuse, Lmax, anchor_frames, wrap_rad, Ua, Uh, stats):
     """Advance up to n_steps steps of size dt from time t, in place.
 
     Returns (status, steps_done). Stops early after a step that makes a variable-length
@@ -102,14 +104,29 @@ def advance(n_steps, t, dt, A, Ab, b, c, bA,
     uh = np.zeros(9 * s)
     rh = np.zeros(9 * s)
     steps = 0
+    jac_age = jac_reuse  # forces an evaluation at the first step
+    Ua_prev = Ua.copy()
+    Uh_prev = Uh.copy()
     for _step in range(n_steps):
         Ua_save = Ua.copy()
         Uh_save = Uh.copy()
+        if _step > 0:
+            # predictor: linear extrapolation of the stage values of the last two steps
+            for i in range(s):
+                for n in range(Nn):
+                    for k in range(3):
+                        Ua[i, n, k] = 2.0 * Ua_save[i, n, k] - Ua_prev[i, n, k]
+                for k in range(9):
+                    Uh[i, k] = 2.0 * Uh_save[i, k] - Uh_prev[i, k]
+        fresh = jac_age >= jac_reuse
         assemble(Ua, Uh, t, dt, A, Ab, c, hub, x, v, p, pdot, node_start, node_count,
                  anchor, yprime, thrust, p1_init, prm, H0, ctrl_mode, torque_held, kp, kd,
-                 Hctrl, Rd0, omega_d, True, res_a, res_h, Dg, Up, Bm, Cm, Hh)
-        factor(Dg, Up, Bm, Cm, Hh, node_start, node_count, Dinv, Y, Sinv)
-        stats[STAT_JAC_EVALS] += 1
+                 Hctrl, Rd0, omega_d, fresh, res_a, res_h, Dg, Up, Bm, Cm, Hh)
+        if fresh:
+            factor(Dg, Up, Bm, Cm, Hh, node_start, node_count, Dinv, Y, Sinv)
+            stats[STAT_JAC_EVALS] += 1
+            jac_age = 0
+        jac_age += 1
         rms0 = _rms(res_a, res_h, node_start, node_count)
         rms_prev = rms0
         converged = False
@@ -154,10 +171,15 @@ def advance(n_steps, t, dt, A, Ab, b, c, bA,
                          Up, Bm, Cm, Hh)
                 factor(Dg, Up, Bm, Cm, Hh, node_start, node_count, Dinv, Y, Sinv)
                 stats[STAT_JAC_EVALS] += 1
+                jac_age = 1
         if not converged:
             Ua[:] = Ua_save
             Uh[:] = Uh_save
             return STATUS_FAILED, steps
+        Ua_prev[:] = Ua_save
+        Uh_prev[:] = Uh_save
+        if it > 2:
+            jac_age = jac_reuse  # slow convergence: a fresh Jacobian for the next step
         # ---- accept: Zⁿ⁺¹ = Zⁿ + Δt Σ b_i K_i
         for jt in range(m):
             n1 = node_start[jt]

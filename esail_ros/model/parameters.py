@@ -77,6 +77,7 @@ class ModelParameters:
     newton_tolerance: float = 1.0e-10
     newton_max_iterations: int = 100
     max_step_halvings: int = 4
+    jacobian_reuse_steps: int = 20
     wrap_angle_deg: float = 90.0
     # output sampling
     output_interval_s: float = 0.1
@@ -194,6 +195,8 @@ def validate(p: ModelParameters) -> None:
         _fail("control", p.control, "must be 'continuous', 'sampled' or 'off'")
     if p.division_factor <= 1.0:
         _fail("division_factor", p.division_factor, "must be > 1 (L_max > L_s)")
+    if p.jacobian_reuse_steps < 1:
+        _fail("jacobian_reuse_steps", p.jacobian_reuse_steps, "must be >= 1 (1: every step)")
     if p.newton_max_iterations < 1:
         _fail("newton_max_iterations", p.newton_max_iterations, "must be >= 1")
     if not 0 <= p.jam_tether <= p.tether_count:
