@@ -334,7 +334,12 @@ def _cloud(a: dict, k: int, stamp):
 
 
 def write_synthetic_result(
-    path: Path, duration_s: float = 20.0, dt_s: float = 0.01, m: int = 4, case: str = "S"
+    path: Path,
+    duration_s: float = 20.0,
+    dt_s: float = 0.01,
+    m: int = 4,
+    case: str = "S",
+    snapshot_every: int | None = None,
 ) -> Path:
     """A small kinematic result file (tethers reeling out and lagging).
 
@@ -351,7 +356,7 @@ def write_synthetic_result(
     beta = 1e-4 * np.cos(0.3 * t)[:, None] * np.ones((1, m))
     omega = np.column_stack([np.full(n, 2e-7), np.zeros(n), np.full(n, np.radians(0.48))])
     euler = np.column_stack([np.zeros(n), np.zeros(n), omega[:, 2] * t])
-    snap_t = t[:: max(1, n // 5)]
+    snap_t = t[:: snapshot_every or max(1, n // 5)]
     rows, tether, node, pos, tension = [], [], [], [], []
     for k, ts in enumerate(snap_t):
         i = int(round(ts / dt_s))

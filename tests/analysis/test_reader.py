@@ -15,6 +15,7 @@ from analysis_helpers import (
     rotation_b2g,
     truncate_copy,
     write_recording_from_result,
+    write_synthetic_result,
 )
 
 from esail_ros.analysis import analyze_main
@@ -263,3 +264,20 @@ def test_detect_format(synthetic_result, synthetic_recording):
     assert detect_format(synthetic_result) == "batch"
     assert detect_format(synthetic_recording) == "recording"
     assert detect_format(synthetic_recording.parent) == "recording"  # a rosbag2-style folder
+
+
+@pytest.mark.timeout(60)
+def test_node_clouds_are_kept_one_per_interval(tmp_path):
+    """A service publishing the cloud every period: one kept per 0.1 s."""
+    res = write_synthetic_result(tmp_path / "dense.npz", duration_s=2.0, snapshot_every=1)
+    rec = tmp_path / "dense.mcap"
+    write_recording_from_result(res, rec)
+    every = read_recording(rec, cloud_interval_s=0.0)
+    assert len(every.snapshots) == 201
+    kept = read_recording(rec)  # default: 0.1 s
+    assert len(kept.snapshots) == 21
+    np.testing.assert_allclose(kept.snapshots.t_s, np.arange(21) * 0.1, atol=1e-9)
+    k = kept.snapshots.nearest(1.0)
+    np.testing.assert_array_equal(
+        kept.snapshots.tether_nodes(k, 2)[0], every.snapshots.tether_nodes(100, 2)[0]
+    )
