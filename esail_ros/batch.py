@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .model.parameters import ModelParameters, load_parameter_file
+from .model.tether import SystemState
 from .simulation import Simulation, Snapshot
 
 LIBRATION_REPORT_LENGTHS_M = (110.0, 130.0, 160.0)
@@ -117,7 +118,8 @@ def libration_at_lengths(deployed_m: np.ndarray, libration_rad: np.ndarray,
     """In-plane libration (deg) when the deployed length first reaches each length."""
     out: list[float | None] = []
     for L in lengths_m:
-        above = np.nonzero(deployed_m >= L)[0]
+        # 1e-6 m: the reel's p₁ accumulates rounding over ~1e6 steps
+        above = np.nonzero(deployed_m >= L - 1e-6)[0]
         if above.size == 0:
             out.append(None)
             continue
@@ -126,7 +128,8 @@ def libration_at_lengths(deployed_m: np.ndarray, libration_rad: np.ndarray,
             out.append(math.degrees(float(libration_rad[0])))
             continue
         f = (L - deployed_m[k - 1]) / (deployed_m[k] - deployed_m[k - 1])
-        out.append(math.degrees(float(libration_rad[k - 1] + f * (libration_rad[k] - libration_rad[k - 1]))))
+        a0, a1 = float(libration_rad[k - 1]), float(libration_rad[k])
+        out.append(math.degrees(a0 + f * (a1 - a0)))
     return out
 
 
@@ -168,8 +171,9 @@ def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
                 wall = time.perf_counter() - wall0
                 bar.update(round(sim.t_s - last_bar_t, 3))
                 last_bar_t = sim.t_s
+                rtf = sim.t_s / max(wall, 1e-9)
                 bar.set_postfix_str(
-                    f"RTF {sim.t_s / max(wall, 1e-9):.2f}, L {snap.deployed_length_m.mean():.1f} m, "
+                    f"RTF {rtf:.2f}, L {snap.deployed_length_m.mean():.1f} m, "
                     f"elements {int(snap.element_count.sum())}")
     wall = time.perf_counter() - wall0
     if bar is not None:
@@ -205,8 +209,9 @@ def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
         "tension_remote_unit_max_n": float(arrays["tension_remote_unit"].max()),
         "constraint_violation_max_m": float(arrays["constraint_violation"].max()),
         "libration_in_plane_tether1_deg_at_m": dict(
-            zip([f"{L:g}" for L in LIBRATION_REPORT_LENGTHS_M], lib)),
-        "max_abs_libration_in_plane_deg": float(np.degrees(np.abs(arrays["libration_in_plane"]).max())),
+            zip([f"{L:g}" for L in LIBRATION_REPORT_LENGTHS_M], lib, strict=True)),
+        "max_abs_libration_in_plane_deg": float(
+            np.degrees(np.abs(arrays["libration_in_plane"]).max())),
         "max_abs_libration_out_of_plane_deg": float(
             np.degrees(np.abs(arrays["libration_out_of_plane"]).max())),
         "hub_spin_rate_final_deg_s": float(np.degrees(arrays["hub_omega"][-1, 2])),
@@ -260,3 +265,25 @@ def write_result(result: BatchResult, out_path: str | Path) -> Path:
     npz.with_suffix(".json").write_text(json.dumps(result.summary, indent=2) + "\n")
     result.out_path = npz
     return npz
+
+
+def state_from_snapshot(arrays: dict, k: int) -> SystemState:
+    """Rebuild the SystemState of snapshot k of a result file (for energy and momentum
+    from the file alone); the stage predictors are left empty."""
+    rows = np.asarray(arrays["snapshot_row_index"]) == k
+    tether = np.asarray(arrays["node_tether"])[rows]
+    m = int(tether.max()) + 1
+    counts = np.bincount(tether, minlength=m).astype(np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    p = np.asarray(arrays["node_p"])[rows]
+    pdot = np.asarray(arrays["node_p_rate"])[rows][starts]
+    hub = np.asarray(arrays["snapshot_hub_state"])[k]
+    # material that left the hub so far, from the deployed-length series at t = 0
+    deployed0 = np.asarray(arrays["deployed_length"])[0]
+    p1_initial = p[starts + counts - 1] - deployed0
+    return SystemState(
+        t_s=float(np.asarray(arrays["snapshot_t"])[k]), hub=hub.copy(),
+        x=np.asarray(arrays["node_position"])[rows].copy(),
+        v=np.asarray(arrays["node_velocity"])[rows].copy(), p=p.copy(), pdot=pdot.copy(),
+        node_start=starts, node_count=counts, p1_initial=p1_initial,
+        Ua=np.zeros((0, p.size, 3)), Uh=np.zeros((0, 9)))

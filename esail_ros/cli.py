@@ -30,7 +30,8 @@ def _run(argv: list[str]) -> int:
     from .batch import run_case
 
     try:
-        out = args.out or f"bags/case_{str(args.case).upper() if len(args.case) == 1 else Path(args.case).stem}.npz"
+        stem = args.case.upper() if len(args.case) == 1 else Path(args.case).stem
+        out = args.out or f"bags/case_{stem}.npz"
         result = run_case(args.case, duration_s=args.duration, dt_s=args.dt,
                           control=args.control, out_path=out, progress=not args.no_progress)
     except ParameterError as exc:

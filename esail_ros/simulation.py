@@ -255,8 +255,8 @@ class Simulation:
             self._anchor, self._yprime, thrust, st.p1_initial,
             self._prm, self._H0, ctrl, torque, law.kp, law.kd, law.inertia_kg_m2,
             law.initial_rotation, law.desired_omega_rad_s,
-            p.newton_tolerance, p.newton_max_iterations, p.jacobian_reuse_steps, self._Lmax, self._frames,
-            self._prm[kernels.P_WRAP], st.Ua, st.Uh, stats)
+            p.newton_tolerance, p.newton_max_iterations, p.jacobian_reuse_steps, self._Lmax,
+            self._frames,            self._prm[kernels.P_WRAP], st.Ua, st.Uh, stats)
         st.t_s = t_box + done * dt
         self.stats[:STAT_ITER_MAX] += stats[:STAT_ITER_MAX]
         self.stats[STAT_ITER_MAX] = max(self.stats[STAT_ITER_MAX], stats[STAT_ITER_MAX])

@@ -1,6 +1,7 @@
 """Shared test helper: run a case and sample its invariants."""
 
 import numpy as np
+
 from esail_ros.model.outputs import energy_j, momentum_about_com, total_mass_kg
 from esail_ros.model.parameters import ModelParameters
 from esail_ros.simulation import Simulation

@@ -100,3 +100,23 @@ def test_libration_at_lengths_interpolates():
     a = np.radians([1.0, 2.0, 4.0])
     out = libration_at_lengths(L, a, (110.0, 130.0, 160.0))
     assert out[0] == pytest.approx(1.5) and out[1] == pytest.approx(3.0) and out[2] is None
+
+
+def test_energy_and_momentum_recomputed_from_the_result_file(tmp_path):
+    from esail_ros.batch import state_from_snapshot
+    from esail_ros.model.outputs import momentum_about_com, total_mass_kg
+
+    params = load_parameter_file("C").replace(
+        control="off", sun_gravity=False, initial_length_m=30.0, dt_s=0.001,
+        snapshot_interval_s=2.0)
+    out = tmp_path / "c.npz"
+    run_case(params, duration_s=6.0, out_path=out, progress=False)
+    data = dict(np.load(out))
+    first = state_from_snapshot(data, 0)
+    last = state_from_snapshot(data, data["snapshot_t"].size - 1)
+    assert last.t_s == pytest.approx(6.0)
+    _, L0 = momentum_about_com(params, first)
+    _, L1 = momentum_about_com(params, last)
+    np.testing.assert_allclose(L1, L0, rtol=1e-11, atol=1e-12 * np.linalg.norm(L0))
+    assert total_mass_kg(params, last) == pytest.approx(total_mass_kg(params, first), rel=1e-14)
+    assert data["deployed_length"][-1, 0] > data["deployed_length"][0, 0] + 1.0
