@@ -199,17 +199,12 @@ class Simulation:
     def _run_steps(self, n_steps: int, dt: float, thrust: np.ndarray,
                    torque: np.ndarray) -> int:
         """Run up to n_steps steps; handle division, wrap and failure. Returns steps done."""
-        st = self.state
         done_total = 0
         while done_total < n_steps and not self.finished:
             status, done = self._kernel(n_steps - done_total, dt, thrust, torque)
             done_total += done
             if status == kernels.STATUS_DIVIDE:
-                for j in range(st.tether_count):
-                    n1 = st.node_start[j]
-                    if st.p[n1 + 1] - st.p[n1] >= self._Lmax[j]:
-                        st = self.state = divide_first_element(st, j, self._Ls[j])
-                        self.divisions += 1
+                self._divide_ready_tethers()
             elif status == kernels.STATUS_WRAP:
                 self.stop_reason = "wrap"
             elif status == kernels.STATUS_FAILED:
@@ -234,13 +229,16 @@ class Simulation:
                 self.stop_reason = "wrap"
                 return True
             elif status == kernels.STATUS_DIVIDE:
-                st = self.state
-                for j in range(st.tether_count):
-                    n1 = st.node_start[j]
-                    if st.p[n1 + 1] - st.p[n1] >= self._Lmax[j]:
-                        self.state = divide_first_element(st, j, self._Ls[j])
-                        self.divisions += 1
+                self._divide_ready_tethers()
         return True
+
+    def _divide_ready_tethers(self) -> None:
+        """Insert a node in every tether whose variable-length element reached L_max."""
+        for j in range(self.state.tether_count):
+            n1 = self.state.node_start[j]
+            if self.state.p[n1 + 1] - self.state.p[n1] >= self._Lmax[j]:
+                self.state = divide_first_element(self.state, j, self._Ls[j])
+                self.divisions += 1
 
     def _kernel(self, n_steps: int, dt: float, thrust: np.ndarray, torque: np.ndarray):
         st = self.state

@@ -21,6 +21,7 @@ from ..model.kernels import (
     STATUS_FAILED,
     STATUS_OK,
     STATUS_WRAP,
+    allocate_system,
     assemble,
     factor,
     solve,
@@ -89,13 +90,7 @@ def advance(n_steps, t, dt, A, Ab, b, c, bA,
     s = A.shape[0]
     Nn = x.shape[0]
     m = node_start.shape[0]
-    res_a = np.zeros((s, Nn, 3))
-    res_h = np.zeros((s, 9))
-    Dg = np.zeros((Nn, 3 * s, 3 * s))
-    Up = np.zeros((Nn, 3 * s, 3 * s))
-    Bm = np.zeros((Nn, 3 * s, 9 * s))
-    Cm = np.zeros((m, 9 * s, 3 * s))
-    Hh = np.zeros((9 * s, 9 * s))
+    res_a, res_h, Dg, Up, Bm, Cm, Hh = allocate_system(s, Nn, m)
     Dinv = np.zeros((Nn, 3 * s, 3 * s))
     Y = np.zeros((Nn, 3 * s, 9 * s))
     Sinv = np.zeros((9 * s, 9 * s))

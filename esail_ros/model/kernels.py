@@ -227,6 +227,14 @@ def _kinematic_rate_jacobian(euler, omega):
 # residual and Jacobian of the stage equations
 # ----------------------------------------------------------------------------
 @njit(cache=True)
+def allocate_system(s, Nn, m):
+    """Arrays that `assemble` fills: res_a, res_h, Dg, Up, Bm, Cm, Hh (see assemble)."""
+    return (np.zeros((s, Nn, 3)), np.zeros((s, 9)), np.zeros((Nn, 3 * s, 3 * s)),
+            np.zeros((Nn, 3 * s, 3 * s)), np.zeros((Nn, 3 * s, 9 * s)),
+            np.zeros((m, 9 * s, 3 * s)), np.zeros((9 * s, 9 * s)))
+
+
+@njit(cache=True)
 def assemble(Ua, Uh, t0, dt, A, Ab, c,
              hub0, x0, v0, p0, pdot,
              node_start, node_count, anchor, yprime, thrust, p1_init,

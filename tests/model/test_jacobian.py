@@ -13,13 +13,7 @@ from esail_ros.simulation import Simulation
 def _assemble(sim, st, Ua, Uh, want_jac):
     s = sim.tableau.stages
     Nn, m = st.x.shape[0], st.tether_count
-    res_a = np.zeros((s, Nn, 3))
-    res_h = np.zeros((s, 9))
-    Dg = np.zeros((Nn, 3 * s, 3 * s))
-    Up = np.zeros((Nn, 3 * s, 3 * s))
-    Bm = np.zeros((Nn, 3 * s, 9 * s))
-    Cm = np.zeros((m, 9 * s, 3 * s))
-    Hh = np.zeros((9 * s, 9 * s))
+    res_a, res_h, Dg, Up, Bm, Cm, Hh = kernels.allocate_system(s, Nn, m)
     law = sim._continuous_law
     kernels.assemble(
         Ua, Uh, st.t_s, sim.dt_s * 20, sim._A, sim._Ab, sim._c, st.hub, st.x, st.v, st.p,
