@@ -61,6 +61,11 @@ def _colour(i: int) -> str:
     return _RUN_COLOURS[i % len(_RUN_COLOURS)]
 
 
+def _alpha(runs: Sequence[RunSeries]) -> float:
+    """Line opacity: overlaid runs stay visible through each other's bands."""
+    return 1.0 if len(runs) == 1 else 0.7
+
+
 def envelope(x: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS):
     """Reduce a long series to its min and max per bin, in time order.
 
@@ -155,7 +160,7 @@ def _libration(runs: Sequence[RunSeries], path: Path, against: str) -> Path:
                 (run.libration_in_plane_rad, run.libration_out_of_plane_rad)
             ):
                 ax = axes[row, j]
-                ax.plot(*envelope(x, series[:, j] * _DEG), color=c, lw=1.0)
+                ax.plot(*envelope(x, series[:, j] * _DEG), color=c, alpha=_alpha(runs), lw=1.0)
                 if against == "time":
                     _jam_lines(ax, run, c, tether=j)
     for j in range(m):
@@ -196,8 +201,19 @@ def plot_spin_vs_length(runs: Sequence[RunSeries], path: Path) -> Path:
         for j in range(run.tether_count):
             ax = axes.flat[j]
             L = run.deployed_length_m[:, j]
-            ax.plot(*envelope(L, run.remote_unit_spin_rate_radps[:, j] * _DEG), color=c, lw=1.1)
-            ax.plot(*envelope(L, run.hub_omega_radps[:, 2] * _DEG), color=c, lw=1.0, ls="--")
+            ax.plot(
+                *envelope(L, run.remote_unit_spin_rate_radps[:, j] * _DEG),
+                color=c,
+                alpha=_alpha(runs),
+                lw=1.1,
+            )
+            ax.plot(
+                *envelope(L, run.hub_omega_radps[:, 2] * _DEG),
+                color=c,
+                alpha=_alpha(runs),
+                lw=1.0,
+                ls="--",
+            )
     for j in range(m):
         ax = axes.flat[j]
         ax.set_title(f"remote unit {j + 1}")
@@ -228,9 +244,18 @@ def plot_spin_vs_time(runs: Sequence[RunSeries], path: Path) -> Path:
         for j in range(run.tether_count):
             ax = axes.flat[j]
             ax.plot(
-                *envelope(run.t_s, run.remote_unit_spin_rate_radps[:, j] * _DEG), color=c, lw=1.1
+                *envelope(run.t_s, run.remote_unit_spin_rate_radps[:, j] * _DEG),
+                color=c,
+                alpha=_alpha(runs),
+                lw=1.1,
             )
-            ax.plot(*envelope(run.t_s, run.hub_omega_radps[:, 2] * _DEG), color=c, lw=1.0, ls="--")
+            ax.plot(
+                *envelope(run.t_s, run.hub_omega_radps[:, 2] * _DEG),
+                color=c,
+                alpha=_alpha(runs),
+                lw=1.0,
+                ls="--",
+            )
             _jam_lines(ax, run, c, tether=j)
     for j in range(m):
         ax = axes.flat[j]
@@ -259,8 +284,15 @@ def plot_tension(runs: Sequence[RunSeries], path: Path) -> Path:
     for i, run in enumerate(runs):
         c = _colour(i)
         for j in range(run.tether_count):
-            axes[0, j].plot(*envelope(run.t_s, run.tension_hub_n[:, j]), color=c, lw=0.9)
-            axes[1, j].plot(*envelope(run.t_s, run.tension_remote_unit_n[:, j]), color=c, lw=0.9)
+            axes[0, j].plot(
+                *envelope(run.t_s, run.tension_hub_n[:, j]), color=c, alpha=_alpha(runs), lw=0.9
+            )
+            axes[1, j].plot(
+                *envelope(run.t_s, run.tension_remote_unit_n[:, j]),
+                color=c,
+                alpha=_alpha(runs),
+                lw=0.9,
+            )
             for row in (0, 1):
                 _jam_lines(axes[row, j], run, c, tether=j)
     for j in range(m):
@@ -283,10 +315,18 @@ def plot_hub(runs: Sequence[RunSeries], path: Path) -> Path:
     for i, run in enumerate(runs):
         c = _colour(i)
         for k in range(3):
-            axes[0, k].plot(*envelope(run.t_s, run.hub_omega_radps[:, k] * _DEG), color=c, lw=1)
+            axes[0, k].plot(
+                *envelope(run.t_s, run.hub_omega_radps[:, k] * _DEG),
+                color=c,
+                alpha=_alpha(runs),
+                lw=1,
+            )
             if _has(run.control_torque_body_nm[:, k]):
                 axes[1, k].plot(
-                    *envelope(run.t_s, run.control_torque_body_nm[:, k]), color=c, lw=0.9
+                    *envelope(run.t_s, run.control_torque_body_nm[:, k]),
+                    color=c,
+                    alpha=_alpha(runs),
+                    lw=0.9,
                 )
     for k in range(3):
         axes[0, k].set_ylabel(f"ω_{names[k]} (deg/s)")
@@ -459,12 +499,14 @@ def plot_solver(runs: Sequence[RunSeries], path: Path) -> Path:
     for i, run in enumerate(runs):
         c = _colour(i)
         if _has(run.newton_iterations):
-            axes[0, 0].plot(*envelope(run.t_s, run.newton_iterations), color=c, lw=0.8)
+            axes[0, 0].plot(
+                *envelope(run.t_s, run.newton_iterations), color=c, alpha=_alpha(runs), lw=0.8
+            )
         for k, series in ((1, run.residual), (2, np.abs(run.constraint_violation_m))):
             ok = np.isfinite(series) & (series > 0)
             if ok.any():
                 x, y = envelope(run.t_s[ok], series[ok])
-                axes[0, k].plot(x, y, color=c, lw=0.8)
+                axes[0, k].plot(x, y, color=c, alpha=_alpha(runs), lw=0.8)
     axes[0, 0].set_ylabel("Newton iterations per step")
     axes[0, 1].set_ylabel("final RMS residual")
     axes[0, 2].set_ylabel("anchor constraint violation (m)")
@@ -491,10 +533,17 @@ def plot_deployment(runs: Sequence[RunSeries], path: Path) -> Path:
         c = _colour(i)
         for j in range(run.tether_count):
             ls = styles[j % len(styles)]
-            axes[0, 0].plot(*envelope(run.t_s, run.deployed_length_m[:, j]), color=c, ls=ls)
+            axes[0, 0].plot(
+                *envelope(run.t_s, run.deployed_length_m[:, j]), color=c, alpha=_alpha(runs), ls=ls
+            )
             if _has(run.element_count[:, j]):
                 axes[0, 1].plot(
-                    run.t_s, run.element_count[:, j], color=c, ls=ls, drawstyle="steps-post"
+                    run.t_s,
+                    run.element_count[:, j],
+                    color=c,
+                    alpha=_alpha(runs),
+                    ls=ls,
+                    drawstyle="steps-post",
                 )
     axes[0, 0].set_ylabel("deployed length (m)")
     axes[0, 1].set_ylabel("elements per tether")

@@ -25,7 +25,7 @@ import re
 import struct
 import warnings
 import zipfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -227,9 +227,13 @@ class RunSeries:
     element_count : ndarray, shape (N, m)
         Number of elements of each tether (float, NaN where unknown).
     control_torque_body_nm : ndarray, shape (N, 3)
-        Control torque on the hub, body frame, N m.
+        Control torque on the hub, body frame, N m: the torque that acted
+        over the control period ending at ``t_s`` (the batch's convention; a
+        recorded command stamped t_k, which acts from t_k on, is therefore
+        placed at t_k + T_c, T_c the control period). With continuous control
+        the batch gives the PD law's torque at ``t_s``.
     thrust_n : ndarray, shape (N, m)
-        Tangential thrust command per remote unit, N.
+        Tangential thrust command per remote unit, N, placed as the torque.
     jammed : ndarray of bool, shape (N, m)
         Whether each tether is jammed.
     newton_iterations : ndarray, shape (N,)
@@ -613,38 +617,46 @@ class _Topic:
     msgs: list[Any] = field(default_factory=list)
 
 
-def _iter_records(path: Path, notes: list[str]) -> tuple[Iterable[Any], list[bool]]:
-    """Records of an MCAP file in file order; stops quietly at a cut."""
-    from mcap.exceptions import McapError
-    from mcap.stream_reader import StreamReader
+class _SequentialRecords:
+    """Records of an MCAP file in file order, read without its summary section.
 
-    state = [False]  # [footer seen]
+    Iterating stops quietly where the file is cut (a crashed recorder) and
+    says so in ``cut``; ``footer_seen`` tells a finished file.
+    """
 
-    def gen() -> Iterable[Any]:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.footer_seen = False
+        self.cut: str | None = None
+
+    def __iter__(self) -> Iterator[Any]:
+        from mcap.exceptions import McapError
         from mcap.records import Footer
+        from mcap.stream_reader import StreamReader
 
-        size = path.stat().st_size
-        with path.open("rb") as f:
-            reader = StreamReader(f, record_size_limit=size)
-            it = iter(reader.records)
+        size = self.path.stat().st_size
+        with self.path.open("rb") as f:
+            # no record can be longer than the file: a cut length field must not
+            # make the reader allocate gigabytes
+            records = iter(StreamReader(f, record_size_limit=size).records)
             while True:
                 try:
-                    record = next(it)
+                    record = next(records)
                 except StopIteration:
                     return
                 except (McapError, EOFError, struct.error, ValueError, MemoryError) as exc:
                     if f.tell() <= len(MCAP_MAGIC):
-                        raise InputFormatError(f"{path}: not a readable MCAP file ({exc})") from exc
-                    notes.append(
-                        f"{path}: recording truncated or damaged after byte {f.tell()} of "
+                        raise InputFormatError(
+                            f"{self.path}: not a readable MCAP file ({exc})"
+                        ) from exc
+                    self.cut = (
+                        f"{self.path}: recording truncated or damaged near byte {f.tell()} of "
                         f"{size} ({type(exc).__name__}: {exc}); read up to the cut"
                     )
                     return
                 if isinstance(record, Footer):
-                    state[0] = True
+                    self.footer_seen = True
                 yield record
-
-    return gen(), state
 
 
 def read_recording(
@@ -656,8 +668,10 @@ def read_recording(
     recording cut short by a crash is read up to its last complete record; a
     :class:`RecordingTruncatedWarning` says so. The time axis is the header
     stamp (simulation time) of ``/esail/tethers/reels``; other topics are
-    matched to it by stamp. Messages without a header (fault status) take
-    the simulation time of the latest ``/clock`` sample logged before them.
+    matched to it by stamp. Jams come from the ``jammed_J`` values of
+    ``/diagnostics``; without them, from ``/esail/fault/status``, which has no
+    header: it takes the simulation time of the latest ``/clock`` sample
+    logged before it.
 
     Parameters
     ----------
@@ -698,7 +712,7 @@ def read_recording(
     cloud_interval_ns = int(round(cloud_interval_s * 1e9))
     cloud_bins: set[int] = set()
 
-    records, footer_seen = _iter_records(p, notes)
+    records = _SequentialRecords(p)
     for record in records:
         if isinstance(record, Schema):
             schemas[record.id] = record
@@ -751,9 +765,10 @@ def read_recording(
             bucket.log_ns.append(int(record.log_time))
             bucket.msgs.append(payload)
 
-    truncated = not footer_seen[0]
-    if truncated and not notes:
-        notes.append(f"{p}: recording has no footer (not finished); read up to its end")
+    truncated = not records.footer_seen
+    cut_note = records.cut
+    if truncated and cut_note is None:
+        cut_note = f"{p}: recording has no footer (not finished); read up to its end"
     for topic, why in sorted(undecodable.items()):
         notes.append(f"{p}: topic {topic} skipped: {why}")
 
@@ -765,8 +780,10 @@ def read_recording(
     run = _assemble_recording(p, topics, metadata, notes, label)
     run.truncated = truncated
     for note in notes:
-        category = RecordingTruncatedWarning if "truncated" in note or "footer" in note else None
-        warnings.warn(note, category or UserWarning, stacklevel=2)
+        warnings.warn(note, UserWarning, stacklevel=2)
+    if cut_note is not None:
+        run.notes.insert(0, cut_note)
+        warnings.warn(cut_note, RecordingTruncatedWarning, stacklevel=2)
     return run
 
 
@@ -821,15 +838,34 @@ def _names_index(names: Sequence[str], pattern: re.Pattern[str]) -> dict[tuple, 
 
 
 def _align(t_main_ns: np.ndarray, t_src_ns: np.ndarray, tol_ns: int) -> tuple[np.ndarray, ...]:
-    """Pairs (main index, source index) of samples whose stamps agree within tol."""
+    """Match every main sample with the source sample closest in stamp.
+
+    A main sample gets a source sample only if their stamps differ by at
+    most ``tol_ns`` and by at most a quarter of the source's own spacing; a
+    source published faster than the main axis (odometry at every control
+    tick) thus gives the sample at the same stamp, never a neighbour.
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        Main indices and the matching source indices (into ``t_src_ns`` as
+        given, which need not be sorted).
+    """
+    empty = np.zeros(0, dtype=np.int64)
     if t_src_ns.size == 0 or t_main_ns.size == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    pos = np.searchsorted(t_main_ns, t_src_ns)
-    lo = np.clip(pos - 1, 0, t_main_ns.size - 1)
-    hi = np.clip(pos, 0, t_main_ns.size - 1)
-    pick = np.where(np.abs(t_main_ns[hi] - t_src_ns) <= np.abs(t_main_ns[lo] - t_src_ns), hi, lo)
-    ok = np.abs(t_main_ns[pick] - t_src_ns) <= tol_ns
-    return pick[ok], np.flatnonzero(ok)
+        return empty, empty
+    order = np.argsort(t_src_ns, kind="stable")
+    src = t_src_ns[order]
+    steps = np.diff(src)
+    steps = steps[steps > 0]
+    if steps.size:
+        tol_ns = min(tol_ns, max(1, int(0.25 * np.median(steps))))
+    pos = np.searchsorted(src, t_main_ns)
+    lo = np.clip(pos - 1, 0, src.size - 1)
+    hi = np.clip(pos, 0, src.size - 1)
+    pick = np.where(np.abs(src[hi] - t_main_ns) < np.abs(src[lo] - t_main_ns), hi, lo)
+    ok = np.abs(src[pick] - t_main_ns) <= tol_ns
+    return np.flatnonzero(ok), order[pick[ok]]
 
 
 def _joint_matrix(
@@ -845,10 +881,9 @@ def _joint_matrix(
     if bucket is None:
         return out
     stamps = np.asarray(bucket.stamp_ns, dtype=np.int64)
-    order = np.argsort(stamps, kind="stable")
-    main_idx, src_idx = _align(t_main_ns, stamps[order], tol_ns)
+    main_idx, src_idx = _align(t_main_ns, stamps, tol_ns)
     cache: dict[tuple[str, ...], dict[tuple, int]] = {}
-    for i, s in zip(main_idx, order[src_idx], strict=True):
+    for i, s in zip(main_idx, src_idx, strict=True):
         msg = bucket.msgs[s]
         names = tuple(msg.name)
         index = cache.get(names)
@@ -904,7 +939,13 @@ def _assemble_recording(
     beta = joint("libration", _LIBRATION_NAME, [(str(j), "out_of_plane") for j in ids], "position")
     spin = joint("remote_units", _REMOTE_UNIT_NAME, tk, "velocity")
     tension_ru = joint("remote_units", _REMOTE_UNIT_NAME, tk, "effort")
-    thrust = joint("thrust", _TETHER_NAME, tk, "effort")
+    # Commands answer the state of their stamp t_k and act over [t_k, t_k + T_c]:
+    # shift them by one control period T_c (the odometry's tick) onto the state at
+    # the end of the period they acted over, as the batch records them.
+    period_ns = _tick_ns(topics.get(TOPICS["odom"]), t_ns)
+    thrust = _joint_matrix(
+        _shifted(topics.get(TOPICS["thrust"]), period_ns), t_ns, tol_ns, _TETHER_NAME, tk, "effort"
+    )
 
     euler = np.full((n, 3), math.nan)
     omega = np.full((n, 3), math.nan)
@@ -920,7 +961,7 @@ def _assemble_recording(
     euler = _unwrap_nan(euler)
 
     torque = np.full((n, 3), math.nan)
-    wrench = topics.get(TOPICS["torque"])
+    wrench = _shifted(topics.get(TOPICS["torque"]), period_ns)
     if wrench is not None:
         s = np.asarray(wrench.stamp_ns, dtype=np.int64)
         mi, si = _align(t_ns, s, tol_ns)
@@ -935,6 +976,7 @@ def _assemble_recording(
     stop_reason: str | None = None
     case: str | None = metadata.get("case")
     element_count = np.full((n, m), math.nan)
+    jammed_diag = np.full((n, m), math.nan)  # 1/0 where /diagnostics says, else NaN
     diag = topics.get(TOPICS["diagnostics"])
     if diag is not None:
         s = np.asarray(diag.stamp_ns, dtype=np.int64)
@@ -951,6 +993,9 @@ def _assemble_recording(
                     element_count[i, j] = _number(
                         values, f"element_count_{ids[j]}", element_count[i, j]
                     )
+                    flag = values.get(f"jammed_{ids[j]}")
+                    if flag is not None:
+                        jammed_diag[i, j] = 1.0 if flag.strip().lower() in ("true", "1") else 0.0
             rtf = _number(values, "real_time_factor", math.nan)
             if math.isfinite(rtf):
                 rtf_values.append(rtf)
@@ -962,7 +1007,15 @@ def _assemble_recording(
 
     jammed = np.zeros((n, m), dtype=bool)
     status = topics.get(TOPICS["fault_status"])
-    if status is not None and status.msgs:
+    if np.isfinite(jammed_diag).any():
+        # /diagnostics reports jammed_J with every state sample: forward-fill the gaps
+        for j in range(m):
+            col = jammed_diag[:, j]
+            have = np.flatnonzero(np.isfinite(col))
+            idx = np.searchsorted(have, np.arange(n), side="right") - 1
+            ok = idx >= 0
+            jammed[ok, j] = col[have[idx[ok]]] > 0.5
+    elif status is not None and status.msgs:
         t_status = _log_to_sim_ns(topics.get(TOPICS["clock"]), status.log_ns, reels)
         order = np.argsort(t_status, kind="stable")
         flags = np.zeros((len(order), m), dtype=bool)
@@ -1015,6 +1068,24 @@ def _assemble_recording(
         real_time_factor=rtf,
         notes=notes,
         summary={**metadata, **diag_keys},
+    )
+
+
+def _tick_ns(odom: _Topic | None, t_main_ns: np.ndarray) -> int:
+    """Control period of a recording, ns: the odometry's stamp spacing (every tick)."""
+    for stamps in (odom.stamp_ns if odom is not None else [], t_main_ns):
+        u = np.unique(np.asarray(stamps, dtype=np.int64))
+        if u.size > 1:
+            return int(np.median(np.diff(u)))
+    return 0
+
+
+def _shifted(bucket: _Topic | None, shift_ns: int) -> _Topic | None:
+    """The topic with its stamps moved by ``shift_ns``."""
+    if bucket is None:
+        return None
+    return _Topic(
+        stamp_ns=[t + shift_ns for t in bucket.stamp_ns], log_ns=bucket.log_ns, msgs=bucket.msgs
     )
 
 

@@ -16,6 +16,7 @@ figures embedded and the summary table, organised as the paper's study:
 from __future__ import annotations
 
 import inspect
+import json
 import math
 import os
 import sys
@@ -361,6 +362,38 @@ def write_report(
     return report
 
 
+def _timing_line(out: Path, outcomes: Sequence[CaseOutcome], t_runs_s: float, jobs) -> str:
+    """How long the batch runs took; kept in ``study.json`` for a later --reuse."""
+    record = out / "study.json"
+    if outcomes and all(oc.reused for oc in outcomes):
+        try:
+            earlier = json.loads(record.read_text())
+            return (
+                f"Result files reused from {out / 'runs'}; when they ran, the batch runs took "
+                f"{earlier['batch_wall_time_s']:.0f} s of wall time in all "
+                f"({earlier['jobs']} processes)."
+            )
+        except (OSError, ValueError, KeyError):
+            return f"Result files reused from {out / 'runs'}."
+    record.write_text(
+        json.dumps(
+            {
+                "batch_wall_time_s": t_runs_s,
+                "jobs": jobs or os.cpu_count(),
+                "cases": {
+                    oc.case: {"ok": oc.ok, "wall_time_s": oc.wall_time_s, "reused": oc.reused}
+                    for oc in outcomes
+                },
+            },
+            indent=2,
+        )
+    )
+    return (
+        f"Batch runs took {t_runs_s:.0f} s of wall time in all (the real-time factor of "
+        "each run is in the table, its wall time in summary.csv)."
+    )
+
+
 def run_study(
     cases: Sequence[str] | None = None,
     out_dir: str | Path = "results/study",
@@ -432,8 +465,7 @@ def run_study(
         f"{'case default' if dt_s is None else f'{dt_s:g} s'}; "
         f"control: {control or 'case default'}; "
         f"parallel jobs: {jobs or os.cpu_count()}.",
-        f"Batch runs took {t_runs:.0f} s of wall time in total (per-run wall time and "
-        "real-time factor are in the table).",
+        _timing_line(out, outcomes, t_runs, jobs),
     ]
     report = write_report(runs, out, lengths_m, header_lines=header, failures=failures)
     total = time.perf_counter() - t0

@@ -146,10 +146,15 @@ def _fmt_missing(x: float, spec: str = ".3g") -> str:
 
 def _per_tether(values: Sequence[float], spec: str, same_tol: float | None = None) -> str:
     finite = [v for v in values if math.isfinite(v)]
-    if same_tol is not None and finite and len(finite) == len(values):
+    if not finite:
+        return NOT_REACHED
+    if same_tol is not None and len(finite) == len(values):
         if max(finite) - min(finite) <= same_tol:
             return format(finite[0], spec)
-    return " / ".join(_fmt(v, spec) for v in values)
+    cells = [_fmt(v, spec) for v in values]
+    if len(cells) > 1 and len(set(cells)) == 1:
+        return f"{cells[0]} (all)"
+    return " / ".join(cells)
 
 
 def summary_markdown(
@@ -157,8 +162,10 @@ def summary_markdown(
 ) -> str:
     """The summary table of several runs as Markdown.
 
-    Per-tether cells list tethers 1..m separated by ``/``; the final deployed
-    length is a single number when all tethers agree to 0.1 m.
+    Per-tether cells list tethers 1..m separated by ``/``; one value marked
+    ``(all)`` when every tether shows the same, a single ``n/r`` when no
+    tether reached the length. The final deployed length is a single number
+    when all tethers agree to 0.1 m.
     """
     rows = [summarize_run(r, lengths_m) for r in runs]
     head = ["run", "stop", "t stop (s)", "final L (m)"]
@@ -195,7 +202,7 @@ def summary_markdown(
     ]
     for s in rows:
         for tether, t_s in s["jam_events"]:
-            notes.append(f"{s['label']}: tether {tether} jammed at t = {t_s:.2f} s.")
+            notes.append(f"{s['label']}: tether {tether} first reported jammed at t = {t_s:.2f} s.")
     return "\n".join(lines) + "\n\n" + "\n".join(notes) + "\n"
 
 

@@ -202,8 +202,10 @@ def validate(p: ModelParameters) -> None:
     if not 0 <= p.jam_tether <= p.tether_count:
         _fail("jam_tether", p.jam_tether,
               f"no such tether: must be 0 (no jam) or 1..{p.tether_count}")
-    if p.dt_s > p.control_period_s and p.control == "sampled":
-        _fail("dt_s", p.dt_s, f"must not exceed control_period_s = {p.control_period_s}")
+    ratio = p.control_period_s / p.dt_s
+    if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        _fail("dt_s", p.dt_s,
+              f"must divide control_period_s = {p.control_period_s} a whole number of times")
     if abs(p.initial_euler_rad[1]) >= math.radians(80.0):
         _fail("initial_euler_rad", p.initial_euler_rad, "pitch must stay far from ±90°")
     if p.wrap_angle_deg > 180.0:

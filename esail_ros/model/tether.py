@@ -197,7 +197,12 @@ def divide_first_element(state: SystemState, j: int, standard_length_m: float) -
     new.x = np.insert(state.x, at, x_new, axis=0)
     new.v = np.insert(state.v, at, v_new, axis=0)
     new.p = np.insert(state.p, at, p_new)
-    new.Ua = np.insert(state.Ua, at, state.Ua[:, at, :], axis=1)
+    # predictor of the new node's stage accelerations: interpolate between the anchor's
+    # (rigid-rotation centripetal) and node 2's
+    R = rotation_b2g(state.hub[6:9])
+    omega = state.hub[9:12]
+    a_anchor = np.cross(omega, np.cross(omega, R.T @ x1)) @ R.T
+    new.Ua = np.insert(state.Ua, at, N1 * a_anchor + N2 * state.Ua[:, at, :], axis=1)
     new.node_count[j] += 1
     new.node_start[j + 1:] += 1
     return new

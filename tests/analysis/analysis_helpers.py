@@ -153,7 +153,12 @@ def _stamp(t_s: float):
 
 
 def write_recording_from_result(
-    npz_path: Path, mcap_path: Path, stride: int = 1, chunk_size: int = 1024 * 1024
+    npz_path: Path,
+    mcap_path: Path,
+    stride: int = 1,
+    chunk_size: int = 1024 * 1024,
+    rate_stride: int = 1,
+    diagnostics_jams: bool = False,
 ) -> dict[str, int]:
     """Write an MCAP recording of the service's topics from a batch result.
 
@@ -165,6 +170,13 @@ def write_recording_from_result(
         Output recording.
     stride : int
         Publish every ``stride``-th sample (a control period of several steps).
+    rate_stride : int
+        Publish the simulator's rate topics (reels, libration, remote units,
+        diagnostics) only every ``rate_stride``-th published sample, the tick
+        topics (clock, odometry) and the commands at every one, as the
+        service does with ``publish_rate_hz`` below the control rate.
+    diagnostics_jams : bool
+        Also report ``jammed_J`` in /diagnostics (as the simulator does).
     chunk_size : int
         MCAP chunk size, bytes (small values make many chunks).
 
@@ -227,7 +239,9 @@ def write_recording_from_result(
             reels.position = [float(v) for v in a["deployed_length"][i]]
             reels.velocity = [float(v) for v in reel[i]]
             reels.effort = [float(v) for v in a["tension_hub"][i]]
-            write("/esail/tethers/reels", "sensor_msgs/msg/JointState", reels, ts)
+            rate = (i // stride) % rate_stride == 0
+            if rate:
+                write("/esail/tethers/reels", "sensor_msgs/msg/JointState", reels, ts)
 
             lib = sensor.JointState()
             lib.header.stamp = stamp
@@ -239,7 +253,8 @@ def write_recording_from_result(
                 float(v) for v in a["libration_in_plane"][i]
             ]
             lib.velocity = [float(v) for v in rates_b[i]] + [float(v) for v in rates_a[i]]
-            write("/esail/tethers/libration", "sensor_msgs/msg/JointState", lib, ts)
+            if rate:
+                write("/esail/tethers/libration", "sensor_msgs/msg/JointState", lib, ts)
 
             ru = sensor.JointState()
             ru.header.stamp = stamp
@@ -247,20 +262,24 @@ def write_recording_from_result(
             ru.position = [0.0] * m
             ru.velocity = [float(v) for v in a["remote_unit_spin_rate"][i]]
             ru.effort = [float(v) for v in a["tension_remote_unit"][i]]
-            write("/esail/remote_units", "sensor_msgs/msg/JointState", ru, ts)
+            if rate:
+                write("/esail/remote_units", "sensor_msgs/msg/JointState", ru, ts)
 
-            if "control_torque" in a:
+            # the command stamped t_i acts until the next tick: the batch holds it
+            # in the row of the next sample (the period it acted over ends there)
+            nxt = i + stride
+            if "control_torque" in a and nxt < t.size:
                 wr = geo.WrenchStamped()
                 wr.header.stamp = stamp
                 wr.header.frame_id = "esail_body"
-                tx, ty, tz = (float(v) for v in a["control_torque"][i])
+                tx, ty, tz = (float(v) for v in a["control_torque"][nxt])
                 wr.wrench.torque = geo.Vector3(x=tx, y=ty, z=tz)
                 write("/esail/cmd/torque", "geometry_msgs/msg/WrenchStamped", wr, ts)
-            if "thrust" in a:
+            if "thrust" in a and nxt < t.size:
                 th = sensor.JointState()
                 th.header.stamp = stamp
                 th.name = [f"tether_{j + 1}" for j in range(m)]
-                th.effort = [float(v) for v in a["thrust"][i]]
+                th.effort = [float(v) for v in a["thrust"][nxt]]
                 write("/esail/cmd/thrust", "sensor_msgs/msg/JointState", th, ts)
 
             arr = diag.DiagnosticArray()
@@ -275,8 +294,14 @@ def write_recording_from_result(
                 diag.KeyValue(key="real_time_factor", value="1.5"),
                 diag.KeyValue(key="stop_reason", value=""),
             ]
+            if diagnostics_jams:
+                status.values += [
+                    diag.KeyValue(key=f"jammed_{j + 1}", value=str(bool(jammed[i, j])).lower())
+                    for j in range(m)
+                ]
             arr.status = [status]
-            write("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", arr, ts)
+            if rate:
+                write("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", arr, ts)
 
             jam_now = tuple(int(v) for v in jammed[i])
             if jam_now != last_jam:
@@ -340,6 +365,7 @@ def write_synthetic_result(
     m: int = 4,
     case: str = "S",
     snapshot_every: int | None = None,
+    jam_at_s: float | None = None,
 ) -> Path:
     """A small kinematic result file (tethers reeling out and lagging).
 
@@ -388,7 +414,9 @@ def write_synthetic_result(
         "constraint_violation": np.full(n, 1e-13),
         "control_torque": np.column_stack([np.sin(t), np.cos(t), 0.1 * t]),
         "thrust": np.full((n, m), 0.005),
-        "jammed": np.zeros((n, m), dtype=bool),
+        "jammed": np.zeros((n, m), dtype=bool)
+        if jam_at_s is None
+        else np.column_stack([t >= jam_at_s] + [np.zeros(n, dtype=bool)] * (m - 1)),
         "snapshot_t": snap_t,
         "snapshot_row_index": np.asarray(rows),
         "node_tether": np.asarray(tether),
@@ -421,3 +449,73 @@ def truncate_copy(src: Path, dst: Path, keep_fraction: float) -> Path:
     data = Path(src).read_bytes()
     Path(dst).write_bytes(data[: int(len(data) * keep_fraction)])
     return Path(dst)
+
+
+# Series compared between the two sources, with their tolerance. The
+# recording carries float64 JointState values, so they agree to rounding;
+# Euler angles go through a quaternion and back.
+SERIES_ATOL = {
+    "deployed_length_m": 1e-12,
+    "libration_in_plane_rad": 1e-15,
+    "libration_out_of_plane_rad": 1e-15,
+    "remote_unit_spin_rate_radps": 1e-15,
+    "tension_hub_n": 1e-12,
+    "tension_remote_unit_n": 1e-12,
+    "hub_omega_radps": 1e-15,
+    "hub_euler_rad": 1e-12,
+    "control_torque_body_nm": 1e-9,
+    "thrust_n": 1e-15,
+    "newton_iterations": 0.0,
+    "residual": 1e-20,
+    "constraint_violation_m": 1e-20,
+}
+
+
+#: Series that come from the commands (absent in a recording's first sample).
+COMMAND_SERIES = ("control_torque_body_nm", "thrust_n")
+
+
+def _common(t_a_s: np.ndarray, t_b_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the samples of two time axes with the same stamp (to 1 µs)."""
+    a = np.round(np.asarray(t_a_s) * 1e6).astype(np.int64)
+    b = np.round(np.asarray(t_b_s) * 1e6).astype(np.int64)
+    _, i_a, i_b = np.intersect1d(a, b, return_indices=True)
+    return i_a, i_b
+
+
+def assert_same_series(
+    rec, bat, series_atol=SERIES_ATOL, position_rtol=2e-7, command_fraction=0.99
+) -> None:
+    """Every series of the recording equals the batch's on common stamps.
+
+    The recording may hold more samples (every control period) than the
+    batch result (every output interval): only common stamps are compared.
+    """
+    i_rec, i_bat = _common(rec.t_s, bat.t_s)
+    assert i_rec.size >= 0.9 * min(rec.sample_count, bat.sample_count) and i_rec.size >= 10
+    assert rec.tether_count == bat.tether_count
+    for name, atol in series_atol.items():
+        a = getattr(rec, name)[i_rec]
+        b = getattr(bat, name)[i_bat]
+        if not np.isfinite(b).any():
+            continue  # the batch result has no such array
+        if name in COMMAND_SERIES:
+            # no command acted before the first state (and a live recorder may
+            # miss the first ones): compare the commands that were recorded
+            have = np.all(np.isfinite(a.reshape(a.shape[0], -1)), axis=1)
+            assert have.sum() >= command_fraction * (a.shape[0] - 1), (
+                f"{name}: {have.sum()} of {a.shape[0]}"
+            )
+            a, b = a[have], b[have]
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=atol, err_msg=name)
+    assert rec.jammed[i_rec].tolist() == bat.jammed[i_bat].tolist()
+    # node snapshots at common instants: the cloud carries float32 positions
+    k_rec, k_bat = _common(rec.snapshots.t_s, bat.snapshots.t_s)
+    assert k_bat.size >= 1
+    for kr, kb in zip(k_rec, k_bat, strict=True):
+        for j in range(bat.tether_count):
+            pr, tr = rec.snapshots.tether_nodes(kr, j)
+            pb, tb = bat.snapshots.tether_nodes(kb, j)
+            scale = max(1.0, float(np.abs(pb).max(initial=0.0)))
+            np.testing.assert_allclose(pr, pb, atol=position_rtol * scale)
+            np.testing.assert_allclose(tr, tb, rtol=1e-6, atol=1e-9)

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from analysis_helpers import (
+    assert_same_series,
     msgdef_text,
     quaternion_from_matrix,
     rotation_b2g,
@@ -29,61 +30,6 @@ from esail_ros.analysis.reader import (
     read_recording,
     read_run,
 )
-
-# Series compared between the two sources, with their tolerance. The
-# recording carries float64 JointState values, so they agree to rounding;
-# Euler angles go through a quaternion and back.
-SERIES_ATOL = {
-    "deployed_length_m": 1e-12,
-    "libration_in_plane_rad": 1e-15,
-    "libration_out_of_plane_rad": 1e-15,
-    "remote_unit_spin_rate_radps": 1e-15,
-    "tension_hub_n": 1e-12,
-    "tension_remote_unit_n": 1e-12,
-    "hub_omega_radps": 1e-15,
-    "hub_euler_rad": 1e-12,
-    "control_torque_body_nm": 1e-9,
-    "thrust_n": 1e-15,
-    "newton_iterations": 0.0,
-    "residual": 1e-20,
-    "constraint_violation_m": 1e-20,
-}
-
-
-def _common(t_a_s: np.ndarray, t_b_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of the samples of two time axes with the same stamp (to 1 µs)."""
-    a = np.round(np.asarray(t_a_s) * 1e6).astype(np.int64)
-    b = np.round(np.asarray(t_b_s) * 1e6).astype(np.int64)
-    _, i_a, i_b = np.intersect1d(a, b, return_indices=True)
-    return i_a, i_b
-
-
-def assert_same_series(rec, bat, series_atol=SERIES_ATOL, position_rtol=2e-7) -> None:
-    """Every series of the recording equals the batch's on common stamps.
-
-    The recording may hold more samples (every control period) than the
-    batch result (every output interval): only common stamps are compared.
-    """
-    i_rec, i_bat = _common(rec.t_s, bat.t_s)
-    assert i_rec.size >= 0.9 * min(rec.sample_count, bat.sample_count) and i_rec.size >= 10
-    assert rec.tether_count == bat.tether_count
-    for name, atol in series_atol.items():
-        a = getattr(rec, name)[i_rec]
-        b = getattr(bat, name)[i_bat]
-        if not np.isfinite(b).any():
-            continue  # the batch result has no such array
-        np.testing.assert_allclose(a, b, rtol=1e-12, atol=atol, err_msg=name)
-    assert rec.jammed[i_rec].tolist() == bat.jammed[i_bat].tolist()
-    # node snapshots at common instants: the cloud carries float32 positions
-    k_rec, k_bat = _common(rec.snapshots.t_s, bat.snapshots.t_s)
-    assert k_bat.size >= 1
-    for kr, kb in zip(k_rec, k_bat, strict=True):
-        for j in range(bat.tether_count):
-            pr, tr = rec.snapshots.tether_nodes(kr, j)
-            pb, tb = bat.snapshots.tether_nodes(kb, j)
-            scale = max(1.0, float(np.abs(pb).max(initial=0.0)))
-            np.testing.assert_allclose(pr, pb, atol=position_rtol * scale)
-            np.testing.assert_allclose(tr, tb, rtol=1e-6, atol=1e-9)
 
 
 @pytest.mark.timeout(120)
@@ -111,6 +57,35 @@ def test_recording_at_a_control_period_is_matched_by_stamp(synthetic_result, tmp
     assert rec.sample_count == (bat.sample_count + 4) // 5
     np.testing.assert_allclose(rec.t_s, bat.t_s[::5], atol=1e-9)
     np.testing.assert_array_equal(rec.libration_in_plane_rad, bat.libration_in_plane_rad[::5])
+
+
+@pytest.mark.timeout(60)
+def test_faster_tick_topics_are_matched_at_the_same_stamp(synthetic_result, tmp_path):
+    """Odometry and commands at every tick, state topics every 4th: exact match."""
+    rec_path = tmp_path / "rates.mcap"
+    write_recording_from_result(synthetic_result, rec_path, rate_stride=4)
+    rec = read_recording(rec_path)
+    bat = read_batch_result(synthetic_result)
+    np.testing.assert_allclose(rec.t_s, bat.t_s[::4], atol=1e-9)
+    np.testing.assert_array_equal(rec.hub_omega_radps, bat.hub_omega_radps[::4])
+    # a command acts over the period after its stamp: none before t = 0
+    assert np.isnan(rec.control_torque_body_nm[0]).all()
+    np.testing.assert_allclose(rec.control_torque_body_nm[1:], bat.control_torque_body_nm[4::4])
+    np.testing.assert_allclose(rec.thrust_n[1:], bat.thrust_n[4::4])
+    np.testing.assert_allclose(rec.hub_euler_rad, bat.hub_euler_rad[::4], atol=1e-12)
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("diagnostics_jams", [False, True])
+def test_jam_is_read_from_the_recording(tmp_path, diagnostics_jams):
+    """From /diagnostics jammed_J, else from /esail/fault/status via /clock."""
+    res = write_synthetic_result(tmp_path / "jam.npz", duration_s=4.0, jam_at_s=1.5)
+    rec_path = tmp_path / "jam.mcap"
+    write_recording_from_result(res, rec_path, diagnostics_jams=diagnostics_jams)
+    rec, bat = read_recording(rec_path), read_batch_result(res)
+    np.testing.assert_array_equal(rec.jammed, bat.jammed)
+    assert [(e.tether, e.t_s) for e in rec.jam_events] == [(0, pytest.approx(1.5))]
+    assert [(e.tether, e.t_s) for e in bat.jam_events] == [(0, pytest.approx(1.5))]
 
 
 def test_euler_from_quaternion_inverts_the_spec_matrix():

@@ -7,10 +7,12 @@ from esail_ros.model.parameters import ModelParameters
 from esail_ros.simulation import Simulation
 
 
-def run_invariants(params: ModelParameters, duration_s: float, every: int = 10):
+def run_invariants(params: ModelParameters, duration_s: float, every: int = 10, setup=None):
     """Run params for duration_s; return (sim, t, energy, P, L, mass) sampled every
-    `every` control periods, starting with t = 0."""
+    `every` control periods, starting with t = 0. setup(sim) may perturb the state."""
     sim = Simulation(params)
+    if setup is not None:
+        setup(sim)
     rows = []
 
     def sample():

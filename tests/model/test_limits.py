@@ -5,38 +5,49 @@ import numpy as np
 import pytest
 
 from esail_ros.model.frames import rotation_b2g
+from esail_ros.model.outputs import element_tensions
 from esail_ros.model.parameters import ModelParameters, load_parameter_file
 from esail_ros.simulation import Simulation
 
 
-def _expected_tensions(params, state, j, omega):
-    """Hub and tip tension of a rigidly spinning tether: m_RU ω² r_tip plus the
-    tether's own centrifugal load ∫ ρA ω² r dp, with the node radii of the state."""
+def _continuum_element_tensions(params, state, j, omega):
+    """Exact tension of a rigidly spinning string, T(p) = m_RU ω² r_tip + ρA ω² ∫_p r dp',
+    averaged over each element (what a linear element's force equals for a 1-D bar with
+    exactly integrated load), with r(p) the node radii of the state, linear in p."""
     sl = state.nodes_of(j)
     r = np.linalg.norm(state.x[sl][:, :2], axis=1)
     p = state.p[sl]
-    t_tip = params.remote_unit_mass_kg * omega**2 * r[-1]
-    # ρA ω² ∫ r dp over linear elements (exact trapezoid)
-    own = params.rho_a_kg_m * omega**2 * np.sum(0.5 * (r[1:] + r[:-1]) * np.diff(p))
-    return t_tip + own, t_tip
+    w2, rho_a = omega**2, params.rho_a_kg_m
+    out = []
+    for e in range(p.size - 1):
+        # outboard load beyond point q in element e, integrated exactly (r linear)
+        outer = params.remote_unit_mass_kg * w2 * r[-1] + rho_a * w2 * np.sum(
+            0.5 * (r[e + 2:] + r[e + 1:-1]) * np.diff(p[e + 1:]))
+        L, ra, rb = p[e + 1] - p[e], r[e], r[e + 1]
+        # mean over q of ∫_q^{p_b} r = L (ra/6 + rb/3)
+        out.append(outer + rho_a * w2 * L * (ra / 6.0 + rb / 3.0))
+    return np.array(out)
 
 
 def test_tension_of_a_steadily_spinning_tether():
-    params = load_parameter_file("A").replace(dt_s=0.001, initial_length_m=60.0)
+    # a light remote unit: the tether's own centrifugal load is ~1/3 of the tension
+    params = load_parameter_file("A").replace(dt_s=0.001, initial_length_m=60.0,
+                                              remote_unit_mass_kg=2e-4,
+                                              multiple_elements=True)
     sim = Simulation(params)
+    first = [element_tensions(params, sim.state, j) for j in range(4)]
     for _ in range(500):  # 5 s
         sim.advance()
-    snap = sim.snapshot()
-    omega = snap.hub_omega_radps[2]
+    omega = sim.state.hub[11]
     for j in range(params.tether_count):
-        hub_t, tip_t = _expected_tensions(params, sim.state, j, omega)
-        # consistent-mass discretisation: within the strain the tension implies
-        strain = snap.tension_hub_n[j] / params.ea_n
-        assert snap.tension_hub_n[j] == pytest.approx(hub_t, rel=1e-3 + 10 * strain)
-        assert snap.tension_remote_unit_n[j] == pytest.approx(tip_t, rel=2e-2)
-    # starts at rest in the rotating frame: the tension does not ring
-    first = Simulation(params).snapshot().tension_hub_n
-    np.testing.assert_allclose(snap.tension_hub_n, first, rtol=1e-6)
+        T = element_tensions(params, sim.state, j)
+        assert T.size == 3
+        own = params.rho_a_kg_m * omega**2 * 0.5 * (62.0**2 - 2.0**2)
+        assert own > 0.3 * T[0]
+        np.testing.assert_allclose(T, _continuum_element_tensions(params, sim.state, j, omega),
+                                   rtol=1e-4)
+        # starts at rest in the rotating frame: the tension does not ring
+        np.testing.assert_allclose(T, first[j], rtol=1e-5)
 
 
 @pytest.mark.parametrize("youngs_modulus_pa", [70e9, 7e12])
