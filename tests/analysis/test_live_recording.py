@@ -21,25 +21,40 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from analysis_helpers import SHORT_DT_S, SHORT_OUTPUT_INTERVAL_S
+from analysis_helpers import (
+    SHORT_DT_S,
+    SHORT_OUTPUT_INTERVAL_S,
+    assert_same_series,
+    truncate_copy,
+)
 
-from esail_ros.analysis.reader import read_batch_result, read_recording
+from esail_ros.analysis.reader import (
+    RecordingTruncatedWarning,
+    read_batch_result,
+    read_recording,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 NODES = ("simulator", "controller", "recorder")
 LIVE_DURATION_S = 1.0
-LIVE_TIMEOUT_S = 90.0
+LIVE_TIMEOUT_S = 60.0
 
-# Lockstep ROS and batch runs share the stepping loop: they agree to rounding.
+# Lockstep ROS and batch runs share the stepping loop and the sampled control
+# law: they agree to rounding (float64 on the wire; Euler via a quaternion).
 LIVE_ATOL = {
-    "deployed_length_m": 1e-9,
-    "libration_in_plane_rad": 1e-12,
-    "libration_out_of_plane_rad": 1e-12,
-    "remote_unit_spin_rate_radps": 1e-12,
-    "tension_hub_n": 1e-9,
-    "tension_remote_unit_n": 1e-9,
-    "hub_omega_radps": 1e-12,
-    "hub_euler_rad": 1e-9,
+    "deployed_length_m": 1e-12,
+    "libration_in_plane_rad": 1e-15,
+    "libration_out_of_plane_rad": 1e-15,
+    "remote_unit_spin_rate_radps": 1e-15,
+    "tension_hub_n": 1e-12,
+    "tension_remote_unit_n": 1e-12,
+    "hub_omega_radps": 1e-15,
+    "hub_euler_rad": 1e-12,
+    "control_torque_body_nm": 1e-9,
+    "thrust_n": 1e-15,
+    "newton_iterations": 0.0,
+    "residual": 1e-20,
+    "constraint_violation_m": 1e-20,
 }
 
 
@@ -53,11 +68,14 @@ pytestmark = pytest.mark.skipif(
 
 
 def _short_params_file(tmp_path: Path, bag: Path) -> Path:
+    """Case E, 1 s at dt 0.002 s; every state topic at every control tick."""
     data = yaml.safe_load((ROOT / "config" / "case_E.yaml").read_text())
     shared = data.setdefault("/**", {}).setdefault("ros__parameters", {})
     shared["end_time_s"] = LIVE_DURATION_S
     shared["dt_s"] = SHORT_DT_S
-    shared["control"] = "sampled"
+    sim = data.setdefault("esail_simulator", {}).setdefault("ros__parameters", {})
+    sim["publish_rate_hz"] = 1.0 / float(shared.get("control_period_s", 0.01))
+    sim["wait_for_subscribers"] = True  # the recording starts at t = 0
     recorder = data.setdefault("esail_recorder", {}).setdefault("ros__parameters", {})
     recorder["output"] = str(bag)
     path = tmp_path / "case_E_live.yaml"
@@ -67,87 +85,98 @@ def _short_params_file(tmp_path: Path, bag: Path) -> Path:
 
 def _env() -> dict[str, str]:
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(40 + os.getpid() % 50)
+    env["ROS_DOMAIN_ID"] = str(101 + os.getpid() % 100)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
+    env["PYTHONUNBUFFERED"] = "1"
     return env
 
 
-def _stop(proc: subprocess.Popen, sig: int = signal.SIGINT, wait_s: float = 10.0) -> None:
-    if proc.poll() is not None:
-        return
-    proc.send_signal(sig)
-    try:
-        proc.wait(timeout=wait_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(timeout=5)
-
-
-def _recorded_until_s(bag: Path) -> float:
-    if not bag.exists() or bag.stat().st_size < 64:
-        return -1.0
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+def _stop(proc: subprocess.Popen, wait_s: float = 10.0) -> None:
+    """SIGINT, then SIGKILL: the process is gone when this returns."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
         try:
-            return float(read_recording(bag).t_s[-1])
-        except Exception:  # not yet a readable recording
-            return -1.0
+            proc.wait(timeout=wait_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
 
 
-@pytest.mark.timeout(240)
-def test_live_recording_equals_batch(tmp_path):
-    from esail_ros.batch import run_case
-
+def record_live_run(tmp_path: Path) -> tuple[Path, Path, dict[str, str]]:
+    """Run the three nodes until the simulator stops; return (bag, params, logs)."""
     bag = tmp_path / "case_E_live.mcap"
     params = _short_params_file(tmp_path, bag)
     env = _env()
-    logs = {n: (tmp_path / f"{n}.log").open("w") for n in NODES}
     procs: dict[str, subprocess.Popen] = {}
+    logs = {n: (tmp_path / f"{n}.log").open("w") for n in NODES}
     try:
         for name in ("recorder", "controller", "simulator"):  # the recorder first
             procs[name] = subprocess.Popen(
                 [sys.executable, "-m", f"esail_ros.nodes.{name}", "--ros-args",
                  "--params-file", str(params)],
                 env=env, cwd=tmp_path, stdout=logs[name], stderr=subprocess.STDOUT,
+                start_new_session=True,
             )  # fmt: skip
         deadline = time.monotonic() + LIVE_TIMEOUT_S
         while time.monotonic() < deadline:
-            if _recorded_until_s(bag) >= LIVE_DURATION_S - 1e-9:
+            if procs["simulator"].poll() is not None:
+                break  # stopped at end_time (or failed: the asserts tell)
+            if any(p.poll() is not None for p in procs.values()):
                 break
-            dead = [n for n, p in procs.items() if p.poll() is not None and n != "simulator"]
-            if dead:
-                break
-            time.sleep(1.0)
-        time.sleep(1.0)  # the last messages reach the recorder
+            time.sleep(0.2)
+        time.sleep(0.5)  # the last messages reach the recorder
     finally:
-        for name in ("simulator", "controller", "recorder"):
+        for name in ("simulator", "controller", "recorder"):  # the recorder last
             if name in procs:
                 _stop(procs[name])
         for f in logs.values():
             f.close()
-    log_text = {n: (tmp_path / f"{n}.log").read_text()[-2000:] for n in NODES}
-    assert bag.exists(), f"no recording; logs: {log_text}"
-    rec = read_recording(bag)  # finished by the recorder on SIGINT: no warning expected
-    assert not rec.truncated, f"recording not finished; recorder log: {log_text['recorder']}"
-    assert rec.t_s[-1] >= LIVE_DURATION_S - 1e-9, f"logs: {log_text}"
+    text = {n: (tmp_path / f"{n}.log").read_text()[-3000:] for n in NODES}
+    return bag, params, text
+
+
+@pytest.mark.timeout(240)
+def test_live_recording_equals_batch(tmp_path):
+    from esail_ros.batch import run_case
+
+    bag, params, logs = record_live_run(tmp_path)
+    assert bag.exists(), f"no recording; logs: {logs}"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RecordingTruncatedWarning)  # finished on SIGINT
+        rec = read_recording(bag)
+    assert rec.t_s[0] == 0.0 and rec.t_s[-1] >= LIVE_DURATION_S - 1e-9, f"logs: {logs}"
+    assert rec.stop_reason == "end_time", rec.summary
 
     result = tmp_path / "case_E_batch.npz"
     run_case(
         str(params),
-        control="sampled",
+        control="sampled",  # the controller node's law, held over the control period
         out_path=result,
         progress=False,
         output_interval_s=SHORT_OUTPUT_INTERVAL_S,
         snapshot_interval_s=LIVE_DURATION_S / 2,
     )
     bat = read_batch_result(result)
-    t_rec = np.round(rec.t_s * 1e6).astype(np.int64)
-    t_bat = np.round(bat.t_s * 1e6).astype(np.int64)
-    _, i_rec, i_bat = np.intersect1d(t_rec, t_bat, return_indices=True)
-    assert i_bat.size >= 0.9 * bat.sample_count
-    for name, atol in LIVE_ATOL.items():
-        np.testing.assert_allclose(
-            getattr(rec, name)[i_rec], getattr(bat, name)[i_bat], rtol=1e-9, atol=atol,
-            err_msg=name,
-        )  # fmt: skip
+    # The recorder can miss the first commands: the simulator waits for the
+    # recorder's subscriptions to its own topics, not to the controller's. Every
+    # command recorded must equal the batch's; the missing ones must be early.
+    missing = np.flatnonzero(~np.isfinite(rec.control_torque_body_nm).all(axis=1))
+    assert np.all(rec.t_s[missing] <= 0.25 * LIVE_DURATION_S), rec.t_s[missing]
+    if missing.size > 1:
+        warnings.warn(
+            f"the live recording misses {missing.size - 1} early torque command(s) "
+            f"(t = {rec.t_s[missing[1:]].round(3).tolist()} s): recorder start race",
+            stacklevel=1,
+        )
+    assert_same_series(rec, bat, series_atol=LIVE_ATOL, position_rtol=1e-12, command_fraction=0.5)
+
+    # the recorder's own file cut as by a crash: read up to the cut, with a warning
+    cut = truncate_copy(bag, tmp_path / "crashed.mcap", 0.6)
+    with pytest.warns(RecordingTruncatedWarning, match="crashed.mcap"):
+        part = read_recording(cut)
+    assert 0 < part.sample_count < rec.sample_count
+    np.testing.assert_array_equal(part.t_s, rec.t_s[: part.sample_count])
+    np.testing.assert_array_equal(
+        part.libration_in_plane_rad, rec.libration_in_plane_rad[: part.sample_count]
+    )

@@ -1,0 +1,120 @@
+"""Thin ROS 2 adapters around the shared model: simulator, controller, recorder.
+
+Shared here: reading ``--ros-args --params-file`` from the command line, rclpy
+start-up with our own SIGINT/SIGTERM handling, and the spin loop.
+
+rclpy's own signal handlers are not used: with the EventsExecutor they leave
+``spin()`` busy-looping after a signal. Each node instead spins in short
+``spin_once`` slices and stops on a flag set by a Python signal handler, so the
+``finally`` blocks (closing a recording, publishing a last state) always run.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+#: Longest wait of one spin slice, s: the latency of reacting to a signal.
+SPIN_SLICE_S = 0.1
+
+
+def params_files_from_argv(argv: Sequence[str]) -> list[str]:
+    """Every ``--params-file PATH`` given after ``--ros-args`` (in order)."""
+    out: list[str] = []
+    in_ros = False
+    args = list(argv)
+    i = 0
+    while i < len(args):
+        a = args[i]
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a == "--params-file" and i + 1 < len(args):
+            out.append(args[i + 1])
+            i += 1
+        elif in_ros and a.startswith("--params-file="):
+            out.append(a.split("=", 1)[1])
+        i += 1
+    return out
+
+
+def case_label(params_path: str | None, case: str = "") -> str:
+    """A short label of the run: 'case_E' from a file stem, or from the case letter."""
+    if params_path:
+        return Path(params_path).stem
+    return f"case_{case}" if case else "esail"
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM (or by the node itself); the spin loop checks it."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+        self.requested = False
+
+    def __bool__(self) -> bool:
+        return self.requested
+
+    def request(self, signum: int | None = None) -> None:
+        self.signal = signum
+        self.requested = True
+
+    def install(self) -> None:
+        """Install SIGINT and SIGTERM handlers that set the flag."""
+        def handler(signum, _frame):
+            self.request(signum)
+
+        signal.signal(signal.SIGINT, handler)
+        signal.signal(signal.SIGTERM, handler)
+
+
+def init_ros(argv: Sequence[str] | None = None):
+    """rclpy.init without rclpy's signal handlers; returns (context args, StopFlag)."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    args = list(sys.argv if argv is None else argv)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopFlag()
+    stop.install()
+    return args, stop
+
+
+def make_executor(kind: str = "events"):
+    """An executor: 'events' (rclpy.experimental.EventsExecutor, fast) or 'single'."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor()
+
+
+def spin_until(executor, stop: StopFlag, done: Callable[[], bool] | None = None,
+               slice_s: float = SPIN_SLICE_S) -> None:
+    """Spin ``executor`` until a signal arrives or ``done()`` becomes true."""
+    import rclpy
+
+    while not stop and rclpy.ok() and not (done is not None and done()):
+        executor.spin_once(timeout_sec=slice_s)
+
+
+def shutdown(node=None, executor=None) -> None:
+    """Destroy the node and shut rclpy down, ignoring what is already gone."""
+    import rclpy
+
+    try:
+        if executor is not None and node is not None:
+            executor.remove_node(node)
+    except Exception:  # noqa: BLE001 - best effort at exit
+        pass
+    try:
+        if node is not None:
+            node.destroy_node()
+    except Exception:  # noqa: BLE001
+        pass
+    rclpy.try_shutdown()

@@ -1,0 +1,116 @@
+"""`esail-controller`: the controller node `esail_controller`.
+
+Runs with ``use_sim_time``. For every /esail/hub/odom it receives it computes the
+sampled PD torque and the thrust per tether with the same pure functions as the
+batch run (`esail_ros.control.laws`) and publishes them stamped with the state's
+stamp, which is what the simulator waits for in lockstep. A tether reported
+jammed on /esail/fault/status gets zero thrust.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+
+from msgs_util import conversions as conv
+from msgs_util import names, qos
+
+from . import init_ros, make_executor, params_files_from_argv, shutdown, spin_until
+
+NODE_PARAMETERS: dict[str, object] = {
+    "case": "",
+    "executor": "events",
+}
+
+
+def make_node(argv: Sequence[str]):
+    """Build the controller node (rclpy must be initialised). Raises ParameterError."""
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import UInt8MultiArray
+
+    from esail_ros.control.laws import SampledPD, thrust_command_n
+    from esail_ros.model.frames import euler_from_quaternion_xyzw
+    from esail_ros.model.parameters import load_parameter_file
+
+    class ControllerNode(Node):
+        def __init__(self) -> None:
+            super().__init__(names.CONTROLLER_NODE, parameter_overrides=[
+                Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+            for name, default in NODE_PARAMETERS.items():
+                self.declare_parameter(name, default)
+            files = params_files_from_argv(argv)
+            case = str(self.get_parameter("case").value)
+            self.params = load_parameter_file(files[-1] if files else (case or "E"))
+            self.law = SampledPD(self.params)
+            self.law.torque_body_nm(0.0, np.zeros(3), np.zeros(3), np.ones(3))  # JIT warm-up
+            self.m = int(self.params.tether_count)
+            self.jammed = np.zeros(self.m, dtype=bool)
+            self._thrust_of = thrust_command_n
+            self.pub_torque = self.create_publisher(WrenchStamped, names.CMD_TORQUE, qos.COMMAND)
+            self.pub_thrust = self.create_publisher(JointState, names.CMD_THRUST, qos.COMMAND)
+            self.create_subscription(Odometry, names.HUB_ODOM, self._on_odom, qos.STATE)
+            self.create_subscription(UInt8MultiArray, names.FAULT_STATUS, self._on_status,
+                                     qos.FAULT_STATUS)
+            self.answered = 0
+            self._torque_msg = conv.torque_command(0.0, np.zeros(3))
+            self._thrust_msg = conv.thrust_command(0.0, np.zeros(self.m))
+            self.get_logger().info(f"sampled PD for {self.m} tethers, period "
+                                   f"{self.params.control_period_s} s")
+
+        def _on_status(self, msg) -> None:
+            jammed = conv.jammed_from_status(msg, self.m)
+            for j in np.flatnonzero(jammed & ~self.jammed):
+                self.get_logger().info(f"tether {j + 1} jammed: its thrust is off")
+            self.jammed = jammed
+
+        def _on_odom(self, msg) -> None:
+            hub = conv.hub_state_from_odometry(msg)
+            euler = euler_from_quaternion_xyzw(hub["quaternion_xyzw"])
+            torque = self.law.torque_body_nm(hub["t_s"], euler, hub["omega_body_radps"],
+                                             hub["position_m"])
+            thrust = self._thrust_of(self.params, self.jammed)
+            out_t, out_f = self._torque_msg, self._thrust_msg  # reused: this runs every tick
+            out_t.header.stamp = out_f.header.stamp = msg.header.stamp
+            tq = out_t.wrench.torque
+            tq.x, tq.y, tq.z = float(torque[0]), float(torque[1]), float(torque[2])
+            out_f.effort = thrust.tolist()
+            self.pub_thrust.publish(out_f)
+            self.pub_torque.publish(out_t)
+            self.answered += 1
+
+    return ControllerNode()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of `esail-controller` (exit 2 on a bad parameter)."""
+    from esail_ros.model.parameters import ParameterError
+
+    args = list(sys.argv if argv is None else argv)
+    try:
+        args, stop = init_ros(args)
+    except Exception as exc:
+        print(f"esail-controller: cannot start: {exc}", file=sys.stderr)
+        return 2
+    node = executor = None
+    try:
+        try:
+            node = make_node(args)
+        except ParameterError as exc:
+            print(f"esail-controller: {exc}", file=sys.stderr)
+            return 2
+        executor = make_executor(str(node.get_parameter("executor").value))
+        executor.add_node(node)
+        spin_until(executor, stop)
+        return 0
+    finally:
+        shutdown(node, executor)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,520 @@
+"""`esail-simulator`: the simulator node `esail_simulator`.
+
+Owns time (publishes /clock), steps the shared `Simulation` one control period at
+a time and publishes the state topics of spec/service.md. Lockstep (default): at
+each control tick t_k it publishes /clock and /esail/hub/odom, waits for the torque
+and thrust commands stamped t_k, then advances one period holding them. Free run
+(``lockstep:=false``): it advances on a wall-clock timer (paced by
+``real_time_factor``; 0 = as fast as possible) with the latest commands.
+
+Odometry and /clock go out at every control tick (they are the controller's input);
+the other state topics at ``publish_rate_hz`` in simulation time.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from msgs_util import conversions as conv
+from msgs_util import names, qos
+
+from . import case_label, init_ros, make_executor, params_files_from_argv, shutdown, spin_until
+
+#: Wall period of the watchdog (timeouts, start gate, republishing), s.
+WATCHDOG_PERIOD_S = 0.05
+#: While waiting for commands, the current odometry is sent again this often (wall s),
+#: so that a controller that (re)joins late gets a state to answer.
+REPUBLISH_PERIOD_S = 0.5
+#: Longest wait for the last messages to be acknowledged at exit, s.
+FLUSH_TIMEOUT_S = 3.0
+
+NODE_PARAMETERS: dict[str, object] = {
+    "publish_rate_hz": 20.0,
+    "lockstep": True,
+    "real_time_factor": 0.0,
+    "command_timeout_s": 2.0,
+    "on_command_timeout": "pause",
+    "keep_alive_after_stop": False,
+    "duration_s": 0.0,
+    "wait_for_subscribers": False,
+    "case": "",
+    "executor": "events",
+}
+
+
+def _load_model(argv: Sequence[str], case: str):
+    """ModelParameters from the last --params-file (else the case letter, else E)."""
+    from esail_ros.model.parameters import load_parameter_file
+
+    files = params_files_from_argv(argv)
+    source = files[-1] if files else (case or "E")
+    return load_parameter_file(source), (files[-1] if files else None)
+
+
+def make_node(argv: Sequence[str]):
+    """Build the simulator node (rclpy must be initialised). Raises ParameterError."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState, PointCloud2
+    from std_msgs.msg import UInt8, UInt8MultiArray
+    from std_srvs.srv import SetBool, Trigger
+    from visualization_msgs.msg import MarkerArray
+
+    from esail_ros.model.outputs import hub_quaternion_xyzw
+    from esail_ros.model.parameters import ParameterError
+    from esail_ros.simulation import Simulation
+
+    OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+    class SimulatorNode(Node):
+        """The simulator node; all time bookkeeping in sim seconds / wall seconds."""
+
+        def __init__(self) -> None:
+            super().__init__(names.SIMULATOR_NODE)
+            for name, default in NODE_PARAMETERS.items():
+                self.declare_parameter(name, default)
+            g = self._param
+            self.publish_rate_hz = float(g("publish_rate_hz"))
+            self.lockstep = bool(g("lockstep"))
+            self.real_time_factor = float(g("real_time_factor"))
+            self.command_timeout_s = float(g("command_timeout_s"))
+            self.on_timeout = str(g("on_command_timeout"))
+            self.keep_alive = bool(g("keep_alive_after_stop"))
+            self.duration_s = float(g("duration_s"))
+            self.wait_for_subscribers = bool(g("wait_for_subscribers"))
+            self._check_node_parameters()
+            self.params, self.params_path = _load_model(argv, str(g("case")))
+            self.case = case_label(self.params_path, getattr(self.params, "case", ""))
+            # compile / load the numba kernels now, not inside the first lockstep tick
+            Simulation(self.params, control="external").advance()
+            self.sim = Simulation(self.params, control="external")
+            self.m = int(self.params.tether_count)
+            self.tc_s = float(self.sim.control_period_s)
+
+            self.pub = {
+                names.CLOCK: self.create_publisher(Clock, names.CLOCK, qos.CLOCK),
+                names.HUB_ODOM: self.create_publisher(Odometry, names.HUB_ODOM, qos.STATE),
+                names.TETHER_POINTS: self.create_publisher(
+                    PointCloud2, names.TETHER_POINTS, qos.STATE),
+                names.TETHER_REELS: self.create_publisher(
+                    JointState, names.TETHER_REELS, qos.STATE),
+                names.TETHER_LIBRATION: self.create_publisher(
+                    JointState, names.TETHER_LIBRATION, qos.STATE),
+                names.REMOTE_UNITS: self.create_publisher(
+                    JointState, names.REMOTE_UNITS, qos.STATE),
+                names.MARKERS: self.create_publisher(MarkerArray, names.MARKERS, qos.STATE),
+                names.DIAGNOSTICS: self.create_publisher(
+                    DiagnosticArray, names.DIAGNOSTICS, qos.STATE),
+                names.FAULT_STATUS: self.create_publisher(
+                    UInt8MultiArray, names.FAULT_STATUS, qos.FAULT_STATUS),
+            }
+            self.create_subscription(WrenchStamped, names.CMD_TORQUE, self._on_torque, qos.COMMAND)
+            self.create_subscription(JointState, names.CMD_THRUST, self._on_thrust, qos.COMMAND)
+            self.create_subscription(UInt8, names.FAULT_JAM, self._on_jam, qos.FAULT_JAM)
+            self.create_service(SetBool, names.SRV_PAUSE, self._srv_pause)
+            self.create_service(Trigger, names.SRV_STEP, self._srv_step)
+            self.create_service(Trigger, names.SRV_RESET, self._srv_reset)
+            self.create_timer(WATCHDOG_PERIOD_S, self._watchdog)
+            pace = self.real_time_factor if self.real_time_factor > 0 else 0.0
+            self._ticker = self.create_timer(max(1e-4, self.tc_s / pace) if pace else 1e-4,
+                                             self._on_ticker)
+            self._ticker.cancel()
+            self._hold_ticker = self.create_timer(
+                self.tc_s / (pace if pace else 1.0), self._on_ticker)
+            self._hold_ticker.cancel()
+            self._odom_msg = conv.odometry(0.0, np.zeros(3), np.array([0, 0, 0, 1.0]),
+                                           np.zeros(3), np.zeros(3))
+            self._clock_msg = conv.clock_msg(0.0)
+            self._reset_run_state()
+            self.done = False
+            self.started = False
+            self.start_wall = time.monotonic()
+            self.get_logger().info(
+                f"{self.case}: {self.m} tethers, control period {self.tc_s} s, "
+                f"{'lockstep' if self.lockstep else 'free run'}, publishing at "
+                f"{self.publish_rate_hz} Hz sim time")
+
+        # ------------------------------------------------------------ setup
+        def _param(self, name: str):
+            return self.get_parameter(name).value
+
+        def _check_node_parameters(self) -> None:
+            def bad(name: str, why: str) -> None:
+                raise ParameterError(
+                    f"parameter '{name}' = {self._param(name)!r} of {names.SIMULATOR_NODE}: {why}")
+
+            if not self.publish_rate_hz > 0:
+                bad("publish_rate_hz", "must be > 0")
+            if not self.command_timeout_s > 0:
+                bad("command_timeout_s", "must be > 0")
+            if self.on_timeout not in ("hold", "pause"):
+                bad("on_command_timeout", "must be 'hold' or 'pause'")
+            if self.real_time_factor < 0:
+                bad("real_time_factor", "must be >= 0 (0 = as fast as possible)")
+            if self.duration_s < 0:
+                bad("duration_s", "must be >= 0 (0 = the case's end time)")
+
+        def _reset_run_state(self) -> None:
+            self.torque_k = None  # commands stamped with the current tick
+            self.thrust_k = None
+            self.torque_last = np.zeros(3)
+            self.thrust_last = None
+            self.commands_seen = False
+            self.last_command_wall = time.monotonic()
+            self.waiting_since = time.monotonic()
+            self.last_odom_wall = 0.0
+            self.paused = False
+            self.timed_out = False
+            self.stop_reason: str | None = None
+            self.next_publish_s = float(self.sim.t_s)
+            self.ticks = 0
+            self.wait_total_s = 0.0
+            self.rtf_mark = (time.monotonic(), float(self.sim.t_s))
+            self.rtf = float("nan")
+            self.events: list = []
+
+        # ------------------------------------------------------------ publishing
+        @property
+        def t_ns(self) -> int:
+            return conv.ns_from_s(self.sim.t_s)
+
+        def _publish_odom(self) -> None:
+            st = self.sim.state
+            t = self.sim.t_s
+            # odometry first: the controller answers it while /clock goes out
+            self.pub[names.HUB_ODOM].publish(conv.odometry(
+                t, st.hub[0:3], hub_quaternion_xyzw(st), st.hub[3:6], st.hub[9:12],
+                out=self._odom_msg))
+            self.pub[names.CLOCK].publish(conv.clock_msg(t, self._clock_msg))
+            self.last_odom_wall = time.monotonic()
+
+        def _publish_tick(self, force_all: bool = False) -> None:
+            """State of tick t_k: odometry always, the rest when due (or forced)."""
+            self._publish_odom()
+            self.waiting_since = time.monotonic()
+            t = self.sim.t_s
+            if force_all or t >= self.next_publish_s - 0.25 * self.tc_s:
+                while self.next_publish_s <= t + 0.25 * self.tc_s:
+                    self.next_publish_s += 1.0 / self.publish_rate_hz
+                self._publish_rate_topics()
+
+        def _publish_rate_topics(self) -> None:
+            s = self.sim.snapshot()
+            t = s.t_s
+            self.pub[names.TETHER_POINTS].publish(conv.point_cloud_from_snapshot(s))
+            self.pub[names.TETHER_REELS].publish(
+                conv.reels(t, s.deployed_length_m, s.reel_rate_mps, s.tension_hub_n))
+            self.pub[names.TETHER_LIBRATION].publish(conv.libration(
+                t, s.libration_in_plane_rad, s.libration_out_of_plane_rad,
+                s.libration_in_plane_rate_radps, s.libration_out_of_plane_rate_radps))
+            self.pub[names.REMOTE_UNITS].publish(
+                conv.remote_units(t, s.remote_unit_spin_rate_radps, s.tension_remote_unit_n))
+            self.pub[names.MARKERS].publish(conv.markers(
+                t, s.node_position_body_m, s.node_tether, s.jammed,
+                self.params.hub_radius_m, self.params.hub_height_m))
+            self._publish_diagnostics(s)
+
+        def _run_state(self) -> str:
+            if self.stop_reason is not None:
+                return "stopped"
+            if not self.started:
+                return "starting"
+            if self.paused:
+                return "paused"
+            if self.timed_out:
+                return "holding" if self.on_timeout == "hold" else "paused_no_commands"
+            if self.lockstep and not self.commands_seen:
+                return "waiting_for_controller"
+            return "running"
+
+        def _publish_diagnostics(self, s=None) -> None:
+            s = s if s is not None else self.sim.snapshot()
+            now = time.monotonic()
+            w0, t0 = self.rtf_mark
+            if now - w0 > 0.2:
+                self.rtf = (s.t_s - t0) / (now - w0)
+                self.rtf_mark = (now, s.t_s)
+            reason = self.stop_reason
+            level = OK if reason in (None, "end_time") else (ERROR if reason == "step_failed"
+                                                               else WARN)
+            values = {
+                "case": getattr(self.params, "case", ""),
+                "t_s": s.t_s,
+                "run_state": self._run_state(),
+                "stop_reason": reason or "none",
+                "mode": "lockstep" if self.lockstep else "free_run",
+                "newton_iterations": s.newton_iterations,
+                "residual": s.residual,
+                "constraint_violation_m": s.constraint_violation_m,
+                "real_time_factor": self.rtf,
+                "ticks": self.ticks,
+                "lockstep_wait_us_per_tick": (1e6 * self.wait_total_s / self.ticks
+                                              if self.ticks else float("nan")),
+            }
+            for j in range(self.m):
+                values[f"element_count_{j + 1}"] = int(s.element_count[j])
+                values[f"jammed_{j + 1}"] = bool(s.jammed[j])
+            statuses = [conv.diagnostic_status(names.DIAG_RUN, level, values["run_state"]
+                                               if reason is None else f"stopped: {reason}",
+                                               values)]
+            cmd_level = WARN if self.timed_out else OK
+            age = now - self.last_command_wall
+            statuses.append(conv.diagnostic_status(
+                names.DIAG_COMMANDS, cmd_level,
+                (f"no commands for {age:.2f} s (timeout {self.command_timeout_s} s): "
+                 f"{'holding the last commands' if self.on_timeout == 'hold' else 'paused'}")
+                if self.timed_out else "commands ok",
+                {"command_timeout_s": self.command_timeout_s, "last_command_age_s": age,
+                 "on_command_timeout": self.on_timeout}))
+            statuses.extend(self.events)
+            self.events = []
+            self.pub[names.DIAGNOSTICS].publish(conv.diagnostic_array(s.t_s, statuses))
+
+        def _event(self, name: str, level: int, message: str, **values) -> None:
+            """Report an event on /diagnostics now (and log it)."""
+            log = self.get_logger()  # one call site per severity (rclpy requires it)
+            if level == OK:
+                log.info(message)
+            elif level == WARN:
+                log.warning(message)
+            else:
+                log.error(message)
+            self.events.append(conv.diagnostic_status(name, level, message, values))
+            self._publish_diagnostics()
+
+        def _publish_fault_status(self) -> None:
+            self.pub[names.FAULT_STATUS].publish(conv.fault_status(self.sim.jammed))
+
+        # ------------------------------------------------------------ stepping
+        def _start(self) -> None:
+            self.started = True
+            self.start_wall = time.monotonic()
+            self._publish_fault_status()
+            self._publish_tick(force_all=True)
+            if not self.lockstep:
+                self._ticker.reset()
+
+        def _tick(self, torque: np.ndarray, thrust: np.ndarray | None) -> None:
+            """Advance one control period holding (torque, thrust), then publish."""
+            self.wait_total_s += time.monotonic() - self.waiting_since
+            self.sim.advance(torque_body_nm=torque, thrust_n=thrust)
+            self.ticks += 1
+            self.torque_k = self.thrust_k = None
+            if self.sim.finished:
+                self.stop_reason = self.sim.stop_reason
+            elif self.duration_s > 0 and self.sim.t_s >= self.duration_s - 0.5 * self.tc_s:
+                self.stop_reason = "end_time"
+            if self.stop_reason is not None:
+                self._stop()
+            else:
+                self._publish_tick()
+
+        def _stop(self) -> None:
+            self._ticker.cancel()
+            self._hold_ticker.cancel()
+            self._publish_tick(force_all=True)
+            self._publish_fault_status()
+            wall_s = time.monotonic() - self.start_wall
+            wait_us = 1e6 * self.wait_total_s / max(1, self.ticks)
+            self.get_logger().info(
+                f"stopped at t = {self.sim.t_s:.6g} s: {self.stop_reason} after "
+                f"{wall_s:.3f} s wall, {self.ticks} ticks, lockstep wait {wait_us:.1f} us/tick"
+                + ("" if not self.keep_alive else " (kept alive: keep_alive_after_stop)"))
+            if not self.keep_alive:
+                self.done = True
+
+        def _can_run(self) -> bool:
+            return self.started and not self.paused and self.stop_reason is None
+
+        def _maybe_advance(self) -> None:
+            if (self.lockstep and self._can_run() and self.torque_k is not None
+                    and self.thrust_k is not None):
+                if self.timed_out:
+                    self._resume_after_timeout()
+                self._tick(self.torque_k, self.thrust_k)
+
+        def _resume_after_timeout(self) -> None:
+            self.timed_out = False
+            self._hold_ticker.cancel()
+            self._event(names.DIAG_COMMANDS, OK,
+                        f"commands are back at t = {self.sim.t_s:.6g} s: resuming")
+
+        def _on_ticker(self) -> None:
+            """Free run, or holding after a command timeout: advance with the latest commands."""
+            if not self._can_run():
+                return
+            if not self.lockstep and self.timed_out and self.on_timeout == "pause":
+                return
+            self._tick(self.torque_last, self.thrust_last)
+
+        # ------------------------------------------------------------ callbacks
+        def _command_arrived(self) -> None:
+            self.commands_seen = True
+            self.last_command_wall = time.monotonic()
+            if not self.lockstep and self.timed_out:
+                self._resume_after_timeout()
+
+        def _on_torque(self, msg) -> None:
+            try:
+                torque = conv.torque_from_command(msg)
+            except ValueError as exc:
+                self.get_logger().warning(f"{names.CMD_TORQUE} ignored: {exc}")
+                return
+            self.torque_last = torque
+            if conv.stamp_ns(msg.header.stamp) == self.t_ns:
+                self.torque_k = torque
+            self._command_arrived()
+            self._maybe_advance()
+
+        def _on_thrust(self, msg) -> None:
+            try:
+                thrust = conv.thrust_from_command(msg, self.m)
+            except ValueError as exc:
+                self.get_logger().warning(f"{names.CMD_THRUST} ignored: {exc}")
+                return
+            self.thrust_last = thrust
+            if conv.stamp_ns(msg.header.stamp) == self.t_ns:
+                self.thrust_k = thrust
+            self._command_arrived()
+            self._maybe_advance()
+
+        def _on_jam(self, msg) -> None:
+            j = int(msg.data)
+            if not 1 <= j <= self.m:
+                self._event(names.DIAG_FAULT, WARN,
+                            f"jam of tether {j} refused: the case has tethers 1..{self.m}; "
+                            "ignored", tether=j, accepted=False, t_s=self.sim.t_s)
+                return
+            try:
+                self.sim.jam(j - 1)
+            except ValueError as exc:
+                self._event(names.DIAG_FAULT, WARN, f"jam of tether {j} refused: {exc}",
+                            tether=j, accepted=False, t_s=self.sim.t_s)
+                return
+            self._publish_fault_status()
+            self._event(names.DIAG_FAULT, OK, f"tether {j} jammed at t = {self.sim.t_s:.6g} s",
+                        tether=j, accepted=True, t_s=self.sim.t_s)
+
+        def _watchdog(self) -> None:
+            now = time.monotonic()
+            if not self.started:
+                if not self.wait_for_subscribers or all(
+                        p.get_subscription_count() > 0 for p in self.pub.values()):
+                    self._start()
+                return
+            if not self._can_run():
+                return
+            waiting = self.lockstep and not self.timed_out
+            if self.lockstep and now - self.last_odom_wall > REPUBLISH_PERIOD_S and (
+                    waiting or self.on_timeout == "pause"):
+                self._publish_odom()  # a (re)joining controller gets a state to answer
+                if not self.commands_seen:
+                    self._publish_diagnostics()
+            if not self.commands_seen or self.timed_out:
+                return
+            since = self.waiting_since if self.lockstep else self.last_command_wall
+            if now - since > self.command_timeout_s:
+                self.timed_out = True
+                action = ("holding the last commands" if self.on_timeout == "hold"
+                          else "paused until commands return")
+                self._event(names.DIAG_COMMANDS, WARN,
+                            f"no commands for {now - since:.2f} s at t = {self.sim.t_s:.6g} s "
+                            f"(command_timeout_s = {self.command_timeout_s}): {action}")
+                if self.lockstep and self.on_timeout == "hold":
+                    self._hold_ticker.reset()
+
+        # ------------------------------------------------------------ services
+        def _srv_pause(self, request, response):
+            self.paused = bool(request.data)
+            self.waiting_since = self.last_command_wall = time.monotonic()  # no stale timeout
+            response.success = True
+            response.message = f"{'paused' if self.paused else 'running'} at t = {self.sim.t_s} s"
+            self._publish_diagnostics()
+            if not self.paused:
+                self._maybe_advance()
+            return response
+
+        def _srv_step(self, request, response):
+            if not self.paused or self.stop_reason is not None or not self.started:
+                response.success = False
+                response.message = ("step needs a paused, running simulation (call ~/pause "
+                                    "true first)")
+                return response
+            torque = self.torque_k if self.torque_k is not None else self.torque_last
+            thrust = self.thrust_k if self.thrust_k is not None else self.thrust_last
+            self._tick(torque, thrust)
+            response.success = True
+            response.message = f"stepped to t = {self.sim.t_s} s"
+            return response
+
+        def _srv_reset(self, request, response):
+            self._hold_ticker.cancel()
+            self.sim.reset()
+            paused = self.paused
+            self._reset_run_state()
+            self.paused = paused
+            self.done = False
+            self._publish_fault_status()
+            self._publish_tick(force_all=True)
+            if not self.lockstep:
+                self._ticker.reset()
+            response.success = True
+            response.message = f"reset to t = {self.sim.t_s} s"
+            return response
+
+        def flush(self, timeout_s: float = FLUSH_TIMEOUT_S) -> None:
+            """Wait (bounded) until subscribers acknowledged what was published."""
+            from rclpy.duration import Duration
+
+            deadline = time.monotonic() + timeout_s
+            for p in self.pub.values():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                try:
+                    p.wait_for_all_acked(Duration(seconds=left))
+                except Exception:  # noqa: BLE001 - best effort at exit
+                    pass
+
+    return SimulatorNode()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of `esail-simulator` (exit 0 after a stop, 2 on a bad parameter)."""
+    args = list(sys.argv if argv is None else argv)
+    from esail_ros.model.parameters import ParameterError
+
+    try:
+        args, stop = init_ros(args)
+    except Exception as exc:  # rcl refuses the command line or the parameter file
+        print(f"esail-simulator: cannot start: {exc}", file=sys.stderr)
+        return 2
+    node = executor = None
+    try:
+        try:
+            node = make_node(args)
+        except ParameterError as exc:
+            print(f"esail-simulator: {exc}", file=sys.stderr)
+            return 2
+        executor = make_executor(str(node.get_parameter("executor").value))
+        executor.add_node(node)
+        spin_until(executor, stop, done=lambda: node.done)
+        if stop.requested and node.stop_reason is None:
+            node.get_logger().info(f"interrupted at t = {node.sim.t_s:.6g} s")
+            node.stop_reason = "interrupted"
+            node._publish_diagnostics()
+        node.flush()
+        return 0
+    finally:
+        shutdown(node, executor)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

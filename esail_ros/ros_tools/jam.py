@@ -1,0 +1,77 @@
+"""``esail jam J``: publish the fault that jams tether J (1-based) on /esail/fault/jam.
+
+Waits for a subscriber (the simulator), publishes once (reliable), and reports
+what the simulator answered on /esail/fault/status and /diagnostics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from . import spin_for, start_node
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``esail jam J [--wait S]``; returns 0 if the simulator confirmed the jam,
+    1 if nothing subscribes or it refused (e.g. an index out of range), 2 on bad input."""
+    ap = argparse.ArgumentParser(prog="esail jam", description=__doc__.splitlines()[0])
+    ap.add_argument("tether", type=int, help="tether number J, 1-based")
+    ap.add_argument("--wait", type=float, default=5.0, help="wait for the simulator, s")
+    args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
+    if not 0 <= args.tether <= 255:
+        print(f"esail jam: tether {args.tether} does not fit std_msgs/UInt8 (0..255)",
+              file=sys.stderr)
+        return 2
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import UInt8, UInt8MultiArray
+
+    from msgs_util import conversions as conv
+    from msgs_util import names, qos
+
+    node, executor = start_node("esail_jam")
+    try:
+        pub = node.create_publisher(UInt8, names.FAULT_JAM, qos.FAULT_JAM)
+        answer: dict[str, object] = {}
+
+        def on_status(msg) -> None:
+            data = list(msg.data)
+            answer["status"] = data
+            if len(data) >= args.tether >= 1 and data[args.tether - 1]:
+                answer["jammed"] = True
+
+        def on_diag(msg) -> None:
+            answer["diagnostics_seen"] = True
+            st = conv.diagnostic_values(msg).get(names.DIAG_FAULT)
+            if st and st.get("tether") == str(args.tether) and st.get("accepted") == "false":
+                answer["refused"] = st.get("message", "refused")
+
+        node.create_subscription(UInt8MultiArray, names.FAULT_STATUS, on_status, qos.FAULT_STATUS)
+        node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, qos.STATE)
+        if not spin_for(executor, args.wait, lambda: pub.get_subscription_count() > 0):
+            print(f"esail jam: nothing subscribes to {names.FAULT_JAM} (is the simulator "
+                  "running on this ROS_DOMAIN_ID?)", file=sys.stderr)
+            return 1
+        # publish once our /diagnostics subscription is matched too (to see a refusal)
+        spin_for(executor, args.wait, lambda: "diagnostics_seen" in answer)
+        answer.pop("jammed", None)
+        pub.publish(UInt8(data=args.tether))
+        spin_for(executor, args.wait, lambda: "jammed" in answer or "refused" in answer)
+        if "refused" in answer:
+            print(f"esail jam: {answer['refused']}", file=sys.stderr)
+            return 1
+        if "jammed" in answer:
+            print(f"tether {args.tether} jammed; fault status {answer['status']}")
+            return 0
+        print(f"esail jam: sent, but no confirmation within {args.wait} s", file=sys.stderr)
+        return 1
+    finally:
+        from esail_ros.nodes import shutdown
+
+        shutdown(node)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

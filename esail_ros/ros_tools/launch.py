@@ -1,0 +1,273 @@
+"""``esail launch CASE_OR_YAML``: the simulator, controller and recorder as processes.
+
+The nodes run on a private ROS domain (``ROS_DOMAIN_ID`` picked here unless one is
+set) with discovery limited to this machine. The recorder starts first and the
+simulator waits for subscribers on every topic, so the recording begins at t = 0.
+Progress is read from /diagnostics. Ctrl-C (or SIGTERM) is forwarded to every node
+(simulator first, recorder last, so the recording gets the last state); the exit
+code is non-zero if any node failed. The recording's path and a summary are printed
+at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+
+from . import ensure_local_discovery
+
+NODES = ("recorder", "controller", "simulator")
+STOP_ORDER = ("simulator", "controller", "recorder")
+#: Grace time per node after SIGINT before SIGTERM, then SIGKILL, s.
+STOP_GRACE_S = 10.0
+
+
+def private_domain_id() -> int:
+    """A domain id in 1..100 derived from this process, for a private run."""
+    return 1 + (os.getpid() * 7919 + int(time.time())) % 100
+
+
+def child_env(domain_id: int | None = None) -> dict[str, str]:
+    """Environment of the node processes: domain, localhost discovery, this package importable."""
+    env = dict(os.environ)
+    if "ROS_DOMAIN_ID" not in env:
+        env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else private_domain_id())
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    return env
+
+
+def node_command(node: str, params_file: str, overrides: Sequence[str] = ()) -> list[str]:
+    """Command line of one node: ``python -m esail_ros.nodes.NODE --ros-args ...``.
+
+    ``overrides`` are ``name:=value``; they are qualified with the node's name
+    (``-p esail_NODE:name:=value``) so that they win over the file's node section.
+    """
+    cmd = [sys.executable, "-m", f"esail_ros.nodes.{node}", "--ros-args",
+           "--params-file", params_file]
+    for o in overrides:
+        cmd += ["-p", f"esail_{node}:{o}"]
+    return cmd
+
+
+class _Progress:
+    """A line of progress from /diagnostics (t, state, real-time factor)."""
+
+    def __init__(self, end_s: float, tty: bool, quiet: bool = False) -> None:
+        self.end_s, self.tty, self.quiet = end_s, tty, quiet
+        self.values: dict[str, str] = {}
+        self.node = self.executor = None
+        self._last_print = 0.0
+
+    def start(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from msgs_util import conversions as conv
+        from msgs_util import names, qos
+
+        from . import start_node
+
+        self.node, self.executor = start_node("esail_launch")
+
+        def on_diag(msg) -> None:
+            st = conv.diagnostic_values(msg).get(names.DIAG_RUN)
+            if st:
+                self.values = st
+            for name, values in conv.diagnostic_values(msg).items():
+                if name != names.DIAG_RUN and values.get("level") != "0" and not self.quiet:
+                    self._line(f"{name}: {values.get('message')}", final=True)
+
+        self.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, qos.STATE)
+
+    def spin(self, seconds: float) -> None:
+        if self.executor is None:
+            time.sleep(seconds)
+            return
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+        self.show()
+
+    def show(self) -> None:
+        v = self.values
+        if not v or self.quiet:
+            return
+        now = time.monotonic()
+        if not self.tty and now - self._last_print < 5.0:
+            return
+        self._last_print = now
+        t = float(v.get("t_s", "nan"))
+        pct = f" ({100 * t / self.end_s:5.1f} %)" if self.end_s > 0 else ""
+        self._line(f"t = {t:9.3f} s{pct}  {v.get('run_state', '?'):<22} "
+                   f"rtf {float(v.get('real_time_factor', 'nan')):7.2f}")
+
+    def _line(self, text: str, final: bool = False) -> None:
+        if self.tty:
+            print(f"\r{text:<78}", end="\n" if final else "", flush=True)
+        else:
+            print(text, flush=True)
+
+    def close(self) -> None:
+        if self.node is not None:
+            from esail_ros.nodes import shutdown
+
+            shutdown(self.node)
+            self.node = None
+
+
+def _stop(procs: dict[str, subprocess.Popen], grace_s: float = STOP_GRACE_S) -> None:
+    for name in STOP_ORDER:
+        p = procs.get(name)
+        if p is None or p.poll() is not None:
+            continue
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            p.terminate()
+            try:
+                p.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=5)
+
+
+def summarize_recording(path: Path) -> str:
+    """A few lines about a recording: topics, message counts, sim-time span."""
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+    if summary is None or summary.statistics is None:
+        return f"{path}: no summary (unfinished recording)"
+    st = summary.statistics
+    lines = [f"{path}: {st.message_count} messages, "
+             f"{(st.message_end_time - st.message_start_time) * 1e-9:.1f} s wall"]
+    for cid, ch in sorted(summary.channels.items(), key=lambda kv: kv[1].topic):
+        lines.append(f"  {ch.topic:<28} {st.channel_message_counts.get(cid, 0):>7}")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``esail launch CASE_OR_YAML [options]``; returns 0 when every node ended cleanly."""
+    ap = argparse.ArgumentParser(prog="esail launch", description=__doc__.splitlines()[0])
+    ap.add_argument("case", help="case letter A..J or a parameter file (YAML)")
+    ap.add_argument("--duration", type=float, default=0.0, help="simulated time, s (0: case)")
+    ap.add_argument("--out", default="", help="recording path (default bags/case_X_<time>.mcap)")
+    ap.add_argument("--no-record", action="store_true", help="run without the recorder")
+    ap.add_argument("--free-run", action="store_true", help="free-running, not lockstep")
+    ap.add_argument("--real-time-factor", type=float, default=0.0,
+                    help="free-run pacing (0: as fast as possible)")
+    ap.add_argument("--rate", type=float, default=0.0, help="publish_rate_hz (0: file's)")
+    ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID to use")
+    ap.add_argument("--log-dir", default="", help="node logs here (default: beside the bag)")
+    ap.add_argument("--quiet", action="store_true", help="no progress display")
+    args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
+
+    from esail_ros.model.parameters import (
+        ParameterError,
+        load_parameter_file,
+        resolve_parameter_file,
+    )
+
+    try:
+        params_file = str(resolve_parameter_file(args.case).resolve())
+        params = load_parameter_file(params_file)
+    except ParameterError as exc:
+        print(f"esail launch: {exc}", file=sys.stderr)
+        return 2
+    ensure_local_discovery()
+    if args.domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    env = child_env()
+    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    bag = Path(args.out) if args.out else Path("bags") / f"{Path(params_file).stem}_{stamp}.mcap"
+    bag.parent.mkdir(parents=True, exist_ok=True)
+    log_dir = Path(args.log_dir) if args.log_dir else bag.parent / f"{bag.stem}_logs"
+    log_dir.mkdir(parents=True, exist_ok=True)
+
+    sim_over = ["wait_for_subscribers:=true" if not args.no_record else "lockstep:=true"]
+    if args.duration > 0:
+        sim_over.append(f"duration_s:={args.duration}")
+    if args.free_run:
+        sim_over += ["lockstep:=false", f"real_time_factor:={args.real_time_factor}"]
+    if args.rate > 0:
+        sim_over.append(f"publish_rate_hz:={args.rate}")
+    overrides = {"simulator": sim_over, "controller": [],
+                 "recorder": [f"output:={bag.resolve()}"]}
+    end_s = args.duration if args.duration > 0 else float(params.end_time_s)
+    print(f"esail launch: {Path(params_file).name} on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
+          f"logs in {log_dir}", flush=True)
+
+    interrupted: list[int] = []
+    old = {s: signal.signal(s, lambda signum, _f: interrupted.append(signum))
+           for s in (signal.SIGINT, signal.SIGTERM)}
+    procs: dict[str, subprocess.Popen] = {}
+    logs = {}
+    progress = _Progress(end_s, sys.stdout.isatty(), args.quiet)
+    failed: list[str] = []
+    try:
+        for name in NODES:
+            if name == "recorder" and args.no_record:
+                continue
+            logs[name] = (log_dir / f"{name}.log").open("w")
+            procs[name] = subprocess.Popen(
+                node_command(name, params_file, overrides[name]), env=env,
+                stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True)
+            time.sleep(0.3 if name == "recorder" else 0.0)
+        progress.start()
+        while not interrupted:
+            progress.spin(0.5)
+            sim = procs["simulator"]
+            if sim.poll() is not None:
+                break
+            dead = [n for n, p in procs.items() if p.poll() is not None]
+            if dead:
+                failed.extend(dead)
+                print(f"\nesail launch: {', '.join(dead)} exited early", file=sys.stderr)
+                break
+    finally:
+        progress.close()
+        _stop(procs)
+        for f in logs.values():
+            f.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    print()
+    for name, p in procs.items():
+        if p.returncode not in (0, None) and name not in failed:
+            failed.append(name)
+    for name in failed:
+        tail = (log_dir / f"{name}.log").read_text().splitlines()[-10:]
+        print(f"esail launch: {name} failed (exit {procs[name].returncode}):\n  "
+              + "\n  ".join(tail), file=sys.stderr)
+    v = progress.values
+    if v:
+        reason = v.get("stop_reason")
+        if reason in (None, "none") and interrupted:
+            reason = "interrupted"
+        print(f"stopped at t = {float(v.get('t_s', 'nan')):.3f} s: {reason}")
+    if not args.no_record and bag.exists():
+        try:
+            print(summarize_recording(bag))
+        except Exception as exc:  # noqa: BLE001 - the path matters more than the summary
+            print(f"(no summary: {exc})")
+        print(f"recording: {bag}")
+    if failed:
+        return 1
+    return 130 if interrupted else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

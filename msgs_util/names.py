@@ -1,0 +1,96 @@
+"""Topic, service, node and frame names of the esail_ros service (spec/service.md).
+
+These are the public interface: tests, tools and users rely on them.
+"""
+
+from __future__ import annotations
+
+# Nodes
+SIMULATOR_NODE = "esail_simulator"
+CONTROLLER_NODE = "esail_controller"
+RECORDER_NODE = "esail_recorder"
+
+# Frames
+FRAME_HELIOCENTRIC = "heliocentric"
+FRAME_BODY = "esail_body"
+
+# Topics published by the simulator
+CLOCK = "/clock"
+HUB_ODOM = "/esail/hub/odom"
+TETHER_POINTS = "/esail/tethers/points"
+TETHER_REELS = "/esail/tethers/reels"
+TETHER_LIBRATION = "/esail/tethers/libration"
+REMOTE_UNITS = "/esail/remote_units"
+MARKERS = "/esail/markers"
+DIAGNOSTICS = "/diagnostics"
+FAULT_STATUS = "/esail/fault/status"
+
+# Topics published by the controller
+CMD_TORQUE = "/esail/cmd/torque"
+CMD_THRUST = "/esail/cmd/thrust"
+
+# Topics published by anyone
+FAULT_JAM = "/esail/fault/jam"
+
+# Services on the simulator (private names, relative to the node)
+SRV_PAUSE = "~/pause"
+SRV_STEP = "~/step"
+SRV_RESET = "~/reset"
+
+#: Topic -> ROS type name ("pkg/msg/Type") of every topic of the service.
+TOPIC_TYPES: dict[str, str] = {
+    CLOCK: "rosgraph_msgs/msg/Clock",
+    HUB_ODOM: "nav_msgs/msg/Odometry",
+    TETHER_POINTS: "sensor_msgs/msg/PointCloud2",
+    TETHER_REELS: "sensor_msgs/msg/JointState",
+    TETHER_LIBRATION: "sensor_msgs/msg/JointState",
+    REMOTE_UNITS: "sensor_msgs/msg/JointState",
+    MARKERS: "visualization_msgs/msg/MarkerArray",
+    DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
+    FAULT_STATUS: "std_msgs/msg/UInt8MultiArray",
+    CMD_TORQUE: "geometry_msgs/msg/WrenchStamped",
+    CMD_THRUST: "sensor_msgs/msg/JointState",
+    FAULT_JAM: "std_msgs/msg/UInt8",
+}
+
+#: Topics the simulator publishes at ``publish_rate_hz`` (sim time).
+RATE_TOPICS: tuple[str, ...] = (
+    TETHER_POINTS,
+    TETHER_REELS,
+    TETHER_LIBRATION,
+    REMOTE_UNITS,
+    MARKERS,
+    DIAGNOSTICS,
+)
+
+#: Topics the simulator publishes at every control tick (the controller's input).
+TICK_TOPICS: tuple[str, ...] = (CLOCK, HUB_ODOM)
+
+#: Name prefixes of the topics the recorder records.
+RECORDED_PREFIXES: tuple[str, ...] = ("/esail/", DIAGNOSTICS, CLOCK)
+
+#: Diagnostic status names published by the simulator on /diagnostics.
+DIAG_RUN = "esail_simulator: run"
+DIAG_COMMANDS = "esail_simulator: commands"
+DIAG_FAULT = "esail_simulator: fault"
+DIAG_HARDWARE_ID = "esail"
+
+
+def tether_joint_name(j: int) -> str:
+    """Joint name of tether ``j`` (0-based index -> ``tether_{j+1}``)."""
+    return f"tether_{j + 1}"
+
+
+def libration_joint_names(j: int) -> tuple[str, str]:
+    """In-plane and out-of-plane joint names of tether ``j`` (0-based)."""
+    return (f"tether_{j + 1}/in_plane", f"tether_{j + 1}/out_of_plane")
+
+
+def remote_unit_joint_name(j: int) -> str:
+    """Joint name of remote unit ``j`` (0-based index -> ``remote_unit_{j+1}``)."""
+    return f"remote_unit_{j + 1}"
+
+
+def is_recorded(topic: str) -> bool:
+    """Whether the recorder records ``topic`` (every /esail topic, /diagnostics, /clock)."""
+    return topic.startswith("/esail/") or topic in (DIAGNOSTICS, CLOCK)

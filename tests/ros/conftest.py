@@ -1,0 +1,152 @@
+"""Fixtures of the ROS tests: a private DDS domain per test process, node processes
+that are always stopped, an in-process rclpy node, short parameter files."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import yaml
+
+
+def _domain_id() -> int:
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").lstrip("gw") or "0"
+    return 1 + (os.getpid() * 13 + int(worker) * 37) % 100
+
+
+# Before any rclpy.init in this process or its children.
+os.environ["ROS_DOMAIN_ID"] = str(_domain_id())
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def ros_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def short_params(tmp_path: Path, name: str = "case_E_short", shared: dict | None = None,
+                 nodes: dict | None = None, case: str = "E") -> Path:
+    """A copy of config/case_<case>.yaml with changed shared / node values."""
+    data = yaml.safe_load((ROOT / "config" / f"case_{case}.yaml").read_text())
+    data.setdefault("/**", {}).setdefault("ros__parameters", {}).update(shared or {})
+    for node, values in (nodes or {}).items():
+        data.setdefault(node, {}).setdefault("ros__parameters", {}).update(values)
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+class Procs:
+    """Node (or tool) processes of one test; `stop_all` is always called."""
+
+    def __init__(self, tmp_path: Path) -> None:
+        self.tmp_path = tmp_path
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, Path] = {}
+        self._files = []
+
+    def start(self, key: str, module: str, *args: str) -> subprocess.Popen:
+        log = self.tmp_path / f"{key}.log"
+        f = log.open("a")
+        self._files.append(f)
+        p = subprocess.Popen([sys.executable, "-m", module, *args], env=ros_env(),
+                             cwd=self.tmp_path, stdout=f, stderr=subprocess.STDOUT)
+        self.procs[key], self.logs[key] = p, log
+        return p
+
+    def node(self, key: str, node: str, params: Path, *overrides: str) -> subprocess.Popen:
+        args = ["--ros-args", "--params-file", str(params)]
+        for o in overrides:
+            args += ["-p", f"esail_{node}:{o}"]
+        return self.start(key, f"esail_ros.nodes.{node}", *args)
+
+    def log(self, key: str) -> str:
+        return self.logs[key].read_text() if key in self.logs else ""
+
+    def stop(self, key: str, sig: int = signal.SIGINT, wait_s: float = 15.0) -> int | None:
+        p = self.procs.get(key)
+        if p is None:
+            return None
+        if p.poll() is None:
+            p.send_signal(sig)
+            try:
+                p.wait(timeout=wait_s)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=5)
+        return p.returncode
+
+    def stop_all(self) -> None:
+        for key in sorted(self.procs, key=lambda k: k.startswith("recorder")):
+            self.stop(key)
+        for f in self._files:
+            f.close()
+
+
+@pytest.fixture
+def procs(tmp_path: Path) -> Iterator[Procs]:
+    pr = Procs(tmp_path)
+    try:
+        yield pr
+    finally:
+        pr.stop_all()
+
+
+class RosPeer:
+    """An in-process rclpy node with an EventsExecutor, for the test's side of the graph."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.experimental import EventsExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("esail_test_peer")
+        self.executor = EventsExecutor()
+        self.executor.add_node(self.node)
+
+    def spin(self, seconds: float, until=None) -> bool:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            if until is not None and until():
+                return True
+            self.executor.spin_once(timeout_sec=0.05)
+        return bool(until is not None and until())
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+@pytest.fixture
+def peer() -> Iterator[RosPeer]:
+    p = RosPeer()
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def core_available() -> bool:
+    try:
+        import esail_ros.simulation  # noqa: F401
+        from esail_ros.model.parameters import load_parameter_file  # noqa: F401
+    except ImportError:
+        return False
+    return (ROOT / "config" / "case_E.yaml").exists()
+
+
+needs_core = pytest.mark.skipif(not core_available(), reason="the physics core is not there yet")

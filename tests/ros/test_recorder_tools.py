@@ -1,0 +1,195 @@
+"""The recorder and the live tools against real rclpy publishers (no physics core).
+
+The recorder and the tools run as subprocesses on this test process's ROS domain;
+the test's own node publishes real messages.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from msgs_util import conversions as conv
+from msgs_util import names, qos
+
+from .conftest import ros_env
+
+
+def _wait_matched(peer, pubs, seconds=20.0) -> None:
+    assert peer.spin(seconds, lambda: all(p.get_subscription_count() > 0 for p in pubs)), \
+        "the recorder did not subscribe"
+
+
+def _publishers(peer):
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String, UInt8MultiArray
+
+    n = peer.node
+    return {
+        "odom": n.create_publisher(Odometry, names.HUB_ODOM, qos.STATE),
+        "clock": n.create_publisher(Clock, names.CLOCK, qos.CLOCK),
+        "status": n.create_publisher(UInt8MultiArray, names.FAULT_STATUS, qos.FAULT_STATUS),
+        "extra": n.create_publisher(String, "/esail/extra", qos.STATE),
+        "other": n.create_publisher(String, "/not_recorded", qos.STATE),
+    }
+
+
+def _odom(k: int):
+    import numpy as np
+
+    return conv.odometry(0.05 * k, np.array([1.5e11, float(k), 0.0]),
+                         np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), np.array([0, 0, 0.01 * k]))
+
+
+def _publish_run(peer, pubs, count: int) -> None:
+    from std_msgs.msg import String
+
+    for k in range(count):
+        pubs["odom"].publish(_odom(k))
+        pubs["clock"].publish(conv.clock_msg(0.05 * k))
+        pubs["extra"].publish(String(data=f"x{k}"))
+        pubs["other"].publish(String(data="no"))
+        peer.spin(0.01)
+
+
+@pytest.mark.timeout(90)
+def test_recorder_sigterm_leaves_a_valid_file(tmp_path, procs, peer):
+    pubs = _publishers(peer)
+    pubs["status"].publish(conv.fault_status([False, True, False, False]))  # before it starts
+    bag = tmp_path / "rec.mcap"
+    procs.start("recorder", "esail_ros.nodes.recorder", "--ros-args", "-p", f"output:={bag}",
+                "-p", "rescan_period_s:=0.2")
+    _wait_matched(peer, [pubs["odom"], pubs["clock"], pubs["status"], pubs["extra"]])
+    peer.spin(0.5)
+    _publish_run(peer, pubs, 40)
+    peer.spin(1.0)
+    assert procs.stop("recorder", signal.SIGTERM) == 0, procs.log("recorder")
+
+    with bag.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None and reader.get_header().profile == "ros2"
+        topics = {c.topic: c for c in summary.channels.values()}
+        assert set(topics) == {names.HUB_ODOM, names.CLOCK, names.FAULT_STATUS, "/esail/extra"}
+        schemas_by_id = summary.schemas
+        assert schemas_by_id[topics[names.HUB_ODOM].schema_id].name == "nav_msgs/msg/Odometry"
+        assert all(s.encoding == "ros2msg" for s in schemas_by_id.values())
+        assert all("offered_qos_profiles" in c.metadata for c in topics.values())
+        got: dict[str, list] = {}
+        for _, ch, msg, dec in reader.iter_decoded_messages():
+            got.setdefault(ch.topic, []).append((msg.log_time, msg.publish_time, dec))
+    assert len(got[names.HUB_ODOM]) == 40 and len(got[names.CLOCK]) == 40
+    assert len(got["/esail/extra"]) >= 30  # found by the graph scan, a little later
+    assert [list(d.data) for _, _, d in got[names.FAULT_STATUS]] == [[0, 1, 0, 0]]  # latched
+    odom = got[names.HUB_ODOM]
+    assert [p for _, p, _ in odom] == [50_000_000 * k for k in range(40)]  # header stamps
+    assert [d.pose.pose.position.y for _, _, d in odom] == [float(k) for k in range(40)]
+    logs = [t for t, _, _ in odom]
+    assert logs == sorted(logs) and abs(logs[0] - time.time_ns()) < 120e9  # receive time
+
+
+@pytest.mark.timeout(90)
+def test_recorder_sigkill_leaves_a_readable_prefix(tmp_path, procs, peer):
+    pubs = _publishers(peer)
+    bag = tmp_path / "killed.mcap"
+    procs.start("recorder", "esail_ros.nodes.recorder", "--ros-args", "-p", f"output:={bag}",
+                "-p", "flush_period_s:=0.2")
+    _wait_matched(peer, [pubs["odom"], pubs["clock"]])
+    _publish_run(peer, pubs, 30)
+    peer.spin(1.5)  # at least one flush after the last message
+    procs.stop("recorder", signal.SIGKILL)
+    with bag.open("rb") as f:
+        data = f.read()
+    assert data[-8:] != b"\x89MCAP0\r\n"  # no footer: not finished
+    import io
+
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    schemas_by_id, channels, odom = {}, {}, []
+    factory = DecoderFactory()
+    with pytest.raises(EndOfFile):  # the sequential read stops where the file was cut
+        for rec in StreamReader(io.BytesIO(data)).records:
+            if isinstance(rec, Schema):
+                schemas_by_id[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+            elif isinstance(rec, Message) and channels[rec.channel_id].topic == names.HUB_ODOM:
+                ch = channels[rec.channel_id]
+                decode = factory.decoder_for(ch.message_encoding, schemas_by_id[ch.schema_id])
+                odom.append(decode(rec.data))
+    assert [d.pose.pose.position.y for d in odom] == [float(k) for k in range(30)]
+
+
+def _tool(*args: str, timeout: float = 30.0) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", *args], env=ros_env(), text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+
+
+def _run_while_spinning(peer, proc: subprocess.Popen, seconds: float, tick=None) -> str:
+    deadline = time.monotonic() + seconds
+    try:
+        while proc.poll() is None and time.monotonic() < deadline:
+            if tick is not None:
+                tick()
+            peer.spin(0.02)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    out, _ = proc.communicate(timeout=10)
+    return out
+
+
+@pytest.mark.timeout(120)
+def test_topic_list_echo_hz(peer):
+    pubs = _publishers(peer)
+    pubs["status"].publish(conv.fault_status([True, False, False, False]))
+    state = {"k": 0}
+
+    def on_timer() -> None:  # odometry at 50 Hz wall
+        pubs["odom"].publish(_odom(state["k"]))
+        state["k"] += 1
+
+    peer.node.create_timer(0.02, on_timer)
+    tick = None
+
+    out = _run_while_spinning(peer, _tool("esail_ros.ros_tools.topic", "list", "-t"), 30, tick)
+    assert f"{names.HUB_ODOM} [nav_msgs/msg/Odometry]" in out, out
+    assert f"{names.FAULT_STATUS} [std_msgs/msg/UInt8MultiArray]" in out, out
+
+    out = _run_while_spinning(
+        peer, _tool("esail_ros.ros_tools.topic", "echo", names.FAULT_STATUS, "--once"), 30, tick)
+    assert "data:" in out and "[1, 0, 0, 0]" in out, out  # latched message seen late
+
+    out = _run_while_spinning(
+        peer, _tool("esail_ros.ros_tools.topic", "echo", names.HUB_ODOM, "--once"), 30, tick)
+    assert "child_frame_id: esail_body" in out and "frame_id: heliocentric" in out, out
+
+    proc = _tool("esail_ros.ros_tools.topic", "hz", names.HUB_ODOM, "--duration", "3")
+    out = _run_while_spinning(peer, proc, 30, tick)
+    rates = [float(line.split()[-1]) for line in out.splitlines()
+             if line.startswith("average rate:")]
+    assert proc.returncode == 0 and rates, out
+    assert 25.0 < rates[-1] < 75.0, out
+
+    proc = _tool("esail_ros.ros_tools.topic", "echo", "/esail/nothing", "--once", "--wait", "1")
+    out = _run_while_spinning(peer, proc, 30)
+    assert proc.returncode == 1 and "no publisher" in out
+
+
+@pytest.mark.timeout(60)
+def test_jam_tool_without_simulator_fails_fast(peer):
+    proc = _tool("esail_ros.ros_tools.jam", "2", "--wait", "1")
+    out = _run_while_spinning(peer, proc, 30)
+    assert proc.returncode == 1 and "nothing subscribes" in out, out
+    proc = _tool("esail_ros.ros_tools.jam", "300")
+    out = _run_while_spinning(peer, proc, 30)
+    assert proc.returncode == 2 and "UInt8" in out, out

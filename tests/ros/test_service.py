@@ -1,0 +1,340 @@
+"""The service end to end: simulator, controller and recorder as processes over DDS.
+
+Each test runs on this test process's private domain, starts real node processes
+and always stops them. These tests need the physics core (esail_ros.simulation).
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from msgs_util import conversions as conv
+from msgs_util import names, qos
+
+from .conftest import needs_core, ros_env, short_params
+
+pytestmark = needs_core
+
+TC_S = 0.01
+
+
+class Watch:
+    """The test's subscriptions to the simulator's outputs."""
+
+    def __init__(self, peer) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import UInt8MultiArray
+
+        self.peer = peer
+        self.reels: list = []
+        self.thrust: list = []
+        self.diag: list = []
+        self.status: list = []
+        n = peer.node
+        n.create_subscription(JointState, names.TETHER_REELS, self.reels.append, qos.STATE)
+        n.create_subscription(JointState, names.CMD_THRUST, self.thrust.append, qos.COMMAND)
+        n.create_subscription(DiagnosticArray, names.DIAGNOSTICS,
+                              lambda m: self.diag.append(conv.diagnostic_values(m)), qos.STATE)
+        n.create_subscription(UInt8MultiArray, names.FAULT_STATUS,
+                              lambda m: self.status.append(list(m.data)), qos.FAULT_STATUS)
+
+    @property
+    def t_s(self) -> float:
+        return conv.stamp_s(self.reels[-1].header.stamp) if self.reels else -1.0
+
+    def wait_t(self, t_s: float, seconds: float = 60.0) -> None:
+        assert self.peer.spin(seconds, lambda: self.t_s >= t_s), f"sim time stuck at {self.t_s}"
+
+    def diag_status(self, name: str) -> list[dict]:
+        return [d[name] for d in self.diag if name in d]
+
+
+def _wait_exit(proc: subprocess.Popen, seconds: float) -> int:
+    try:
+        return proc.wait(timeout=seconds)
+    except subprocess.TimeoutExpired:
+        return -999
+
+
+def _recording(bag):
+    out: dict[str, list] = {}
+    with bag.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        for schema, ch, msg, dec in reader.iter_decoded_messages():
+            out.setdefault(ch.topic, []).append((schema.name, msg.log_time, msg.publish_time,
+                                                 dec))
+    return summary, out
+
+
+def _stamp_of(dec) -> int:
+    return conv.stamp_ns(dec.header.stamp if hasattr(dec, "header") else dec.clock)
+
+
+def _close(a, b, rtol=1e-9) -> None:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    scale = max(float(np.max(np.abs(b))), 1e-300)
+    err = float(np.max(np.abs(a - b))) / scale
+    assert err <= rtol, f"normalised error {err:.3g} > {rtol}"
+
+
+@pytest.mark.timeout(180)
+def test_lockstep_run_equals_sampled_batch_and_recording_is_complete(tmp_path, procs):
+    from esail_ros.model.parameters import load_parameter_file
+    from esail_ros.simulation import Simulation
+
+    duration_s, rate_hz = 0.3, 50.0
+    params_file = short_params(tmp_path, shared={"dt_s": 0.002, "end_time_s": duration_s})
+    bag = tmp_path / "run.mcap"
+    procs.node("recorder", "recorder", params_file, f"output:={bag}")
+    procs.node("controller", "controller", params_file)
+    sim = procs.node("simulator", "simulator", params_file, f"publish_rate_hz:={rate_hz}",
+                     "wait_for_subscribers:=true")
+    assert _wait_exit(sim, 150) == 0, procs.log("simulator")
+    time.sleep(1.0)
+    procs.stop("controller")
+    assert procs.stop("recorder", signal.SIGTERM) == 0, procs.log("recorder")
+
+    # the reference: the same case in-process with the sampled law (the batch path)
+    params = load_parameter_file(params_file)
+    ref_sim = Simulation(params, control="sampled")
+    ref = {conv.ns_from_s(ref_sim.t_s): ref_sim.snapshot()}
+    while not ref_sim.finished:
+        ref_sim.advance()
+        ref[conv.ns_from_s(ref_sim.t_s)] = ref_sim.snapshot()
+    ticks = len(ref) - 1
+    assert ticks == round(duration_s / TC_S)
+
+    summary, rec = _recording(bag)
+    expected = {t for t in names.TOPIC_TYPES if t != names.FAULT_JAM}
+    assert set(rec) == expected
+    for topic, items in rec.items():
+        assert items[0][0] == names.TOPIC_TYPES[topic], topic  # schema name
+        if topic in (names.MARKERS, names.FAULT_STATUS):
+            continue
+        stamps = [_stamp_of(d) for _, _, _, d in items]
+        assert stamps == sorted(stamps), f"{topic}: stamps not monotonic"
+        assert [p for _, _, p, _ in items] == stamps, f"{topic}: publish_time != stamp"
+        logs = [lt for _, lt, _, _ in items]
+        assert logs == sorted(logs)
+    for topic in names.TICK_TOPICS + (names.CMD_TORQUE, names.CMD_THRUST):
+        stamps = {_stamp_of(d) for _, _, _, d in rec[topic]}
+        assert stamps == set(ref), topic  # every tick, once (duplicates only if re-sent)
+    n_rate = round(duration_s * rate_hz) + 1
+    for topic in names.RATE_TOPICS:
+        if topic == names.MARKERS:
+            assert len(rec[topic]) == n_rate
+            continue
+        stamps = sorted({_stamp_of(d) for _, _, _, d in rec[topic]})
+        assert len(stamps) == n_rate, topic
+        assert set(stamps) <= set(ref)
+
+    # the values equal the batch run's (1e-9, normalised by the quantity's scale)
+    reels = [d for _, _, _, d in rec[names.TETHER_REELS]]
+    lib = [d for _, _, _, d in rec[names.TETHER_LIBRATION]]
+    units = [d for _, _, _, d in rec[names.REMOTE_UNITS]]
+    odom = [d for _, _, _, d in rec[names.HUB_ODOM]]
+    clouds = [d for _, _, _, d in rec[names.TETHER_POINTS]]
+    snaps = [ref[_stamp_of(d)] for d in reels]
+    _close([d.position for d in reels], [s.deployed_length_m for s in snaps])
+    _close([d.effort for d in reels], [s.tension_hub_n for s in snaps])
+    _close([np.reshape(d.position, (-1, 2))[:, 0] for d in lib],
+           [s.libration_in_plane_rad for s in snaps])
+    _close([np.reshape(d.position, (-1, 2))[:, 1] for d in lib],
+           [s.libration_out_of_plane_rad for s in snaps])
+    _close([d.effort for d in units], [s.tension_remote_unit_n for s in snaps])
+    _close([d.velocity for d in units], [s.remote_unit_spin_rate_radps for s in snaps])
+    osnaps = [ref[_stamp_of(d)] for d in odom]
+    w = [[d.twist.twist.angular.x, d.twist.twist.angular.y, d.twist.twist.angular.z]
+         for d in odom]
+    _close(w, [s.hub_omega_radps for s in osnaps])
+    _close(w[-1][2], osnaps[-1].hub_omega_radps[2], rtol=1e-12)
+    for cloud in clouds:
+        s = ref[_stamp_of(cloud)]
+        arr = conv.point_cloud_to_array(cloud)
+        _close(np.column_stack([arr["x"], arr["y"], arr["z"]]), s.node_position_body_m)
+        _close(arr["tension"], s.node_tension_n)
+    assert (snaps[-1].deployed_length_m > snaps[0].deployed_length_m).all()  # deploying
+    stop = [d[names.DIAG_RUN] for _, _, _, d in
+            [(a, b, c, conv.diagnostic_values(x)) for a, b, c, x in rec[names.DIAGNOSTICS]]
+            if names.DIAG_RUN in d]
+    assert stop[-1]["stop_reason"] == "end_time" and stop[-1]["run_state"] == "stopped"
+    assert summary.statistics.message_count == sum(len(v) for v in rec.values())
+
+
+def _tool(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", *args], env=ros_env(), text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+
+
+def _spin_until_exit(peer, proc, seconds: float = 60.0) -> tuple[int, str]:
+    peer.spin(seconds, lambda: proc.poll() is not None)
+    if proc.poll() is None:
+        proc.kill()
+    out, _ = proc.communicate(timeout=10)
+    return proc.returncode, out
+
+
+def _live_params(tmp_path, **node_values):
+    return short_params(tmp_path, shared={"dt_s": 0.005, "end_time_s": 500.0},
+                        nodes={"esail_simulator": node_values} if node_values else None)
+
+
+@pytest.mark.timeout(180)
+def test_jam_over_the_topic_and_jam_of_tether_9_refused(tmp_path, procs, peer):
+    params_file = _live_params(tmp_path)
+    watch = Watch(peer)
+    procs.node("controller", "controller", params_file)
+    procs.node("simulator", "simulator", params_file)
+    watch.wait_t(0.2)
+    code, out = _spin_until_exit(peer, _tool("esail_ros.ros_tools.jam", "1"))
+    assert code == 0 and "tether 1 jammed" in out, out
+    t_jam = watch.t_s
+    watch.wait_t(t_jam + 0.3)
+    after = [r for r in watch.reels if conv.stamp_s(r.header.stamp) > t_jam + TC_S]
+    length = np.array([list(r.position) for r in after])
+    assert np.ptp(length[:, 0]) < 1e-12, "tether 1 still deploys"
+    assert (np.diff(length[:, 1:], axis=0) > 0).all(), "the other tethers stopped"
+    assert peer.spin(10, lambda: watch.thrust and list(watch.thrust[-1].effort)[0] == 0.0)
+    assert list(watch.thrust[-1].effort)[1:] == [0.005, 0.005, 0.005]
+    assert watch.status[-1] == [1, 0, 0, 0]
+    accepted = [s for s in watch.diag_status(names.DIAG_FAULT) if s["accepted"] == "true"]
+    assert accepted and accepted[-1]["tether"] == "1"
+
+    n_status = len(watch.status)
+    code, out = _spin_until_exit(peer, _tool("esail_ros.ros_tools.jam", "9"))
+    assert code == 1 and "refused" in out and "1..4" in out, out
+    refused = [s for s in watch.diag_status(names.DIAG_FAULT) if s["accepted"] == "false"]
+    assert refused and refused[-1]["tether"] == "9" and refused[-1]["level"] == "1"
+    t_ref = watch.t_s
+    watch.wait_t(t_ref + 0.2)  # the run goes on
+    assert len(watch.status) == n_status and watch.status[-1] == [1, 0, 0, 0]
+    assert "jam of tether 9 refused" in procs.log("simulator")
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("on_timeout", ["pause", "hold"])
+def test_killed_controller_is_reported_then_restart_resumes(tmp_path, procs, peer, on_timeout):
+    params_file = _live_params(tmp_path, command_timeout_s=1.0, on_command_timeout=on_timeout)
+    watch = Watch(peer)
+    procs.node("controller", "controller", params_file)
+    procs.node("simulator", "simulator", params_file)
+    watch.wait_t(0.2)
+    procs.stop("controller", signal.SIGKILL)
+
+    def timed_out() -> bool:
+        return any(s["level"] == "1" for s in watch.diag_status(names.DIAG_COMMANDS))
+
+    assert peer.spin(20, timed_out), "no timeout reported on /diagnostics"
+    warn = [s for s in watch.diag_status(names.DIAG_COMMANDS) if s["level"] == "1"][0]
+    assert "no commands" in warn["message"]
+    peer.spin(1.0)
+    t0 = watch.t_s
+    peer.spin(1.5)
+    run_state = watch.diag_status(names.DIAG_RUN)[-1]["run_state"]
+    if on_timeout == "pause":
+        assert watch.t_s == t0 and run_state == "paused_no_commands"
+    else:
+        assert watch.t_s > t0 + 0.1 and run_state == "holding"
+
+    procs.node("controller2", "controller", params_file)
+
+    def resumed() -> bool:
+        return any("back" in s["message"] for s in watch.diag_status(names.DIAG_COMMANDS))
+
+    assert peer.spin(30, resumed), "the run did not resume"
+    t1 = watch.t_s
+    watch.wait_t(t1 + 0.2)
+    assert watch.diag_status(names.DIAG_RUN)[-1]["run_state"] == "running"
+
+
+@pytest.mark.timeout(120)
+def test_pause_step_reset_services(tmp_path, procs, peer):
+    from std_srvs.srv import SetBool, Trigger
+
+    params_file = _live_params(tmp_path)
+    watch = Watch(peer)
+    procs.node("controller", "controller", params_file)
+    procs.node("simulator", "simulator", params_file, "publish_rate_hz:=100.0")
+    watch.wait_t(0.1)
+    n = peer.node
+    base = f"/{names.SIMULATOR_NODE}"
+    pause = n.create_client(SetBool, f"{base}/pause")
+    step = n.create_client(Trigger, f"{base}/step")
+    reset = n.create_client(Trigger, f"{base}/reset")
+
+    def call(client, request):
+        assert peer.spin(20, client.service_is_ready), client.srv_name
+        future = client.call_async(request)
+        assert peer.spin(20, future.done)
+        return future.result()
+
+    assert call(pause, SetBool.Request(data=True)).success
+    peer.spin(0.5)
+    t0 = watch.t_s
+    peer.spin(1.0)
+    assert watch.t_s == t0
+    res = call(step, Trigger.Request())
+    assert res.success, res.message
+    assert peer.spin(5, lambda: watch.t_s >= t0 + TC_S - 1e-9) and abs(
+        watch.t_s - (t0 + TC_S)) < 1e-9
+    assert call(reset, Trigger.Request()).success
+    assert peer.spin(5, lambda: watch.t_s == 0.0)
+    assert call(pause, SetBool.Request(data=False)).success
+    watch.wait_t(0.05)
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize(("where", "name", "value"), [
+    ("shared", "dt_s", -0.001),
+    ("shared", "tether_count", 1),
+    ("node", "on_command_timeout", "maybe"),
+    ("node", "publish_rate_hz", 0.0),
+])
+def test_bad_parameter_file_exits_non_zero_naming_the_parameter(tmp_path, procs, where, name,
+                                                                value):
+    params_file = short_params(
+        tmp_path, shared={name: value} if where == "shared" else None,
+        nodes={"esail_simulator": {name: value}} if where == "node" else None)
+    sim = procs.node("simulator", "simulator", params_file)
+    code = _wait_exit(sim, 60)
+    assert code not in (0, -999), procs.log("simulator")
+    assert name in procs.log("simulator")
+
+
+@pytest.mark.timeout(150)
+def test_launch_runs_the_three_nodes_and_prints_the_recording(tmp_path):
+    params_file = short_params(tmp_path, shared={"dt_s": 0.005, "end_time_s": 0.2})
+    bag = tmp_path / "launched.mcap"
+    proc = subprocess.run(
+        [sys.executable, "-m", "esail_ros.ros_tools.launch", str(params_file), "--out", str(bag),
+         "--quiet"], env=ros_env(), text=True, capture_output=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert f"recording: {bag}" in proc.stdout
+    assert "end_time" in proc.stdout
+    summary, rec = _recording(bag)
+    assert len({_stamp_of(d) for _, _, _, d in rec[names.HUB_ODOM]}) == 21
+
+
+@pytest.mark.timeout(120)
+def test_free_run_is_paced_by_the_real_time_factor(tmp_path, procs, peer):
+    params_file = _live_params(tmp_path, lockstep=False, real_time_factor=2.0)
+    watch = Watch(peer)
+    procs.node("controller", "controller", params_file)
+    procs.node("simulator", "simulator", params_file)
+    watch.wait_t(0.2)
+    w0, t0 = time.monotonic(), watch.t_s
+    peer.spin(3.0)
+    rate = (watch.t_s - t0) / (time.monotonic() - w0)
+    assert 1.0 < rate < 2.5, f"sim s per wall s = {rate:.2f} (real_time_factor 2)"
+    assert watch.diag_status(names.DIAG_RUN)[-1]["mode"] == "free_run"
+    assert watch.thrust, "the controller answers in free run too"
