@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN = $(VENV)/bin
 
-.PHONY: demo test lint bench clean
+.PHONY: demo batch test bench clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -12,7 +12,13 @@ $(BIN)/.installed: pyproject.toml
 	$(BIN)/python -m pip install -e '.[dev]'
 	touch $@
 
+# Case E as three ROS 2 nodes (simulator, controller, recorder) in lockstep, recorded
+# to MCAP, then the figures and summary table of the recording.
 demo: $(BIN)/.installed
+	$(BIN)/esail launch E --out bags/case_E.mcap
+	$(BIN)/esail analyze bags/case_E.mcap --out bags/case_E_analysis
+
+batch: $(BIN)/.installed
 	$(BIN)/esail run E --out bags/case_E_batch.npz
 
 test: $(BIN)/.installed
@@ -21,6 +27,7 @@ test: $(BIN)/.installed
 
 bench: $(BIN)/.installed
 	$(BIN)/python bench/bench_case_e.py
+	$(BIN)/python bench/bench_ros.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

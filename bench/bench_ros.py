@@ -1,6 +1,7 @@
 """Benchmark: Case E, batch vs the ROS service in lockstep (with the recorder), same run.
 
     python bench/bench_ros.py [--duration 100] [--case E] [--compare-executors]
+                              [--control-period S]
 
 Prints: the batch wall time (sampled control, in-process), the ROS wall time of the
 simulator's run (first tick to stop; the three nodes as separate processes on a
@@ -116,6 +117,19 @@ def topic_table(bag: Path, wall_s: float, sim_s: float) -> list[tuple]:
     return [(t, types[t], n, b / n, n / sim_s, n / wall_s) for t, (n, b) in sorted(counts.items())]
 
 
+def _case_with_control_period(case: str, period_s: float) -> Path:
+    """A copy of the case's parameter file with another control period."""
+    import yaml
+
+    from esail_ros.model.parameters import resolve_parameter_file
+
+    data = yaml.safe_load(resolve_parameter_file(case).read_text())
+    data["/**"]["ros__parameters"]["control_period_s"] = float(period_s)
+    out = Path(tempfile.mkdtemp(prefix="bench_ros_case_")) / f"case_{case}_tc{period_s:g}.yaml"
+    out.write_text(yaml.safe_dump(data, sort_keys=False))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", default="E")
@@ -124,10 +138,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--compare-executors", action="store_true")
     ap.add_argument("--no-recorder-run", action="store_true",
                     help="also run without the recorder (to split the cost)")
+    ap.add_argument("--control-period", type=float, default=None, metavar="S",
+                    help="override control_period_s of the case (lockstep tick), s")
     ap.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                     help="extra environment of the nodes (e.g. FASTDDS_BUILTIN_TRANSPORTS=SHM)")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if args.control_period is not None:
+        args.case = str(_case_with_control_period(args.case, args.control_period))
+        print(f"control period {args.control_period:g} s")
 
     batch = run_batch(args.case, args.duration)
     print(f"batch  case {args.case} {args.duration:g} s sim (sampled): {batch['wall_s']:.2f} s "

@@ -40,6 +40,28 @@
     newton_tolerance: 1.0e-10
     newton_max_iterations: 100
     max_step_halvings: 4
+    jacobian_reuse_steps: 20
     wrap_angle_deg: 90.0
     output_interval_s: 0.1
     snapshot_interval_s: 10.0
+esail_simulator:
+  ros__parameters:
+    publish_rate_hz: 20.0  # state topics, sim time; odometry and /clock go every tick
+    lockstep: true  # wait for torque and thrust stamped t_k before integrating
+    real_time_factor: 0.0  # free-run pacing; 0 = as fast as possible
+    command_timeout_s: 2.0  # wall time without commands before reporting
+    on_command_timeout: "pause"  # pause | hold
+    keep_alive_after_stop: false
+    duration_s: 0.0  # 0 = end_time_s
+    wait_for_subscribers: false
+    executor: "events"  # events | single
+esail_controller:
+  ros__parameters:
+    executor: "events"
+esail_recorder:
+  ros__parameters:
+    rescan_period_s: 1.0
+    flush_period_s: 1.0
+    chunk_size_bytes: 262144
+    compression: "zstd"  # zstd | lz4 | none
+    executor: "events"

@@ -286,7 +286,7 @@ class Simulation:
         """Outputs of the current state (see Snapshot)."""
         st = self.state
         p = self.params
-        out = tether_outputs(p, st)
+        out = tether_outputs(p, st, self._frames)
         node_tether = np.repeat(np.arange(st.tether_count), st.node_count)
         node_index = np.concatenate([np.arange(c) for c in st.node_count])
         node_tension = np.empty(st.x.shape[0])
@@ -329,5 +329,5 @@ class Simulation:
             control_torque_body_nm=self.control_torque_now(),
             thrust_n=self.last_thrust_n.copy(),
             stop_reason=self.stop_reason,
-            extra={"hub_inertia_kg_m2": hub_inertia_kg_m2(p, st)},
+            extra={"hub_inertia_kg_m2": hub_inertia_kg_m2(p, st, self._anchor)},
         )

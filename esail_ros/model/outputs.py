@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .frames import quaternion_xyzw_from_euler, rotation_b2g
 from .parameters import ModelParameters
@@ -52,48 +53,63 @@ def material_velocity(state: SystemState, j: int) -> np.ndarray:
     return v
 
 
-def tether_outputs(params: ModelParameters, state: SystemState) -> TetherOutputs:
-    """Libration angles and rates (Eq. 37-38), spin rate, tensions and lengths."""
-    m = state.tether_count
-    R = rotation_b2g(state.hub[6:9])
-    omega = state.hub[9:12]
-    frames = anchor_frames(params)
-    z_b = R[:, 2]
-    out = {k: np.zeros(m) for k in (
-        "a", "b", "ad", "bd", "spin", "len", "th", "tr")}
-    counts = np.zeros(m, dtype=np.int64)
-    tensions = []
+@njit(cache=True)
+def _tether_kinematics(hub, x, v, p, node_start, node_count, frames, ea):
+    """Per-tether libration (Eq. 37-38) and rates, remote-unit spin rate about Z_b,
+    deployed length and element tensions, for all tethers (compiled: called at every
+    output and every ROS publish)."""
+    m = node_start.shape[0]
+    out = np.zeros((8, m))
+    tension = np.zeros(x.shape[0] - m)
+    R = rotation_b2g(hub[6:9])
+    om = hub[9:12]
+    zb = R[:, 2].copy()
+    k_el = 0
     for j in range(m):
-        sl = state.nodes_of(j)
-        x, v, p = state.x[sl], state.v[sl], state.p[sl]
-        d = x[-1] - x[0]
-        dd = v[-1] - v[0]
-        # in the anchor frame; d/dt(Rᵀ d) = Rᵀ ḋ − ω × (Rᵀ d)
+        n1 = node_start[j]
+        nt = n1 + node_count[j] - 1
+        d = x[nt] - x[n1]
+        dd = v[nt] - v[n1]
         db = R.T @ d
-        ddb = R.T @ dd - np.cross(omega, db)
+        # d/dt(Rᵀ d) = Rᵀ ḋ − ω × (Rᵀ d)
+        ddb = R.T @ dd - np.cross(om, db)
         ra = frames[j] @ db
         rad = frames[j] @ ddb
-        alpha = np.arctan2(ra[1], ra[0])
-        rho = np.hypot(ra[0], ra[1])
-        beta = np.arctan2(ra[2], rho)
-        rho2 = ra[0] ** 2 + ra[1] ** 2
-        out["a"][j] = alpha
-        out["b"][j] = beta
-        out["ad"][j] = (ra[0] * rad[1] - ra[1] * rad[0]) / rho2
+        rho2 = ra[0] * ra[0] + ra[1] * ra[1]
+        rho = np.sqrt(rho2)
+        out[0, j] = np.arctan2(ra[1], ra[0])
+        out[1, j] = np.arctan2(ra[2], rho)
+        out[2, j] = (ra[0] * rad[1] - ra[1] * rad[0]) / rho2
         rhod = (ra[0] * rad[0] + ra[1] * rad[1]) / rho
-        out["bd"][j] = (rho * rad[2] - ra[2] * rhod) / (rho2 + ra[2] ** 2)
-        # remote unit spin about Z_b: ((r × ṙ)·Z_b)/|r⊥|²
-        r_tip, v_tip = x[-1], v[-1]
-        r_perp = r_tip - np.dot(r_tip, z_b) * z_b
-        out["spin"][j] = np.dot(np.cross(r_tip, v_tip), z_b) / np.dot(r_perp, r_perp)
-        out["len"][j] = p[-1] - p[0]
-        T = element_tensions(params, state, j)
-        tensions.append(T)
-        out["th"][j] = T[0]
-        out["tr"][j] = T[-1]
-        counts[j] = p.size - 1
-    return TetherOutputs(out["a"], out["b"], out["ad"], out["bd"], out["spin"], out["len"],
-                         out["th"], out["tr"], counts, tensions)
+        out[3, j] = (rho * rad[2] - ra[2] * rhod) / (rho2 + ra[2] * ra[2])
+        r_tip = x[nt]
+        r_perp = r_tip - np.dot(r_tip, zb) * zb
+        out[4, j] = np.dot(np.cross(r_tip, v[nt]), zb) / np.dot(r_perp, r_perp)
+        out[5, j] = p[nt] - p[n1]
+        for n in range(n1, nt):
+            Le = np.sqrt(np.sum((x[n + 1] - x[n]) ** 2))
+            Lp = p[n + 1] - p[n]
+            tension[k_el] = max(ea * (Le - Lp) / Lp, 0.0)
+            k_el += 1
+        out[6, j] = tension[k_el - (nt - n1)]
+        out[7, j] = tension[k_el - 1]
+    return out, tension
+
+
+def tether_outputs(params: ModelParameters, state: SystemState,
+                   frames: np.ndarray | None = None) -> TetherOutputs:
+    """Libration angles and rates (Eq. 37-38), spin rate, tensions and lengths.
+
+    frames : anchor frames (m, 3, 3) if already at hand (see anchor_frames).
+    """
+    if frames is None:
+        frames = anchor_frames(params)
+    out, tension = _tether_kinematics(state.hub, state.x, state.v, state.p, state.node_start,
+                                      state.node_count, frames, params.ea_n)
+    counts = state.node_count - 1
+    splits = np.cumsum(counts)[:-1]
+    return TetherOutputs(out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7],
+                         counts.copy(), np.split(tension, splits))
 
 
 def hub_mass_kg(params: ModelParameters, state: SystemState) -> float:
@@ -102,13 +118,17 @@ def hub_mass_kg(params: ModelParameters, state: SystemState) -> float:
     return params.hub_mass_kg - params.rho_a_kg_m * float(np.sum(deployed))
 
 
-def hub_inertia_kg_m2(params: ModelParameters, state: SystemState) -> np.ndarray:
+def hub_inertia_kg_m2(params: ModelParameters, state: SystemState,
+                      anchors: np.ndarray | None = None) -> np.ndarray:
     """Body-frame hub inertia: the reeled-out material leaves from the anchors, so
     H(t) = H₀ − ρA Σ_j ΔL_j (|r_j|² I − r_j r_jᵀ) (**Decision**, see README)."""
     H = params.hub_inertia_kg_m2.copy()
     deployed = state.p1_initial - state.p[state.node_start]
-    for j, r in enumerate(params.anchor_positions_body_m):
-        H -= params.rho_a_kg_m * deployed[j] * (np.dot(r, r) * np.eye(3) - np.outer(r, r))
+    if anchors is None:
+        anchors = params.anchor_positions_body_m
+    r2 = np.einsum("ji,ji->j", anchors, anchors)
+    w = params.rho_a_kg_m * deployed
+    H -= np.eye(3) * np.dot(w, r2) - np.einsum("j,ja,jb->ab", w, anchors, anchors)
     return H
 
 

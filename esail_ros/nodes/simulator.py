@@ -29,6 +29,8 @@ WATCHDOG_PERIOD_S = 0.05
 #: While waiting for commands, the current odometry is sent again this often (wall s),
 #: so that a controller that (re)joins late gets a state to answer.
 REPUBLISH_PERIOD_S = 0.5
+#: Longest wait (wall s) for subscribers with wait_for_subscribers before starting anyway.
+SUBSCRIBER_WAIT_LIMIT_S = 15.0
 #: Longest wait for the last messages to be acknowledged at exit, s.
 FLUSH_TIMEOUT_S = 3.0
 
@@ -89,6 +91,7 @@ def make_node(argv: Sequence[str]):
             self.keep_alive = bool(g("keep_alive_after_stop"))
             self.duration_s = float(g("duration_s"))
             self.wait_for_subscribers = bool(g("wait_for_subscribers"))
+            self.created_wall = time.monotonic()
             self._check_node_parameters()
             self.params, self.params_path = _load_model(argv, str(g("case")))
             self.case = case_label(self.params_path, getattr(self.params, "case", ""))
@@ -402,11 +405,22 @@ def make_node(argv: Sequence[str]):
             self._event(names.DIAG_FAULT, OK, f"tether {j} jammed at t = {self.sim.t_s:.6g} s",
                         tether=j, accepted=True, t_s=self.sim.t_s)
 
+        def _subscribers_ready(self) -> bool:
+            """Every state topic has a subscriber, and the command topics have one besides
+            this node's own (the recorder), so a recording misses nothing from t = 0."""
+            return (all(p.get_subscription_count() > 0 for p in self.pub.values())
+                    and all(self.count_subscribers(t) >= 2
+                            for t in (names.CMD_TORQUE, names.CMD_THRUST)))
+
         def _watchdog(self) -> None:
             now = time.monotonic()
             if not self.started:
-                if not self.wait_for_subscribers or all(
-                        p.get_subscription_count() > 0 for p in self.pub.values()):
+                if not self.wait_for_subscribers or self._subscribers_ready():
+                    self._start()
+                elif now - self.created_wall > SUBSCRIBER_WAIT_LIMIT_S:
+                    self.get_logger().warning(
+                        f"wait_for_subscribers: not every topic has a subscriber after "
+                        f"{SUBSCRIBER_WAIT_LIMIT_S:g} s; starting anyway")
                     self._start()
                 return
             if not self._can_run():

@@ -21,6 +21,8 @@ from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
+from msgs_util import names
+
 from . import ensure_local_discovery
 
 NODES = ("recorder", "controller", "simulator")
@@ -158,6 +160,25 @@ def summarize_recording(path: Path) -> str:
     return "\n".join(lines)
 
 
+def last_run_status(path: Path) -> dict[str, str]:
+    """Key/values of the simulator's last run status recorded on /diagnostics ({} if none).
+
+    The launcher's own progress subscription can miss the final status of a short run
+    (the simulator may stop before it is matched); the recording has it.
+    """
+    from mcap_ros2.reader import read_ros2_messages
+
+    values: dict[str, str] = {}
+    try:
+        for msg in read_ros2_messages(str(path), topics=[names.DIAGNOSTICS]):
+            for status in msg.ros_msg.status:
+                if status.name == names.DIAG_RUN:
+                    values = {kv.key: kv.value for kv in status.values}
+    except Exception:  # noqa: BLE001 - a cut recording: keep what was read
+        pass
+    return values
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``esail launch CASE_OR_YAML [options]``; returns 0 when every node ended cleanly."""
     ap = argparse.ArgumentParser(prog="esail launch", description=__doc__.splitlines()[0])
@@ -253,6 +274,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"esail launch: {name} failed (exit {procs[name].returncode}):\n  "
               + "\n  ".join(tail), file=sys.stderr)
     v = progress.values
+    if v.get("stop_reason") in (None, "none") and not args.no_record and bag.exists():
+        v = last_run_status(bag) or v
     if v:
         reason = v.get("stop_reason")
         if reason in (None, "none") and interrupted:
