@@ -118,3 +118,38 @@ def shutdown(node=None, executor=None) -> None:
     except Exception:  # noqa: BLE001
         pass
     rclpy.try_shutdown()
+
+
+def run_node(prog: str, argv: Sequence[str] | None, make_node: Callable,
+             start_errors: tuple = (ValueError,), done: Callable | None = None,
+             on_stopped: Callable | None = None, on_exit: Callable | None = None) -> int:
+    """The whole life of one node process; the ``main()`` of every node.
+
+    rclpy start-up (exit 2 if rcl refuses the command line or the parameter file),
+    ``make_node(args)`` (exit 2 on one of ``start_errors``, whose message names the
+    bad parameter), spin until a signal or ``done(node)``, then ``on_stopped(node,
+    stop)`` (its return value is the exit code, default 0); ``on_exit(node)`` runs in
+    the ``finally``, before shutdown.
+    """
+    args = list(sys.argv if argv is None else argv)
+    try:
+        args, stop = init_ros(args)
+    except Exception as exc:  # noqa: BLE001 - rcl refuses the command line or the file
+        print(f"{prog}: cannot start: {exc}", file=sys.stderr)
+        return 2
+    node = executor = None
+    try:
+        try:
+            node = make_node(args)
+        except start_errors as exc:
+            print(f"{prog}: {exc}", file=sys.stderr)
+            return 2
+        executor = make_executor(str(node.get_parameter("executor").value))
+        executor.add_node(node)
+        spin_until(executor, stop, done=None if done is None else (lambda: done(node)))
+        code = on_stopped(node, stop) if on_stopped is not None else 0
+        return int(code or 0)
+    finally:
+        if on_exit is not None and node is not None:
+            on_exit(node)
+        shutdown(node, executor)

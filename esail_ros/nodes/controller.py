@@ -17,7 +17,7 @@ import numpy as np
 from msgs_util import conversions as conv
 from msgs_util import names, qos
 
-from . import init_ros, make_executor, params_files_from_argv, shutdown, spin_until
+from . import params_files_from_argv, run_node
 
 NODE_PARAMETERS: dict[str, object] = {
     "case": "",
@@ -91,26 +91,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `esail-controller` (exit 2 on a bad parameter)."""
     from esail_ros.model.parameters import ParameterError
 
-    args = list(sys.argv if argv is None else argv)
-    try:
-        args, stop = init_ros(args)
-    except Exception as exc:
-        print(f"esail-controller: cannot start: {exc}", file=sys.stderr)
-        return 2
-    node = executor = None
-    try:
-        try:
-            node = make_node(args)
-        except ParameterError as exc:
-            print(f"esail-controller: {exc}", file=sys.stderr)
-            return 2
-        executor = make_executor(str(node.get_parameter("executor").value))
-        executor.add_node(node)
-        spin_until(executor, stop)
-        return 0
-    finally:
-        shutdown(node, executor)
-
+    return run_node("esail-controller", argv, make_node, (ParameterError,))
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -29,7 +29,7 @@ from mcap.writer import CompressionType, Writer
 
 from msgs_util import names, schemas
 
-from . import case_label, init_ros, make_executor, params_files_from_argv, shutdown, spin_until
+from . import case_label, params_files_from_argv, run_node
 
 NODE_PARAMETERS: dict[str, object] = {
     "output": "",
@@ -229,33 +229,17 @@ def make_node(argv: Sequence[str]):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `esail-recorder` (exit 2 if it cannot start)."""
-    args = list(sys.argv if argv is None else argv)
-    try:
-        args, stop = init_ros(args)
-    except Exception as exc:
-        print(f"esail-recorder: cannot start: {exc}", file=sys.stderr)
-        return 2
-    node = executor = None
-    try:
-        try:
-            node = make_node(args)
-        except (ValueError, OSError) as exc:
-            print(f"esail-recorder: {exc}", file=sys.stderr)
-            return 2
-        executor = make_executor(str(node.get_parameter("executor").value))
-        executor.add_node(node)
-        t0 = time.monotonic()
-        spin_until(executor, stop)
+    t0 = time.monotonic()
+
+    def report(node, _stop) -> int:
         node.writer.finish()
         counts = node.writer.message_counts
         print(f"esail-recorder: {sum(counts.values())} messages on {len(counts)} topics in "
               f"{time.monotonic() - t0:.1f} s -> {node.output}", flush=True)
         return 0
-    finally:
-        if node is not None:
-            node.writer.finish()
-        shutdown(node, executor)
 
+    return run_node("esail-recorder", argv, make_node, (ValueError, OSError),
+                    on_stopped=report, on_exit=lambda node: node.writer.finish())
 
 if __name__ == "__main__":
     sys.exit(main())

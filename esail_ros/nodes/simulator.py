@@ -22,7 +22,7 @@ import numpy as np
 from msgs_util import conversions as conv
 from msgs_util import names, qos
 
-from . import case_label, init_ros, make_executor, params_files_from_argv, shutdown, spin_until
+from . import case_label, params_files_from_argv, run_node
 
 #: Wall period of the watchdog (timeouts, start gate, republishing), s.
 WATCHDOG_PERIOD_S = 0.05
@@ -500,35 +500,21 @@ def make_node(argv: Sequence[str]):
     return SimulatorNode()
 
 
+def _after_stop(node, stop) -> int:
+    if stop.requested and node.stop_reason is None:
+        node.get_logger().info(f"interrupted at t = {node.sim.t_s:.6g} s")
+        node.stop_reason = "interrupted"
+        node._publish_diagnostics()
+    node.flush()
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `esail-simulator` (exit 0 after a stop, 2 on a bad parameter)."""
-    args = list(sys.argv if argv is None else argv)
     from esail_ros.model.parameters import ParameterError
 
-    try:
-        args, stop = init_ros(args)
-    except Exception as exc:  # rcl refuses the command line or the parameter file
-        print(f"esail-simulator: cannot start: {exc}", file=sys.stderr)
-        return 2
-    node = executor = None
-    try:
-        try:
-            node = make_node(args)
-        except ParameterError as exc:
-            print(f"esail-simulator: {exc}", file=sys.stderr)
-            return 2
-        executor = make_executor(str(node.get_parameter("executor").value))
-        executor.add_node(node)
-        spin_until(executor, stop, done=lambda: node.done)
-        if stop.requested and node.stop_reason is None:
-            node.get_logger().info(f"interrupted at t = {node.sim.t_s:.6g} s")
-            node.stop_reason = "interrupted"
-            node._publish_diagnostics()
-        node.flush()
-        return 0
-    finally:
-        shutdown(node, executor)
-
+    return run_node("esail-simulator", argv, make_node, (ParameterError,),
+                    done=lambda node: node.done, on_stopped=_after_stop)
 
 if __name__ == "__main__":
     sys.exit(main())
