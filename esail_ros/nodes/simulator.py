@@ -172,6 +172,7 @@ def make_node(argv: Sequence[str]):
             self.commands_seen = False
             self.last_command_wall = time.monotonic()
             self.waiting_since = time.monotonic()
+            self.no_controller_reported = False
             self.last_odom_wall = 0.0
             self.paused = False
             self.timed_out = False
@@ -307,8 +308,15 @@ def make_node(argv: Sequence[str]):
         def _tick(self, torque: np.ndarray, thrust: np.ndarray | None) -> None:
             """Advance one control period holding (torque, thrust), then publish."""
             self.wait_total_s += time.monotonic() - self.waiting_since
+            jammed_before = self.sim.jammed.copy()
             self.sim.advance(torque_body_nm=torque, thrust_n=thrust)
             self.ticks += 1
+            for j in np.flatnonzero(self.sim.jammed & ~jammed_before):
+                # a jam of the case's schedule: tell the controller before the next state
+                self._publish_fault_status()
+                self._event(names.DIAG_FAULT, WARN,
+                            f"tether {j + 1} jammed (scheduled) at t = {self.sim.t_s:.6g} s",
+                            tether=int(j + 1), accepted=True, t_s=self.sim.t_s)
             self.torque_k = self.thrust_k = None
             if self.sim.finished:
                 self.stop_reason = self.sim.stop_reason
@@ -431,7 +439,17 @@ def make_node(argv: Sequence[str]):
                 self._publish_odom()  # a (re)joining controller gets a state to answer
                 if not self.commands_seen:
                     self._publish_diagnostics()
-            if not self.commands_seen or self.timed_out:
+            if not self.commands_seen:
+                # no controller yet: say so once (lockstep keeps waiting, nothing is held)
+                if (self.lockstep and not self.no_controller_reported
+                        and now - self.waiting_since > self.command_timeout_s):
+                    self.no_controller_reported = True
+                    self._event(names.DIAG_COMMANDS, WARN,
+                                f"no command received {now - self.waiting_since:.2f} s after "
+                                f"the first state (command_timeout_s = "
+                                f"{self.command_timeout_s}): waiting for a controller")
+                return
+            if self.timed_out:
                 return
             since = self.waiting_since if self.lockstep else self.last_command_wall
             if now - since > self.command_timeout_s:

@@ -36,12 +36,23 @@ def private_domain_id() -> int:
     return 1 + (os.getpid() * 7919 + int(time.time())) % 100
 
 
+def _die_with_parent() -> None:
+    """In a node process: receive SIGTERM when the launcher dies, even by SIGKILL, so no
+    node outlives `esail launch` (Linux prctl PR_SET_PDEATHSIG; elsewhere a no-op)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
 def child_env(domain_id: int | None = None) -> dict[str, str]:
     """Environment of the node processes: domain, localhost discovery, this package importable."""
     env = dict(os.environ)
     if "ROS_DOMAIN_ID" not in env:
         env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else private_domain_id())
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # the service runs on one machine
     root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
     env.setdefault("PYTHONUNBUFFERED", "1")
@@ -245,7 +256,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             logs[name] = (log_dir / f"{name}.log").open("w")
             procs[name] = subprocess.Popen(
                 node_command(name, params_file, overrides[name]), env=env,
-                stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True)
+                stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True,
+                preexec_fn=_die_with_parent)
             time.sleep(0.3 if name == "recorder" else 0.0)
         progress.start()
         while not interrupted:

@@ -221,6 +221,23 @@ def test_jam_over_the_topic_and_jam_of_tether_9_refused(tmp_path, procs, peer):
     assert "jam of tether 9 refused" in procs.log("simulator")
 
 
+@pytest.mark.timeout(120)
+def test_scheduled_jam_reaches_the_status_topic_and_the_controller(tmp_path, procs, peer):
+    """Case J's own schedule (tether 1 at 0.3 s here): the jam the simulator applies is
+    published on /esail/fault/status and the controller cuts that thrust."""
+    params_file = short_params(tmp_path, case="J",
+                               shared={"dt_s": 0.005, "end_time_s": 500.0, "jam_time_s": 0.3})
+    watch = Watch(peer)
+    procs.node("controller", "controller", params_file)
+    procs.node("simulator", "simulator", params_file)
+    watch.wait_t(0.6)
+    assert peer.spin(10, lambda: watch.status and watch.status[-1] == [1, 0, 0, 0])
+    assert peer.spin(10, lambda: watch.thrust and list(watch.thrust[-1].effort)[0] == 0.0)
+    late = [m for m in watch.thrust if conv.stamp_s(m.header.stamp) >= 0.3 + 2 * TC_S]
+    assert late and all(list(m.effort) == [0.0, 0.005, 0.005, 0.005] for m in late)
+    assert "tether 1 jammed (scheduled)" in procs.log("simulator")
+
+
 @pytest.mark.timeout(180)
 @pytest.mark.parametrize("on_timeout", ["pause", "hold"])
 def test_killed_controller_is_reported_then_restart_resumes(tmp_path, procs, peer, on_timeout):
