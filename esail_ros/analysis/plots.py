@@ -192,42 +192,7 @@ def plot_libration_vs_time(runs: Sequence[RunSeries], path: Path) -> Path:
 
 def plot_spin_vs_length(runs: Sequence[RunSeries], path: Path) -> Path:
     """(b) Remote-unit spin velocity vs deployed length, hub spin rate dashed."""
-    m = _tether_count(runs)
-    ncols = min(m, 2) if m > 2 else m
-    nrows = int(math.ceil(m / ncols))
-    fig, axes = _figure(nrows, ncols, 5.2 * ncols + 0.5, 3.6 * nrows + 0.8)
-    for i, run in enumerate(runs):
-        c = _colour(i)
-        for j in range(run.tether_count):
-            ax = axes.flat[j]
-            L = run.deployed_length_m[:, j]
-            ax.plot(
-                *envelope(L, run.remote_unit_spin_rate_radps[:, j] * _DEG),
-                color=c,
-                alpha=_alpha(runs),
-                lw=1.1,
-            )
-            ax.plot(
-                *envelope(L, run.hub_omega_radps[:, 2] * _DEG),
-                color=c,
-                alpha=_alpha(runs),
-                lw=1.0,
-                ls="--",
-            )
-    for j in range(m):
-        ax = axes.flat[j]
-        ax.set_title(f"remote unit {j + 1}")
-        ax.set_xlabel("deployed length (m)")
-        ax.set_ylabel("spin velocity about Z_b (deg/s)")
-    for ax in list(axes.flat)[m:]:
-        ax.set_visible(False)
-    fig.suptitle("Spin velocity of the remote units (solid) and of the hub ω_z (dashed)")
-    style = [
-        Line2D([], [], color="k", lw=1.1, label="remote unit"),
-        Line2D([], [], color="k", lw=1.0, ls="--", label="hub ω_z"),
-    ]
-    _legend(fig, runs, style)
-    return _save(fig, path)
+    return _spin(runs, path, "length")
 
 
 def plot_spin_vs_time(runs: Sequence[RunSeries], path: Path) -> Path:
@@ -235,6 +200,12 @@ def plot_spin_vs_time(runs: Sequence[RunSeries], path: Path) -> Path:
 
     The form of (b) for runs without deployment (Case A) or with a jam.
     """
+    return _spin(runs, path, "time")
+
+
+def _spin(runs: Sequence[RunSeries], path: Path, against: str) -> Path:
+    """Spin velocity of every remote unit (solid) and of the hub (dashed), against
+    deployed length or time."""
     m = _tether_count(runs)
     ncols = min(m, 2) if m > 2 else m
     nrows = int(math.ceil(m / ncols))
@@ -243,26 +214,20 @@ def plot_spin_vs_time(runs: Sequence[RunSeries], path: Path) -> Path:
         c = _colour(i)
         for j in range(run.tether_count):
             ax = axes.flat[j]
-            ax.plot(
-                *envelope(run.t_s, run.remote_unit_spin_rate_radps[:, j] * _DEG),
-                color=c,
-                alpha=_alpha(runs),
-                lw=1.1,
-            )
-            ax.plot(
-                *envelope(run.t_s, run.hub_omega_radps[:, 2] * _DEG),
-                color=c,
-                alpha=_alpha(runs),
-                lw=1.0,
-                ls="--",
-            )
-            _jam_lines(ax, run, c, tether=j)
+            x = run.deployed_length_m[:, j] if against == "length" else run.t_s
+            ax.plot(*envelope(x, run.remote_unit_spin_rate_radps[:, j] * _DEG),
+                    color=c, alpha=_alpha(runs), lw=1.1)
+            ax.plot(*envelope(x, run.hub_omega_radps[:, 2] * _DEG),
+                    color=c, alpha=_alpha(runs), lw=1.0, ls="--")
+            if against == "time":
+                _jam_lines(ax, run, c, tether=j)
     for j in range(m):
         ax = axes.flat[j]
         ax.set_title(f"remote unit {j + 1}")
-        ax.set_xlabel("time (s)")
+        ax.set_xlabel("deployed length (m)" if against == "length" else "time (s)")
         ax.set_ylabel("spin velocity about Z_b (deg/s)")
-        ax.ticklabel_format(axis="y", useOffset=False)
+        if against == "time":
+            ax.ticklabel_format(axis="y", useOffset=False)
     for ax in list(axes.flat)[m:]:
         ax.set_visible(False)
     fig.suptitle("Spin velocity of the remote units (solid) and of the hub ω_z (dashed)")

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 import yaml
 from analysis_helpers import (
+    SERIES_ATOL,
     SHORT_DT_S,
     SHORT_OUTPUT_INTERVAL_S,
     assert_same_series,
@@ -40,22 +41,8 @@ LIVE_DURATION_S = 1.0
 LIVE_TIMEOUT_S = 60.0
 
 # Lockstep ROS and batch runs share the stepping loop and the sampled control
-# law: they agree to rounding (float64 on the wire; Euler via a quaternion).
-LIVE_ATOL = {
-    "deployed_length_m": 1e-12,
-    "libration_in_plane_rad": 1e-15,
-    "libration_out_of_plane_rad": 1e-15,
-    "remote_unit_spin_rate_radps": 1e-15,
-    "tension_hub_n": 1e-12,
-    "tension_remote_unit_n": 1e-12,
-    "hub_omega_radps": 1e-15,
-    "hub_euler_rad": 1e-12,
-    "control_torque_body_nm": 1e-9,
-    "thrust_n": 1e-15,
-    "newton_iterations": 0.0,
-    "residual": 1e-20,
-    "constraint_violation_m": 1e-20,
-}
+# law: they agree to rounding, the same tolerances as recording vs result file.
+LIVE_ATOL = SERIES_ATOL
 
 
 def _nodes_available() -> bool:
