@@ -59,15 +59,22 @@ def cmd_list(args) -> int:
         _close(node)
 
 
+def _resolve_or_report(node, executor, args, verb: str) -> str | None:
+    """The topic's type, or None after saying on stderr that nothing publishes it."""
+    type_name = _resolve(node, executor, args.topic, args.wait)
+    if type_name is None:
+        print(f"esail topic {verb}: no publisher on {args.topic} within {args.wait} s",
+              file=sys.stderr)
+    return type_name
+
+
 def cmd_echo(args) -> int:
     from msgs_util.conversions import message_class, message_to_dict
 
     node, executor = start_node("esail_topic_echo")
     try:
-        type_name = _resolve(node, executor, args.topic, args.wait)
+        type_name = _resolve_or_report(node, executor, args, "echo")
         if type_name is None:
-            print(f"esail topic echo: no publisher on {args.topic} within {args.wait} s",
-                  file=sys.stderr)
             return 1
         cls = message_class(type_name)
         count = {"n": 0}
@@ -96,10 +103,8 @@ def cmd_hz(args) -> int:
 
     node, executor = start_node("esail_topic_hz")
     try:
-        type_name = _resolve(node, executor, args.topic, args.wait)
+        type_name = _resolve_or_report(node, executor, args, "hz")
         if type_name is None:
-            print(f"esail topic hz: no publisher on {args.topic} within {args.wait} s",
-                  file=sys.stderr)
             return 1
         arrivals: deque[float] = deque(maxlen=args.window + 1)
         total = {"n": 0, "bytes": 0}
