@@ -33,7 +33,8 @@ sys.path.insert(0, str(ROOT))
 RECORDER_NICE = int(os.environ.get("ESAIL_RECORDER_NICE", "0"))
 
 STOP_RE = re.compile(r"stopped at t = ([0-9.eE+-]+) s: (\w+) after ([0-9.]+) s wall, (\d+) ticks, "
-                     r"lockstep wait ([0-9.]+) us/tick")
+                     r"lockstep wait ([0-9.]+) us/tick"
+                     r"(?:, periods integrated ahead: (\d+) adopted, (\d+) redone)?")
 
 
 def run_batch(case: str, duration_s: float) -> dict:
@@ -51,36 +52,46 @@ def run_batch(case: str, duration_s: float) -> dict:
 
 
 def run_ros(case: str, duration_s: float, workdir: Path, executor: str = "events",
-            rate_hz: float = 20.0, record: bool = True, extra_env: dict | None = None) -> dict:
+            rate_hz: float = 20.0, record: bool = True, extra_env: dict | None = None,
+            sim_params: list[str] | None = None, label: str = "run") -> dict:
     """The three nodes as processes; returns the simulator's own timing and the bag."""
     from esail_ros.model.parameters import resolve_parameter_file
+    from esail_ros.ros_tools.domain import reserve_domain_id
     from esail_ros.ros_tools.launch import child_env, node_command
 
     params_file = str(resolve_parameter_file(case).resolve())
-    env = child_env(domain_id=1 + os.getpid() % 100)
-    env["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 100)
+    domain = reserve_domain_id()  # a private domain for this run, released at the end
+    env = child_env(domain.domain_id)
+    env["ROS_DOMAIN_ID"] = str(domain.domain_id)  # whatever the shell sets
     env.update(extra_env or {})
-    bag = workdir / f"bench_{executor}.mcap"
+    bag = workdir / f"bench_{label}.mcap"
     over = {
         "recorder": [f"output:={bag}", f"executor:={executor}"],
         "controller": [f"executor:={executor}"],
         "simulator": [f"duration_s:={duration_s}", f"wait_for_subscribers:={str(record).lower()}",
-                      f"publish_rate_hz:={rate_hz}", f"executor:={executor}"],
+                      f"publish_rate_hz:={rate_hz}", f"executor:={executor}",
+                      *(sim_params or [])],
     }
     if not record:
         del over["recorder"]
     procs: dict[str, subprocess.Popen] = {}
-    logs = {n: (workdir / f"{n}_{executor}.log") for n in over}
+    logs = {n: (workdir / f"{n}_{label}.log") for n in over}
     files = {n: p.open("w") for n, p in logs.items()}
     try:
         for name in [n for n in ("recorder", "controller", "simulator") if n in over]:
             procs[name] = subprocess.Popen(
                 node_command(name, params_file, over[name]), env=env, stdout=files[name],
-                stderr=subprocess.STDOUT,
+                stderr=subprocess.STDOUT, pass_fds=(domain.fd,),  # they hold it too
                 preexec_fn=((lambda: os.nice(RECORDER_NICE))
                             if name == "recorder" and RECORDER_NICE else None))
-        procs["simulator"].wait(timeout=max(600.0, 50 * duration_s))
+        cpu = {}
+        while procs["simulator"].poll() is None:
+            for name, p in procs.items():
+                cpu[name] = _cpu_s(p.pid) or cpu.get(name, 0.0)
+            time.sleep(0.05)
         time.sleep(1.0)
+        for name, p in procs.items():
+            cpu[name] = _cpu_s(p.pid) or cpu.get(name, 0.0)
     finally:
         for name in ("simulator", "controller", "recorder"):
             p = procs.get(name)
@@ -92,13 +103,24 @@ def run_ros(case: str, duration_s: float, workdir: Path, executor: str = "events
                     p.kill()
         for f in files.values():
             f.close()
+        domain.release()
     text = logs["simulator"].read_text()
     m = STOP_RE.search(text)
     if m is None:
         raise RuntimeError(f"simulator did not stop cleanly:\n{text[-2000:]}")
     return {"t_s": float(m.group(1)), "stop_reason": m.group(2), "wall_s": float(m.group(3)),
             "ticks": int(m.group(4)), "wait_us": float(m.group(5)),
-            "bag": bag if record else None}
+            "ahead_adopted": int(m.group(6) or 0), "ahead_redone": int(m.group(7) or 0),
+            "bag": bag if record else None, "cpu_s": cpu}
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a live process (0 once it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def topic_table(bag: Path, wall_s: float, sim_s: float) -> list[tuple]:
@@ -140,6 +162,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="also run without the recorder (to split the cost)")
     ap.add_argument("--control-period", type=float, default=None, metavar="S",
                     help="override control_period_s of the case (lockstep tick), s")
+    ap.add_argument("--compare-plain", action="store_true",
+                    help="also run with predict_commands:=false (no period integrated ahead)")
+    ap.add_argument("--sim-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="extra simulator parameter of every ROS run (e.g. clock_rate_hz:=20)")
     ap.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                     help="extra environment of the nodes (e.g. FASTDDS_BUILTIN_TRANSPORTS=SHM)")
     args = ap.parse_args(argv)
@@ -154,14 +180,21 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench_ros_") as tmp:
         work = Path(tmp)
         extra = dict(e.split("=", 1) for e in args.env)
-        runs = {"events": run_ros(args.case, args.duration, work, "events", args.rate,
-                                  extra_env=extra)}
+        common = {"extra_env": extra, "rate_hz": args.rate}
+        sim = list(args.sim_param)
+        runs = {"events": run_ros(args.case, args.duration, work, "events", sim_params=sim,
+                                  label="events", **common)}
+        if args.compare_plain:
+            runs["events, plain (predict_commands false)"] = run_ros(
+                args.case, args.duration, work, "events", label="plain",
+                sim_params=[*sim, "predict_commands:=false"], **common)
         if args.compare_executors:
-            runs["single"] = run_ros(args.case, args.duration, work, "single", args.rate,
-                                     extra_env=extra)
+            runs["single"] = run_ros(args.case, args.duration, work, "single", sim_params=sim,
+                                     label="single", **common)
         if args.no_recorder_run:
             runs["events, no recorder"] = run_ros(args.case, args.duration, work, "events",
-                                                  args.rate, record=False, extra_env=extra)
+                                                  record=False, sim_params=sim,
+                                                  label="norec", **common)
         for kind, ros in runs.items():
             ratio = ros["wall_s"] / batch["wall_s"]
             per_tick_us = 1e6 * (ros["wall_s"] - batch["wall_s"]) / max(1, ros["ticks"])
@@ -170,6 +203,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"       ratio ROS / batch = {ratio:.3f}  (target <= 1.5)")
             print(f"       lockstep wait (state out -> both commands in): "
                   f"{ros['wait_us']:.0f} us/tick; ROS cost over batch: {per_tick_us:.0f} us/tick")
+            print("       CPU s per process (whole life, start-up included): " + ", ".join(
+                f"{n} {c:.2f}" for n, c in ros["cpu_s"].items()))
+            print(f"       periods integrated ahead on predicted commands: "
+                  f"{ros['ahead_adopted']} adopted, {ros['ahead_redone']} redone")
             if ros["bag"] is None:
                 continue
             table = topic_table(ros["bag"], ros["wall_s"], ros["t_s"])

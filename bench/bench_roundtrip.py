@@ -17,8 +17,12 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 
 def _executor(kind: str):
@@ -70,11 +74,14 @@ def main() -> None:
     if args.answerer:
         answerer(args.executor)
         return
-    env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 50),
+    from esail_ros.ros_tools.domain import reserve_domain_id
+
+    domain = reserve_domain_id()  # a private domain, held until this process ends
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain.domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     child = subprocess.Popen([sys.executable, __file__, "--answerer", "--executor",
-                              args.executor], env=env)
+                              args.executor], env=env, pass_fds=(domain.fd,))
     try:
         import rclpy
         from geometry_msgs.msg import WrenchStamped

@@ -9,6 +9,7 @@ stop conditions (end time, wrap, failed step) are handled here, once.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
@@ -124,6 +125,29 @@ class Simulation:
         self._period_stats = np.zeros(STAT_COUNT)
         self._period_index = 0
         self.halvings = 0
+
+    def fork(self) -> Simulation:
+        """An independent copy of the evolving state that shares the immutable setup.
+
+        Advancing the fork leaves this simulation untouched (and costs no set-up):
+        the lockstep simulator integrates a period ahead on a fork while it waits
+        for the commands, then `adopt`s it or throws it away.
+        """
+        other = copy.copy(self)
+        other.state = self.state.copy()
+        other.jammed = self.jammed.copy()
+        other._pending_jams = list(self._pending_jams)
+        other.last_torque_body_nm = self.last_torque_body_nm.copy()
+        other.last_thrust_n = self.last_thrust_n.copy()
+        other.stats = self.stats.copy()
+        other._period_stats = self._period_stats.copy()
+        return other
+
+    def adopt(self, other: Simulation) -> None:
+        """Take over the evolving state of `other`, a fork of this simulation."""
+        if other.params is not self.params:
+            raise ValueError("adopt() takes a fork of this simulation")
+        self.__dict__.update(other.__dict__)
 
     @property
     def t_s(self) -> float:

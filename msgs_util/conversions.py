@@ -405,12 +405,19 @@ _UNIT_COLOR = ColorRGBA(r=0.2, g=0.6, b=1.0, a=1.0)
 
 def markers(t_s: float, position_body_m: np.ndarray, tether_index: np.ndarray,
             jammed: np.ndarray, hub_radius_m: float = 2.0, hub_height_m: float = 2.0,
-            frame_id: str = names.FRAME_BODY) -> MarkerArray:
+            frame_id: str = names.FRAME_BODY, out: MarkerArray | None = None) -> MarkerArray:
     """visualization_msgs/MarkerArray: the hub (cylinder), each tether as a line strip
-    (red when jammed) and the remote units (sphere list), in the body frame (m)."""
+    (red when jammed) and the remote units (sphere list), in the body frame (m).
+
+    ``out``: a MarkerArray made by this function for the same tethers; it is updated in
+    place when every tether still has as many nodes (a division rebuilds it), which
+    costs a seventh of building one.
+    """
     pos = np.asarray(position_body_m, dtype=float).reshape(-1, 3)
     tether_index = np.asarray(tether_index)
     jammed = np.asarray(jammed, dtype=bool)
+    if out is not None and _update_markers(out, t_s, pos, tether_index, jammed):
+        return out
     stamp = time_msg(t_s)
     out = MarkerArray()
 
@@ -444,6 +451,29 @@ def markers(t_s: float, position_body_m: np.ndarray, tether_index: np.ndarray,
             units.points.append(Point(x=float(a), y=float(b), z=float(c)))
     out.markers.append(units)
     return out
+
+
+def _update_markers(out: MarkerArray, t_s: float, pos: np.ndarray, tether_index: np.ndarray,
+                    jammed: np.ndarray) -> bool:
+    """Refresh a MarkerArray of `markers` in place; False if its layout no longer fits."""
+    lines = out.markers[1:-1]
+    if len(lines) != jammed.size or len(out.markers[-1].points) != jammed.size:
+        return False
+    rows_of = [np.flatnonzero(tether_index == j) for j in range(jammed.size)]
+    if any(len(line.points) != rows.size or rows.size == 0
+           for line, rows in zip(lines, rows_of, strict=True)):
+        return False
+    stamp = time_msg(t_s)
+    for marker in out.markers:
+        marker.header.stamp = stamp
+    units = out.markers[-1].points
+    for j, (line, rows) in enumerate(zip(lines, rows_of, strict=True)):
+        line.color = _JAMMED_COLOR if jammed[j] else _TETHER_COLOR
+        for point, (a, b, c) in zip(line.points, pos[rows].tolist(), strict=True):
+            point.x, point.y, point.z = a, b, c
+        units[j].x, units[j].y, units[j].z = line.points[-1].x, line.points[-1].y, \
+            line.points[-1].z
+    return True
 
 
 # ---------------------------------------------------------------- generic

@@ -1,13 +1,30 @@
-"""QoS profiles of the esail_ros topics, and their rosbag2 YAML for MCAP channel metadata."""
+"""QoS profiles of the esail_ros topics, and their rosbag2 YAML for MCAP channel metadata.
+
+The ``offered_qos_profiles`` channel metadata is written as rosbag2 of ROS 2 Jazzy
+writes it (bag metadata version 9, ``rosbag2_storage/src/rosbag2_storage/qos.cpp``,
+``YAML::convert<rclcpp::QoS>::encode`` and ``serialize_rclcpp_qos_vector``): a
+YAML sequence, one map per publisher, keys in the order ``history, depth,
+reliability, durability, deadline, lifespan, liveliness,
+liveliness_lease_duration, avoid_ros_namespace_conventions``; policies as rmw's
+strings (``keep_last``, ``reliable``, ``best_effort``, ``transient_local``,
+``volatile``, ``automatic``, ``system_default``, ... and ``unknown``);
+durations as ``{sec, nsec}`` of the rmw time (infinite: 9223372036 s
+854775807 ns, unspecified: 0 0). Humble and Iron wrote the policies as rmw
+enum integers (version < 9). rosbag2's MCAP reader
+(``rosbag2_storage_mcap/src/mcap_storage.cpp``) takes the version from the
+``rosbag2`` metadata record's ``serialized_metadata`` and assumes 8 (integers)
+when there is none, so the recorder writes that record (version 9) too.
+"""
 
 from __future__ import annotations
 
+import json
+import re
 from collections.abc import Iterable
 
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
-    LivelinessPolicy,
     QoSProfile,
     ReliabilityPolicy,
 )
@@ -80,36 +97,123 @@ def subscription_profile(offered: Iterable[QoSProfile], depth: int = STATE_DEPTH
     )
 
 
-def _duration_yaml(duration, indent: str) -> list[str]:
-    ns = int(duration.nanoseconds)
-    if ns <= 0 or ns >= 0x7FFFFFFF * 10**9:  # default / infinite, as rosbag2 writes it
-        sec, nsec = 2147483647, 4294967295
-    else:
-        sec, nsec = divmod(ns, 10**9)
-    return [f"{indent}  sec: {sec}", f"{indent}  nsec: {nsec}"]
+def accepts(subscription: QoSProfile, offered: Iterable[QoSProfile]) -> bool:
+    """Whether a subscription with this QoS matches every offered publisher QoS.
+
+    The two policies that decide matching here: a reliable subscription needs
+    reliable publishers; a transient-local one needs transient-local publishers.
+    """
+    for q in offered:
+        if (subscription.reliability == ReliabilityPolicy.RELIABLE
+                and q.reliability != ReliabilityPolicy.RELIABLE):
+            return False
+        if (subscription.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                and q.durability != DurabilityPolicy.TRANSIENT_LOCAL):
+            return False
+    return True
+
+
+#: Bag metadata version of rosbag2 in Jazzy: policies as strings.
+METADATA_VERSION = 9
+
+
+def _policy(value) -> str:
+    """rmw's string of a policy (``reliable``, ``keep_last``, ...); ``unknown`` as rosbag2."""
+    name = getattr(value, "name", None)
+    return name.lower() if name else "unknown"
+
+
+def _rmw_time(duration) -> dict[str, int]:
+    """``{sec, nsec}`` of an rclpy Duration, as rmw_time_t (infinite: 2**63 - 1 ns)."""
+    ns = max(int(duration.nanoseconds), 0)
+    sec, nsec = divmod(ns, 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def profile_dict(q: QoSProfile) -> dict:
+    """One profile as rosbag2 (Jazzy) encodes it: keys in its order, strings for policies."""
+    return {
+        "history": _policy(q.history),
+        "depth": int(q.depth),
+        "reliability": _policy(q.reliability),
+        "durability": _policy(q.durability),
+        "deadline": _rmw_time(q.deadline),
+        "lifespan": _rmw_time(q.lifespan),
+        "liveliness": _policy(q.liveliness),
+        "liveliness_lease_duration": _rmw_time(q.liveliness_lease_duration),
+        "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions),
+    }
 
 
 def offered_qos_profiles_yaml(profiles: Iterable[QoSProfile]) -> str:
-    """The rosbag2 ``offered_qos_profiles`` channel metadata: a YAML list of profiles.
+    """The ``offered_qos_profiles`` channel metadata, byte for byte in rosbag2 Jazzy's layout.
 
-    Policies are written as rmw enum integers (history, reliability, durability,
-    liveliness) and durations as ``{sec, nsec}``, the layout every rosbag2 since
-    Foxy reads.
+    A YAML sequence of `profile_dict` maps as yaml-cpp's ``YAML::Dump`` emits it
+    (block style, two-space indent, no final newline; ``[]`` when empty).
     """
-    lines: list[str] = []
-    for q in profiles:
-        liveliness = q.liveliness if q.liveliness is not None else LivelinessPolicy.AUTOMATIC
-        lines.append(f"- history: {int(q.history)}")
-        lines.append(f"  depth: {int(q.depth)}")
-        lines.append(f"  reliability: {int(q.reliability)}")
-        lines.append(f"  durability: {int(q.durability)}")
-        lines.append("  deadline:")
-        lines.extend(_duration_yaml(q.deadline, "  "))
-        lines.append("  lifespan:")
-        lines.extend(_duration_yaml(q.lifespan, "  "))
-        lines.append(f"  liveliness: {int(liveliness)}")
-        lines.append("  liveliness_lease_duration:")
-        lines.extend(_duration_yaml(q.liveliness_lease_duration, "  "))
-        avoid = str(bool(q.avoid_ros_namespace_conventions)).lower()
-        lines.append(f"  avoid_ros_namespace_conventions: {avoid}")
-    return "\n".join(lines) + ("\n" if lines else "[]")
+    return rosbag2_yaml([profile_dict(q) for q in profiles])
+
+
+# -- a small YAML emitter in the block layout of yaml-cpp's YAML::Dump ---------------
+
+_PLAIN_RE = re.compile(r"[A-Za-z_/][A-Za-z0-9_/.\-]*\Z")
+_RESERVED = frozenset({"true", "false", "yes", "no", "on", "off", "y", "n", "null", "~"})
+
+
+def _scalar(value) -> str:
+    if value is None:
+        return "~"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)
+    text = str(value)
+    if text == "":
+        return '""'
+    if _PLAIN_RE.match(text) and text.lower() not in _RESERVED:
+        return text
+    return json.dumps(text)  # a YAML double-quoted scalar
+
+
+def _yaml_lines(value, indent: int) -> list[str]:
+    pad = " " * indent
+    if isinstance(value, dict):
+        if not value:
+            return [pad + "{}"]
+        out: list[str] = []
+        for key, item in value.items():
+            if isinstance(item, dict | list):
+                out.append(f"{pad}{key}:")
+                out.extend(_yaml_lines(item, indent + 2) if item else
+                           [pad + "  " + ("{}" if isinstance(item, dict) else "[]")])
+            else:
+                out.append(f"{pad}{key}: {_scalar(item)}")
+        return out
+    if isinstance(value, list):
+        if not value:
+            return [pad + "[]"]
+        out = []
+        for item in value:
+            if isinstance(item, dict | list) and item:
+                sub = _yaml_lines(item, indent + 2)
+                sub[0] = pad + "- " + sub[0][indent + 2:]
+                out.extend(sub)
+            else:
+                out.append(pad + "- " + (_yaml_lines(item, 0)[0] if isinstance(item, dict | list)
+                                         else _scalar(item)))
+        return out
+    return [pad + _scalar(value)]
+
+
+def rosbag2_yaml(value) -> str:
+    """``value`` (dicts, lists, str, int, bool, None) as yaml-cpp's ``YAML::Dump`` writes it.
+
+    Block style with a two-space indent; a sequence under a key indented by two;
+    a sequence item that is a map starts with ``- `` on its first key; an empty
+    sequence is ``[]`` (on the next line under a key), None is ``~``, the empty
+    string ``""``; strings that are not plain identifiers, paths or names are
+    double-quoted. No final newline.
+    """
+    return "\n".join(_yaml_lines(value, 0))

@@ -1030,10 +1030,13 @@ def _assemble_recording(
 
     t = t_ns.astype(float) * 1e-9
     wall = math.nan
-    if len(reels.log_ns) > 1:
-        wall_ns = reels.log_ns[-1] - reels.log_ns[0]
-        if wall_ns > 0:
-            wall = wall_ns * 1e-9
+    try:  # the recorder's wall-clock span (its log times are simulation times)
+        wall_ns = int(metadata["wall_last_message_ns"]) - int(metadata["wall_first_message_ns"])
+    except (KeyError, ValueError):
+        # other writers: log time = receive time on the wall clock
+        wall_ns = reels.log_ns[-1] - reels.log_ns[0] if len(reels.log_ns) > 1 else 0
+    if wall_ns > 0:
+        wall = wall_ns * 1e-9
     rtf = rtf_values[-1] if rtf_values else math.nan
     if not math.isfinite(rtf) and math.isfinite(wall) and n > 1:
         rtf = (t[-1] - t[0]) / wall  # no RTF in /diagnostics: from the log times

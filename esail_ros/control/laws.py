@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.frames import rotation_b2g
+from ..model.frames import euler_from_quaternion_xyzw, rotation_b2g
 from ..model.kernels import desired_attitude, gravity_gradient_torque_body, pd_net_torque
 from ..model.parameters import ModelParameters
 
@@ -71,6 +71,21 @@ def thrust_command_n(params: ModelParameters, jammed: np.ndarray) -> np.ndarray:
     """Tangential thrust per tether (N): the case's thrust, zero for a jammed tether."""
     jammed = np.asarray(jammed, dtype=bool)
     return np.where(jammed, 0.0, params.thrust_n)
+
+
+def sampled_commands(law: PDLaw, params: ModelParameters, t_s: float,
+                     quaternion_xyzw: np.ndarray, omega_body_radps: np.ndarray,
+                     hub_position_m: np.ndarray,
+                     jammed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(torque body N m, thrust per tether N) that answer one sampled hub state.
+
+    What the controller node computes for each odometry message; the lockstep
+    simulator evaluates the same function on the message it sends to predict the
+    answer (bit for bit, as long as the controller runs this law on the same case).
+    """
+    euler = euler_from_quaternion_xyzw(np.asarray(quaternion_xyzw, dtype=float))
+    torque = law.torque_body_nm(t_s, euler, omega_body_radps, hub_position_m)
+    return torque, thrust_command_n(params, jammed)
 
 
 def jam_schedule(params: ModelParameters) -> list[tuple[int, float]]:

@@ -75,7 +75,7 @@ def libration_check(hub, x, node_start, node_count, anchor_frames, wrap_rad):
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: the lockstep node integrates ahead in a thread
 def advance(n_steps, t, dt, A, Ab, b, c, bA,
             hub, x, v, p, pdot, node_start, node_count, anchor, yprime, thrust, p1_init,
             prm, H0, ctrl_mode, torque_held, kp, kd, Hctrl, Rd0, omega_d,

@@ -48,6 +48,32 @@ def case_label(params_path: str | None, case: str = "") -> str:
     return f"case_{case}" if case else "esail"
 
 
+def declare_node_parameters(node, defaults: dict[str, object]) -> dict[str, object]:
+    """Declare a node's own parameters and return their values, typed as the defaults.
+
+    An integer is taken for a float parameter (``-p publish_rate_hz:=50``, which rclpy
+    would otherwise refuse with a traceback); any other type mismatch raises
+    `ParameterError` naming the parameter, the node and the value.
+    """
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    from esail_ros.model.parameters import ParameterError
+
+    values: dict[str, object] = {}
+    for name, default in defaults.items():
+        node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+        value = node.get_parameter(name).value
+        kind = type(default)
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if type(value) is not kind:
+            raise ParameterError(
+                f"parameter '{name}' = {value!r} of {node.get_name()}: must be a "
+                f"{ {bool: 'boolean', float: 'number', int: 'integer', str: 'string'}[kind] }")
+        values[name] = value
+    return values
+
+
 class StopFlag:
     """Set by SIGINT/SIGTERM (or by the node itself); the spin loop checks it."""
 

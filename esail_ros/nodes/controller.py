@@ -17,7 +17,7 @@ import numpy as np
 from msgs_util import conversions as conv
 from msgs_util import names, qos
 
-from . import params_files_from_argv, run_node
+from . import declare_node_parameters, params_files_from_argv, run_node
 
 NODE_PARAMETERS: dict[str, object] = {
     "case": "",
@@ -34,16 +34,14 @@ def make_node(argv: Sequence[str]):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import UInt8MultiArray
 
-    from esail_ros.control.laws import SampledPD, thrust_command_n
-    from esail_ros.model.frames import euler_from_quaternion_xyzw
+    from esail_ros.control.laws import SampledPD, sampled_commands
     from esail_ros.model.parameters import load_parameter_file
 
     class ControllerNode(Node):
         def __init__(self) -> None:
             super().__init__(names.CONTROLLER_NODE, parameter_overrides=[
                 Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-            for name, default in NODE_PARAMETERS.items():
-                self.declare_parameter(name, default)
+            declare_node_parameters(self, NODE_PARAMETERS)
             files = params_files_from_argv(argv)
             case = str(self.get_parameter("case").value)
             self.params = load_parameter_file(files[-1] if files else (case or "E"))
@@ -51,7 +49,6 @@ def make_node(argv: Sequence[str]):
             self.law.torque_body_nm(0.0, np.zeros(3), np.zeros(3), np.ones(3))  # JIT warm-up
             self.m = int(self.params.tether_count)
             self.jammed = np.zeros(self.m, dtype=bool)
-            self._thrust_of = thrust_command_n
             self.pub_torque = self.create_publisher(WrenchStamped, names.CMD_TORQUE, qos.COMMAND)
             self.pub_thrust = self.create_publisher(JointState, names.CMD_THRUST, qos.COMMAND)
             self.create_subscription(Odometry, names.HUB_ODOM, self._on_odom, qos.STATE)
@@ -71,10 +68,9 @@ def make_node(argv: Sequence[str]):
 
         def _on_odom(self, msg) -> None:
             hub = conv.hub_state_from_odometry(msg)
-            euler = euler_from_quaternion_xyzw(hub["quaternion_xyzw"])
-            torque = self.law.torque_body_nm(hub["t_s"], euler, hub["omega_body_radps"],
-                                             hub["position_m"])
-            thrust = self._thrust_of(self.params, self.jammed)
+            torque, thrust = sampled_commands(
+                self.law, self.params, hub["t_s"], hub["quaternion_xyzw"],
+                hub["omega_body_radps"], hub["position_m"], self.jammed)
             out_t, out_f = self._torque_msg, self._thrust_msg  # reused: this runs every tick
             out_t.header.stamp = out_f.header.stamp = msg.header.stamp
             tq = out_t.wrench.torque

@@ -3,33 +3,64 @@
 It subscribes with serialized (raw CDR) subscriptions to every /esail topic,
 /diagnostics and /clock: the service's own topics from the start (so nothing of
 a run is missed), any other matching topic when a periodic scan of the ROS graph
-finds it. The file has profile ``ros2``, ``ros2msg`` schemas built from the
-installed .msg files, ``cdr`` messages, and channel metadata
-``offered_qos_profiles`` (and ``topic_type_hash``). ``log_time`` is the receive
-time (wall clock, ns since the epoch); ``publish_time`` is the header stamp
-(simulation time) for stamped types, else the receive time.
+finds it.
+
+**QoS.** A topic found by the scan is subscribed with the QoS rosbag2 requests
+(`msgs_util.qos.subscription_profile`: reliable only if every publisher is,
+transient-local only if every publisher is). The service's own topics are
+subscribed at start with the service's QoS (or the adapted one if publishers are
+already there); when a scan finds a publisher that this subscription cannot
+match (a best-effort or volatile third-party publisher), the subscription is
+re-created with the adapted QoS, so that publisher is recorded too (messages in
+flight during the switch can be lost). The channel's ``offered_qos_profiles``
+are the QoS the publishers offer, as the ROS graph reports them when the first
+message of the topic arrives (the service's profile if no publisher is known).
+
+**File layout** (rosbag2 of Jazzy, ``rosbag2_storage_mcap``): profile ``ros2``;
+one schema per type, ``ros2msg`` text built as rosbag2 builds it
+(`msgs_util.schemas`), ``ros2idl`` if a .msg file is missing; ``cdr`` messages;
+channel metadata ``offered_qos_profiles`` (rosbag2 metadata version 9 layout,
+`msgs_util.qos`) and ``topic_type_hash``; a Metadata record ``rosbag2`` with key
+``serialized_metadata`` (the bag metadata YAML: version 9, storage ``mcap``,
+topics with their QoS and counts, ``ros_distro``) when the file is opened and
+again when it is finished, as rosbag2 writes it; and a Metadata record
+``esail_ros`` at the end with the time base and the wall-clock span of the
+recording (``wall_first_message_ns``, ``wall_last_message_ns``).
+
+**Times: one base, simulation time, for every topic.** ``log_time`` is the
+simulation time of receipt: the latest /clock the recorder has received (0
+before the first), as ``ros2 bag record --use-sim-time`` logs ``node->now()``.
+``publish_time`` is the header stamp for types that begin with a
+``std_msgs/Header`` or ``builtin_interfaces/Time`` (the service stamps with the
+simulation time at which it publishes; /clock: its own time), else the same
+receipt time as ``log_time``. rosbag2 would put the DDS source timestamp (wall
+clock) in ``publish_time``; it is not used, so that both fields of every message
+are on the simulation clock. A message can be logged slightly before its stamp
+(the simulator sends odometry just before /clock of the same tick).
 
 The file is finished (summary and index written) in a ``finally`` on SIGINT and
 SIGTERM. Chunks are closed and flushed every ``flush_period_s`` and whenever they
 reach ``chunk_size_bytes``, so after a SIGKILL everything but the last open chunk
-is readable sequentially.
+is readable sequentially (the first ``rosbag2`` record is already there).
 """
 
 from __future__ import annotations
 
+import os
 import struct
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import IO
 
+import yaml
 from mcap.writer import CompressionType, Writer
 
-from msgs_util import names, schemas
+from msgs_util import names, qos, schemas
 
-from . import case_label, params_files_from_argv, run_node
+from . import declare_node_parameters, case_label, params_files_from_argv, run_node
 
 NODE_PARAMETERS: dict[str, object] = {
     "output": "",
@@ -40,6 +71,10 @@ NODE_PARAMETERS: dict[str, object] = {
     "executor": "events",
 }
 LIBRARY = "esail_ros recorder"
+#: The ROS distribution written into the bag metadata (``ROS_DISTRO`` if set).
+ROS_DISTRO = "jazzy"
+#: rosbag2's "not started yet" starting time (``nanoseconds::max()``).
+_NEVER_NS = 2**63 - 1
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}
 
@@ -48,16 +83,24 @@ class Ros2McapWriter:
     """MCAP writer with rosbag2's ros2 profile, by composition over `mcap.writer.Writer`.
 
     Caches schema and channel ids; a context manager; `finish()` is safe to call twice.
+    Writes the ``rosbag2`` metadata record (``serialized_metadata``) when opened and
+    when finished, as rosbag2's sequential writer does.
 
     Parameters
     ----------
     output : path of the file (parent directories are created) or a binary stream.
     chunk_size_bytes : uncompressed size at which a chunk is closed.
     compression : 'zstd' | 'lz4' | 'none'.
+    ros_distro : written into the bag metadata; default ``$ROS_DISTRO`` or `ROS_DISTRO`.
+    custom_data : rosbag2's ``custom_data`` key/values of the bag metadata.
+    extra_metadata : key/values of an ``esail_ros`` metadata record written at the end
+        (the writer adds ``wall_first_message_ns`` and ``wall_last_message_ns``).
     """
 
     def __init__(self, output: str | Path | IO[bytes], chunk_size_bytes: int = 262144,
-                 compression: str = "zstd") -> None:
+                 compression: str = "zstd", ros_distro: str | None = None,
+                 custom_data: Mapping[str, str] | None = None,
+                 extra_metadata: Mapping[str, str] | None = None) -> None:
         if compression not in _COMPRESSION:
             raise ValueError(f"compression {compression!r}: use one of {sorted(_COMPRESSION)}")
         if isinstance(output, str | Path):
@@ -71,11 +114,20 @@ class Ros2McapWriter:
         self._writer = Writer(self._stream, chunk_size=int(chunk_size_bytes),
                               compression=_COMPRESSION[compression])
         self._writer.start(profile="ros2", library=LIBRARY)
+        self.ros_distro = ros_distro or os.environ.get("ROS_DISTRO") or ROS_DISTRO
+        self.custom_data = dict(custom_data or {})
+        self.extra_metadata = dict(extra_metadata or {})
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
+        self._topics: dict[str, dict] = {}
         self._sequence: dict[int, int] = {}
         self.message_counts: dict[str, int] = {}
+        self._first_log_ns = _NEVER_NS
+        self._last_log_ns = 0
+        self._wall_first_ns: int | None = None
+        self._wall_last_ns: int | None = None
         self.finished = False
+        self._write_bag_metadata()
 
     def __enter__(self) -> Ros2McapWriter:
         return self
@@ -87,35 +139,89 @@ class Ros2McapWriter:
         """Channel id of ``topic`` if registered."""
         return self._channels.get(topic)
 
-    def add_channel(self, topic: str, type_name: str, offered_qos_yaml: str = "",
+    def add_channel(self, topic: str, type_name: str, offered_qos_yaml: str = "[]",
                     type_hash: str = "") -> int:
-        """Register (once) the schema of ``type_name`` and a channel for ``topic``."""
+        """Register (once) the schema of ``type_name`` and a channel for ``topic``.
+
+        ``offered_qos_yaml`` is the channel's ``offered_qos_profiles`` text
+        (`msgs_util.qos.offered_qos_profiles_yaml`); ``type_hash`` its
+        ``topic_type_hash`` (written, possibly empty, as rosbag2 does).
+        """
         if topic in self._channels:
             return self._channels[topic]
         sname = schemas.schema_name(type_name)
         if sname not in self._schemas:
+            encoding, text = schemas.schema_definition(type_name)
             self._schemas[sname] = self._writer.register_schema(
-                name=sname, encoding=schemas.SCHEMA_ENCODING,
-                data=schemas.schema_text(type_name).encode())
-        metadata = {"offered_qos_profiles": offered_qos_yaml}
-        if type_hash:
-            metadata["topic_type_hash"] = type_hash
+                name=sname, encoding=encoding, data=text.encode())
+        metadata = {"offered_qos_profiles": offered_qos_yaml, "topic_type_hash": type_hash}
         cid = self._writer.register_channel(
             topic=topic, message_encoding=schemas.MESSAGE_ENCODING,
             schema_id=self._schemas[sname], metadata=metadata)
+        profiles = yaml.safe_load(offered_qos_yaml) if offered_qos_yaml else []
+        self._topics[topic] = {"name": topic, "type": sname,
+                               "serialization_format": schemas.MESSAGE_ENCODING,
+                               "offered_qos_profiles": profiles or [],
+                               "type_description_hash": type_hash}
         self._channels[topic] = cid
         self._sequence[cid] = 0
         self.message_counts[topic] = 0
         return cid
 
+    def update_offered_qos(self, topic: str, offered_qos_yaml: str) -> None:
+        """Offered QoS of a registered topic for the final ``rosbag2`` record.
+
+        The channel's own metadata is written once, with the channel; the bag
+        metadata written at the end lists the profiles given here.
+        """
+        if topic in self._topics:
+            self._topics[topic]["offered_qos_profiles"] = yaml.safe_load(offered_qos_yaml) or []
+
     def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
         """Add one serialized message to the registered channel of ``topic``."""
         cid = self._channels[topic]
         self._sequence[cid] += 1
-        self._writer.add_message(channel_id=cid, log_time=int(log_time_ns), data=bytes(data),
+        log_time_ns = int(log_time_ns)
+        self._writer.add_message(channel_id=cid, log_time=log_time_ns, data=bytes(data),
                                  publish_time=int(publish_time_ns),
                                  sequence=self._sequence[cid])
         self.message_counts[topic] += 1
+        self._first_log_ns = min(self._first_log_ns, log_time_ns)
+        self._last_log_ns = max(self._last_log_ns, log_time_ns)
+        wall = time.time_ns()
+        if self._wall_first_ns is None:
+            self._wall_first_ns = wall
+        self._wall_last_ns = wall
+
+    def bag_metadata(self) -> dict:
+        """rosbag2's bag metadata (version 9) of the file so far, as a YAML-ready dict."""
+        count = sum(self.message_counts.values())
+        start = self._first_log_ns if count else _NEVER_NS
+        duration = self._last_log_ns - self._first_log_ns if count else 0
+        name = self.path.name if self.path is not None else ""
+        return {
+            "version": qos.METADATA_VERSION,
+            "storage_identifier": "mcap",
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": count,
+            "topics_with_message_count": [
+                {"topic_metadata": meta, "message_count": self.message_counts[topic]}
+                for topic, meta in self._topics.items()],
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [name],
+            "files": [{"path": name,
+                       "starting_time": {"nanoseconds_since_epoch": start},
+                       "duration": {"nanoseconds": duration},
+                       "message_count": count}],
+            "custom_data": dict(self.custom_data) or None,
+            "ros_distro": self.ros_distro,
+        }
+
+    def _write_bag_metadata(self) -> None:
+        self._writer.add_metadata(
+            "rosbag2", {"serialized_metadata": qos.rosbag2_yaml(self.bag_metadata())})
 
     def flush(self) -> None:
         """Close the open chunk and flush it to the file (readable after a kill)."""
@@ -123,11 +229,18 @@ class Ros2McapWriter:
             self._writer.flush()
 
     def finish(self) -> None:
-        """Write the summary and index and close the file; safe to call twice."""
+        """Write the final metadata, the summary and index, and close; safe to call twice."""
         if self.finished:
             return
         self.finished = True
         try:
+            self._write_bag_metadata()
+            extra = dict(self.extra_metadata)
+            if self._wall_first_ns is not None:
+                extra["wall_first_message_ns"] = str(self._wall_first_ns)
+                extra["wall_last_message_ns"] = str(self._wall_last_ns)
+            if extra:
+                self._writer.add_metadata("esail_ros", extra)
             self._writer.finish()
         finally:
             if self._owns_stream:
@@ -149,18 +262,24 @@ def default_output(params_path: str | None) -> Path:
     return Path("bags") / f"{case_label(params_path, '')}_{stamp}.mcap"
 
 
+#: The recorder's note on its time base, in the ``esail_ros`` metadata record.
+TIME_BASE = {
+    "time_base": "simulation",
+    "log_time": "simulation time of receipt (latest /clock received; 0 before the first)",
+    "publish_time": "header stamp (Header or Time first field), else the log_time",
+}
+
+
 def make_node(argv: Sequence[str]):
     """Build the recorder node (rclpy must be initialised); it opens the output file."""
     from rclpy.node import Node
 
     from msgs_util import conversions as conv
-    from msgs_util import qos
 
     class RecorderNode(Node):
         def __init__(self) -> None:
             super().__init__(names.RECORDER_NODE)
-            for name, default in NODE_PARAMETERS.items():
-                self.declare_parameter(name, default)
+            self._values = declare_node_parameters(self, NODE_PARAMETERS)
             g = self._param
             files = params_files_from_argv(argv)
             out = str(g("output")) or str(default_output(files[-1] if files else None))
@@ -168,57 +287,92 @@ def make_node(argv: Sequence[str]):
                 if not float(g(name)) > 0:
                     raise ValueError(f"parameter '{name}' = {g(name)!r} of "
                                      f"{names.RECORDER_NODE}: must be > 0")
-            self.writer = Ros2McapWriter(out, int(g("chunk_size_bytes")), str(g("compression")))
+            self.writer = Ros2McapWriter(out, int(g("chunk_size_bytes")), str(g("compression")),
+                                         extra_metadata=TIME_BASE)
             self.output = Path(out)
             self._subs: dict[str, object] = {}
+            self._sub_qos: dict[str, object] = {}
             self._types: dict[str, str] = {}
             self._stamped: dict[str, bool] = {}
+            #: simulation time of receipt: the latest /clock received, ns
+            self.sim_time_ns = 0
             for topic, type_name in names.TOPIC_TYPES.items():
                 if names.is_recorded(topic):
-                    self._subscribe(topic, type_name, qos.recorder_profile(topic))
+                    offered = self._offered(topic)
+                    self._subscribe(topic, type_name,
+                                    qos.subscription_profile(offered, qos.RECORDER_DEPTH)
+                                    if offered else qos.recorder_profile(topic))
             self.create_timer(float(g("rescan_period_s")), self.rescan)
             self.create_timer(float(g("flush_period_s")), self.writer.flush)
             self.rescan()
             self.get_logger().info(f"recording to {self.output}")
 
         def _param(self, name: str):
-            return self.get_parameter(name).value
+            return self._values[name]
+
+        def _offered(self, topic: str) -> list:
+            return [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
 
         def _subscribe(self, topic: str, type_name: str, profile) -> None:
             try:
                 cls = conv.message_class(type_name)
-                schemas.schema_text(type_name)
+                schemas.schema_definition(type_name)
             except (ValueError, ImportError, schemas.SchemaError) as exc:
                 self.get_logger().warning(f"not recording {topic}: {exc}")
                 self._subs[topic] = None
                 return
             self._types[topic] = type_name
             self._stamped[topic] = schemas.header_stamp_offset(type_name) is not None
+            self._sub_qos[topic] = profile
             self._subs[topic] = self.create_subscription(
                 cls, topic, lambda data, t=topic: self._on_message(t, data), profile, raw=True)
 
         def rescan(self) -> None:
-            """Subscribe to recorded topics that appeared since the last scan."""
+            """Subscribe to recorded topics that appeared since the last scan; adapt the QoS
+            of a subscription that cannot match a publisher that appeared."""
             for topic, types in self.get_topic_names_and_types():
-                if topic in self._subs or not names.is_recorded(topic) or not types:
+                if not names.is_recorded(topic) or not types:
                     continue
-                offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
+                sub = self._subs.get(topic, False)
+                if sub is None:
+                    continue  # refused (no schema)
+                offered = self._offered(topic)
                 if not offered:
                     continue  # no publisher yet: its QoS decides ours, scan again later
-                self._subscribe(topic, types[0],
-                                qos.subscription_profile(offered, qos.RECORDER_DEPTH))
+                if sub is False:
+                    self._subscribe(topic, types[0],
+                                    qos.subscription_profile(offered, qos.RECORDER_DEPTH))
+                elif not qos.accepts(self._sub_qos[topic], offered):
+                    self._resubscribe(topic, qos.subscription_profile(offered,
+                                                                      qos.RECORDER_DEPTH))
+
+        def _resubscribe(self, topic: str, profile) -> None:
+            old = self._subs[topic]
+            self.get_logger().warning(
+                f"{topic}: a publisher the subscription cannot match appeared: subscribing "
+                f"again {profile.reliability.name.lower()}, {profile.durability.name.lower()}")
+            self._subscribe(topic, self._types[topic], profile)
+            self.destroy_subscription(old)
+            if self.writer.channel_id(topic) is not None:
+                self.writer.update_offered_qos(
+                    topic, qos.offered_qos_profiles_yaml(self._offered(topic)))
 
         def _register(self, topic: str) -> None:
             type_name = self._types[topic]
             infos = self.get_publishers_info_by_topic(topic)
             offered = [i.qos_profile for i in infos] or [qos.profile_for(topic)]
+            hashes = [h for h in (str(i.topic_type_hash) for i in infos) if h.startswith("RIHS")]
             self.writer.add_channel(topic, type_name, qos.offered_qos_profiles_yaml(offered),
-                                    schemas.type_hash(type_name))
+                                    hashes[0] if hashes else schemas.type_hash(type_name))
 
         def _on_message(self, topic: str, data: bytes) -> None:
-            log_ns = time.time_ns()
             if self.writer.finished:
                 return
+            if topic == names.CLOCK:
+                clock_ns = cdr_stamp_ns(data)
+                if clock_ns is not None:
+                    self.sim_time_ns = clock_ns
+            log_ns = self.sim_time_ns
             if self.writer.channel_id(topic) is None:
                 self._register(topic)
             pub_ns = cdr_stamp_ns(data) if self._stamped[topic] else None
@@ -240,6 +394,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     return run_node("esail-recorder", argv, make_node, (ValueError, OSError),
                     on_stopped=report, on_exit=lambda node: node.writer.finish())
+
 
 if __name__ == "__main__":
     sys.exit(main())

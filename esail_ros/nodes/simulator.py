@@ -9,6 +9,12 @@ and thrust commands stamped t_k, then advances one period holding them. Free run
 
 Odometry and /clock go out at every control tick (they are the controller's input);
 the other state topics at ``publish_rate_hz`` in simulation time.
+
+The lockstep bookkeeping is ROS-free (`esail_ros.lockstep`): `TickCommands` matches
+the commands to the tick, `SpeculativeStepper` integrates the period ahead on the
+commands it predicts while they travel (``predict_commands``; the result is the
+same bit for bit, only faster), and this node wires them to topics, timers and
+services.
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ import numpy as np
 from msgs_util import conversions as conv
 from msgs_util import names, qos
 
-from . import case_label, params_files_from_argv, run_node
+from . import declare_node_parameters, case_label, params_files_from_argv, run_node
 
 #: Wall period of the watchdog (timeouts, start gate, republishing), s.
 WATCHDOG_PERIOD_S = 0.05
@@ -45,6 +51,8 @@ NODE_PARAMETERS: dict[str, object] = {
     "wait_for_subscribers": False,
     "case": "",
     "executor": "events",
+    "predict_commands": True,
+    "clock_rate_hz": 0.0,
 }
 
 
@@ -69,6 +77,8 @@ def make_node(argv: Sequence[str]):
     from std_srvs.srv import SetBool, Trigger
     from visualization_msgs.msg import MarkerArray
 
+    from esail_ros.control.laws import SampledPD, sampled_commands
+    from esail_ros.lockstep import SpeculativeStepper, TickCommands
     from esail_ros.model.outputs import hub_quaternion_xyzw
     from esail_ros.model.parameters import ParameterError
     from esail_ros.simulation import Simulation
@@ -80,8 +90,7 @@ def make_node(argv: Sequence[str]):
 
         def __init__(self) -> None:
             super().__init__(names.SIMULATOR_NODE)
-            for name, default in NODE_PARAMETERS.items():
-                self.declare_parameter(name, default)
+            self._values = declare_node_parameters(self, NODE_PARAMETERS)
             g = self._param
             self.publish_rate_hz = float(g("publish_rate_hz"))
             self.lockstep = bool(g("lockstep"))
@@ -91,6 +100,8 @@ def make_node(argv: Sequence[str]):
             self.keep_alive = bool(g("keep_alive_after_stop"))
             self.duration_s = float(g("duration_s"))
             self.wait_for_subscribers = bool(g("wait_for_subscribers"))
+            self.predict_commands = bool(g("predict_commands"))
+            self.clock_rate_hz = float(g("clock_rate_hz"))
             self.created_wall = time.monotonic()
             self._check_node_parameters()
             self.params, self.params_path = _load_model(argv, str(g("case")))
@@ -100,6 +111,10 @@ def make_node(argv: Sequence[str]):
             self.sim = Simulation(self.params, control="external")
             self.m = int(self.params.tether_count)
             self.tc_s = float(self.sim.control_period_s)
+            self._law = SampledPD(self.params)
+            self.stepper = SpeculativeStepper(
+                self.sim, self._predict_commands if self.lockstep and self.predict_commands
+                else None)
 
             self.pub = {
                 names.CLOCK: self.create_publisher(Clock, names.CLOCK, qos.CLOCK),
@@ -118,8 +133,15 @@ def make_node(argv: Sequence[str]):
                 names.FAULT_STATUS: self.create_publisher(
                     UInt8MultiArray, names.FAULT_STATUS, qos.FAULT_STATUS),
             }
-            self.create_subscription(WrenchStamped, names.CMD_TORQUE, self._on_torque, qos.COMMAND)
-            self.create_subscription(JointState, names.CMD_THRUST, self._on_thrust, qos.COMMAND)
+            self.create_subscription(
+                WrenchStamped, names.CMD_TORQUE,
+                lambda msg: self._on_command("torque", conv.torque_from_command, msg),
+                qos.COMMAND)
+            self.create_subscription(
+                JointState, names.CMD_THRUST,
+                lambda msg: self._on_command(
+                    "thrust", lambda m: conv.thrust_from_command(m, self.m), msg),
+                qos.COMMAND)
             self.create_subscription(UInt8, names.FAULT_JAM, self._on_jam, qos.FAULT_JAM)
             self.create_service(SetBool, names.SRV_PAUSE, self._srv_pause)
             self.create_service(Trigger, names.SRV_STEP, self._srv_step)
@@ -135,6 +157,7 @@ def make_node(argv: Sequence[str]):
             self._odom_msg = conv.odometry(0.0, np.zeros(3), np.array([0, 0, 0, 1.0]),
                                            np.zeros(3), np.zeros(3))
             self._clock_msg = conv.clock_msg(0.0)
+            self._markers_msg = None  # reused while no tether divides
             self._reset_run_state()
             self.done = False
             self.started = False
@@ -146,7 +169,7 @@ def make_node(argv: Sequence[str]):
 
         # ------------------------------------------------------------ setup
         def _param(self, name: str):
-            return self.get_parameter(name).value
+            return self._values[name]
 
         def _check_node_parameters(self) -> None:
             def bad(name: str, why: str) -> None:
@@ -161,14 +184,14 @@ def make_node(argv: Sequence[str]):
                 bad("on_command_timeout", "must be 'hold' or 'pause'")
             if self.real_time_factor < 0:
                 bad("real_time_factor", "must be >= 0 (0 = as fast as possible)")
+            if self.clock_rate_hz < 0:
+                bad("clock_rate_hz", "must be >= 0 (0 = at every control tick)")
             if self.duration_s < 0:
                 bad("duration_s", "must be >= 0 (0 = the case's end time)")
 
         def _reset_run_state(self) -> None:
-            self.torque_k = None  # commands stamped with the current tick
-            self.thrust_k = None
-            self.torque_last = np.zeros(3)
-            self.thrust_last = None
+            self.commands = TickCommands()
+            self.step_pending = False  # ~/step asked while the tick's commands travel
             self.commands_seen = False
             self.last_command_wall = time.monotonic()
             self.waiting_since = time.monotonic()
@@ -178,11 +201,13 @@ def make_node(argv: Sequence[str]):
             self.timed_out = False
             self.stop_reason: str | None = None
             self.next_publish_s = float(self.sim.t_s)
+            self.next_clock_s = float(self.sim.t_s)
             self.ticks = 0
             self.wait_total_s = 0.0
             self.rtf_mark = (time.monotonic(), float(self.sim.t_s))
             self.rtf = float("nan")
             self.events: list = []
+
 
         # ------------------------------------------------------------ publishing
         @property
@@ -196,13 +221,33 @@ def make_node(argv: Sequence[str]):
             self.pub[names.HUB_ODOM].publish(conv.odometry(
                 t, st.hub[0:3], hub_quaternion_xyzw(st), st.hub[3:6], st.hub[9:12],
                 out=self._odom_msg))
-            self.pub[names.CLOCK].publish(conv.clock_msg(t, self._clock_msg))
             self.last_odom_wall = time.monotonic()
+
+        def _publish_clock(self) -> None:
+            t = self.sim.t_s
+            if self.clock_rate_hz > 0:
+                while self.next_clock_s <= t + 0.25 * self.tc_s:
+                    self.next_clock_s += 1.0 / self.clock_rate_hz
+            self.pub[names.CLOCK].publish(conv.clock_msg(t, self._clock_msg))
+
+        def _predict_commands(self) -> tuple[np.ndarray, np.ndarray]:
+            """What the controller answers to the odometry just sent (same law, same
+            message, the jam status it was sent)."""
+            hub = conv.hub_state_from_odometry(self._odom_msg)
+            return sampled_commands(self._law, self.params, hub["t_s"], hub["quaternion_xyzw"],
+                                    hub["omega_body_radps"], hub["position_m"],
+                                    self.sim.jammed)
 
         def _publish_tick(self, force_all: bool = False) -> None:
             """State of tick t_k: odometry always, the rest when due (or forced)."""
             self._publish_odom()
+            self.commands.new_tick(self.t_ns)
             self.waiting_since = time.monotonic()
+            if self.lockstep and self.stop_reason is None and not self.timed_out:
+                self.stepper.start_ahead()  # integrates while the commands travel
+            if (self.clock_rate_hz == 0 or force_all
+                    or self.sim.t_s >= self.next_clock_s - 0.25 * self.tc_s):
+                self._publish_clock()  # after the odometry: off the round trip's path
             t = self.sim.t_s
             if force_all or t >= self.next_publish_s - 0.25 * self.tc_s:
                 while self.next_publish_s <= t + 0.25 * self.tc_s:
@@ -220,9 +265,10 @@ def make_node(argv: Sequence[str]):
                 s.libration_in_plane_rate_radps, s.libration_out_of_plane_rate_radps))
             self.pub[names.REMOTE_UNITS].publish(
                 conv.remote_units(t, s.remote_unit_spin_rate_radps, s.tension_remote_unit_n))
-            self.pub[names.MARKERS].publish(conv.markers(
+            self._markers_msg = conv.markers(
                 t, s.node_position_body_m, s.node_tether, s.jammed,
-                self.params.hub_radius_m, self.params.hub_height_m))
+                self.params.hub_radius_m, self.params.hub_height_m, out=self._markers_msg)
+            self.pub[names.MARKERS].publish(self._markers_msg)
             self._publish_diagnostics(s)
 
         def _run_state(self) -> str:
@@ -261,6 +307,8 @@ def make_node(argv: Sequence[str]):
                 "ticks": self.ticks,
                 "lockstep_wait_us_per_tick": (1e6 * self.wait_total_s / self.ticks
                                               if self.ticks else float("nan")),
+                "periods_integrated_ahead_adopted": self.stepper.hits,
+                "periods_integrated_ahead_redone": self.stepper.misses,
             }
             for j in range(self.m):
                 values[f"element_count_{j + 1}"] = int(s.element_count[j])
@@ -309,7 +357,7 @@ def make_node(argv: Sequence[str]):
             """Advance one control period holding (torque, thrust), then publish."""
             self.wait_total_s += time.monotonic() - self.waiting_since
             jammed_before = self.sim.jammed.copy()
-            self.sim.advance(torque_body_nm=torque, thrust_n=thrust)
+            self.stepper.advance(torque, thrust)
             self.ticks += 1
             for j in np.flatnonzero(self.sim.jammed & ~jammed_before):
                 # a jam of the case's schedule: tell the controller before the next state
@@ -317,7 +365,6 @@ def make_node(argv: Sequence[str]):
                 self._event(names.DIAG_FAULT, WARN,
                             f"tether {j + 1} jammed (scheduled) at t = {self.sim.t_s:.6g} s",
                             tether=int(j + 1), accepted=True, t_s=self.sim.t_s)
-            self.torque_k = self.thrust_k = None
             if self.sim.finished:
                 self.stop_reason = self.sim.stop_reason
             elif self.duration_s > 0 and self.sim.t_s >= self.duration_s - 0.5 * self.tc_s:
@@ -330,13 +377,16 @@ def make_node(argv: Sequence[str]):
         def _stop(self) -> None:
             self._ticker.cancel()
             self._hold_ticker.cancel()
+            self.stepper.discard()
             self._publish_tick(force_all=True)
             self._publish_fault_status()
             wall_s = time.monotonic() - self.start_wall
             wait_us = 1e6 * self.wait_total_s / max(1, self.ticks)
             self.get_logger().info(
                 f"stopped at t = {self.sim.t_s:.6g} s: {self.stop_reason} after "
-                f"{wall_s:.3f} s wall, {self.ticks} ticks, lockstep wait {wait_us:.1f} us/tick"
+                f"{wall_s:.3f} s wall, {self.ticks} ticks, lockstep wait {wait_us:.1f} us/tick, "
+                f"periods integrated ahead: {self.stepper.hits} adopted, "
+                f"{self.stepper.misses} redone"
                 + ("" if not self.keep_alive else " (kept alive: keep_alive_after_stop)"))
             if not self.keep_alive:
                 self.done = True
@@ -345,11 +395,17 @@ def make_node(argv: Sequence[str]):
             return self.started and not self.paused and self.stop_reason is None
 
         def _maybe_advance(self) -> None:
-            if (self.lockstep and self._can_run() and self.torque_k is not None
-                    and self.thrust_k is not None):
-                if self.timed_out:
-                    self._resume_after_timeout()
-                self._tick(self.torque_k, self.thrust_k)
+            """Lockstep: advance once both commands of this tick are in (and not paused,
+            unless a ~/step waits for them)."""
+            if not (self.lockstep and self.started and self.stop_reason is None
+                    and self.commands.complete):
+                return
+            if self.paused and not self.step_pending:
+                return
+            self.step_pending = False
+            if self.timed_out:
+                self._resume_after_timeout()
+            self._tick(*self.commands.take())
 
         def _resume_after_timeout(self) -> None:
             self.timed_out = False
@@ -363,7 +419,7 @@ def make_node(argv: Sequence[str]):
                 return
             if not self.lockstep and self.timed_out and self.on_timeout == "pause":
                 return
-            self._tick(self.torque_last, self.thrust_last)
+            self._tick(*self.commands.latest())
 
         # ------------------------------------------------------------ callbacks
         def _command_arrived(self) -> None:
@@ -372,27 +428,15 @@ def make_node(argv: Sequence[str]):
             if not self.lockstep and self.timed_out:
                 self._resume_after_timeout()
 
-        def _on_torque(self, msg) -> None:
+        def _on_command(self, kind: str, parse, msg) -> None:
+            """/esail/cmd/torque or /esail/cmd/thrust: a bad message is logged and ignored."""
             try:
-                torque = conv.torque_from_command(msg)
+                value = parse(msg)
             except ValueError as exc:
-                self.get_logger().warning(f"{names.CMD_TORQUE} ignored: {exc}")
+                topic = names.CMD_TORQUE if kind == "torque" else names.CMD_THRUST
+                self.get_logger().warning(f"{topic} ignored: {exc}")
                 return
-            self.torque_last = torque
-            if conv.stamp_ns(msg.header.stamp) == self.t_ns:
-                self.torque_k = torque
-            self._command_arrived()
-            self._maybe_advance()
-
-        def _on_thrust(self, msg) -> None:
-            try:
-                thrust = conv.thrust_from_command(msg, self.m)
-            except ValueError as exc:
-                self.get_logger().warning(f"{names.CMD_THRUST} ignored: {exc}")
-                return
-            self.thrust_last = thrust
-            if conv.stamp_ns(msg.header.stamp) == self.t_ns:
-                self.thrust_k = thrust
+            self.commands.offer(kind, conv.stamp_ns(msg.header.stamp), value)
             self._command_arrived()
             self._maybe_advance()
 
@@ -404,6 +448,7 @@ def make_node(argv: Sequence[str]):
                             "ignored", tether=j, accepted=False, t_s=self.sim.t_s)
                 return
             try:
+                self.stepper.invalidate()  # the period integrated ahead had no jam
                 self.sim.jam(j - 1)
             except ValueError as exc:
                 self._event(names.DIAG_FAULT, WARN, f"jam of tether {j} refused: {exc}",
@@ -416,9 +461,19 @@ def make_node(argv: Sequence[str]):
         def _subscribers_ready(self) -> bool:
             """Every state topic has a subscriber, and the command topics have one besides
             this node's own (the recorder), so a recording misses nothing from t = 0."""
-            return (all(p.get_subscription_count() > 0 for p in self.pub.values())
-                    and all(self.count_subscribers(t) >= 2
-                            for t in (names.CMD_TORQUE, names.CMD_THRUST)))
+            return not self._missing_subscribers()
+
+        def _missing_subscribers(self) -> list[str]:
+            """Topics still short of the subscribers the start waits for: one on every
+            state topic; the recorder besides this node on the commands; in lockstep,
+            the controller besides the recorder on odometry (its first state must not
+            go to the recorder alone)."""
+            missing = [t for t, p in self.pub.items() if p.get_subscription_count() == 0]
+            missing += [t for t in (names.CMD_TORQUE, names.CMD_THRUST)
+                        if self.count_subscribers(t) < 2]
+            if self.lockstep and self.pub[names.HUB_ODOM].get_subscription_count() == 1:
+                missing.append(f"{names.HUB_ODOM} (a second subscriber: the controller)")
+            return missing
 
         def _watchdog(self) -> None:
             now = time.monotonic()
@@ -427,18 +482,23 @@ def make_node(argv: Sequence[str]):
                     self._start()
                 elif now - self.created_wall > SUBSCRIBER_WAIT_LIMIT_S:
                     self.get_logger().warning(
-                        f"wait_for_subscribers: not every topic has a subscriber after "
-                        f"{SUBSCRIBER_WAIT_LIMIT_S:g} s; starting anyway")
+                        f"wait_for_subscribers: after {SUBSCRIBER_WAIT_LIMIT_S:g} s still no "
+                        f"subscriber on {', '.join(self._missing_subscribers())}; "
+                        "starting anyway")
                     self._start()
                 return
-            if not self._can_run():
+            if self.stop_reason is not None:
                 return
-            waiting = self.lockstep and not self.timed_out
-            if self.lockstep and now - self.last_odom_wall > REPUBLISH_PERIOD_S and (
-                    waiting or self.on_timeout == "pause"):
-                self._publish_odom()  # a (re)joining controller gets a state to answer
+            # a (re)joining controller gets a state to answer (also for a held ~/step)
+            awaiting = (self.lockstep and not self.commands.complete
+                        and (not self.paused or self.step_pending)
+                        and (not self.timed_out or self.on_timeout == "pause"))
+            if awaiting and now - self.last_odom_wall > REPUBLISH_PERIOD_S:
+                self._publish_odom()
                 if not self.commands_seen:
                     self._publish_diagnostics()
+            if not self._can_run():
+                return
             if not self.commands_seen:
                 # no controller yet: say so once (lockstep keeps waiting, nothing is held)
                 if (self.lockstep and not self.no_controller_reported
@@ -454,6 +514,7 @@ def make_node(argv: Sequence[str]):
             since = self.waiting_since if self.lockstep else self.last_command_wall
             if now - since > self.command_timeout_s:
                 self.timed_out = True
+                self.stepper.discard()  # its commands will not come
                 action = ("holding the last commands" if self.on_timeout == "hold"
                           else "paused until commands return")
                 self._event(names.DIAG_COMMANDS, WARN,
@@ -479,15 +540,25 @@ def make_node(argv: Sequence[str]):
                 response.message = ("step needs a paused, running simulation (call ~/pause "
                                     "true first)")
                 return response
-            torque = self.torque_k if self.torque_k is not None else self.torque_last
-            thrust = self.thrust_k if self.thrust_k is not None else self.thrust_last
-            self._tick(torque, thrust)
+            if not self.lockstep:
+                self._tick(*self.commands.latest())
+            elif self.commands.complete:
+                self._tick(*self.commands.take())
+            else:
+                # never step on the last tick's commands: step when this tick's arrive
+                t_from = self.sim.t_s
+                self.step_pending = True
+                response.success = True
+                response.message = (f"stepping from t = {t_from} s when its commands "
+                                    "arrive")
+                return response
             response.success = True
             response.message = f"stepped to t = {self.sim.t_s} s"
             return response
 
         def _srv_reset(self, request, response):
             self._hold_ticker.cancel()
+            self.stepper.discard()
             self.sim.reset()
             paused = self.paused
             self._reset_run_state()
@@ -519,6 +590,7 @@ def make_node(argv: Sequence[str]):
 
 
 def _after_stop(node, stop) -> int:
+    node.stepper.close()
     if stop.requested and node.stop_reason is None:
         node.get_logger().info(f"interrupted at t = {node.sim.t_s:.6g} s")
         node.stop_reason = "interrupted"

@@ -1,8 +1,9 @@
 """``esail launch CASE_OR_YAML``: the simulator, controller and recorder as processes.
 
-The nodes run on a private ROS domain (``ROS_DOMAIN_ID`` picked here unless one is
-set) with discovery limited to this machine. The recorder starts first and the
-simulator waits for subscribers on every topic, so the recording begins at t = 0.
+The nodes run on a private ROS domain (a free ``ROS_DOMAIN_ID`` reserved here for the
+whole run, see `domain`, unless one is set or given) with discovery limited to this
+machine. The recorder starts first and the simulator waits for subscribers on every
+topic, so the recording begins at t = 0.
 Progress is read from /diagnostics. Ctrl-C (or SIGTERM) is forwarded to every node
 (simulator first, recorder last, so the recording gets the last state); the exit
 code is non-zero if any node failed. The recording's path and a summary are printed
@@ -24,16 +25,12 @@ from pathlib import Path
 from msgs_util import names
 
 from . import ensure_local_discovery
+from .domain import DomainReservation, DomainsExhaustedError, reserve_domain_id
 
 NODES = ("recorder", "controller", "simulator")
 STOP_ORDER = ("simulator", "controller", "recorder")
 #: Grace time per node after SIGINT before SIGTERM, then SIGKILL, s.
 STOP_GRACE_S = 10.0
-
-
-def private_domain_id() -> int:
-    """A domain id in 1..100 derived from this process, for a private run."""
-    return 1 + (os.getpid() * 7919 + int(time.time())) % 100
 
 
 def _die_with_parent() -> None:
@@ -47,11 +44,23 @@ def _die_with_parent() -> None:
         pass
 
 
+def domain_id_set() -> bool:
+    """Whether ROS_DOMAIN_ID is set (not empty) in this process's environment."""
+    return bool(os.environ.get("ROS_DOMAIN_ID", "").strip())
+
+
 def child_env(domain_id: int | None = None) -> dict[str, str]:
-    """Environment of the node processes: domain, localhost discovery, this package importable."""
+    """Environment of the node processes: domain, localhost discovery, this package importable.
+
+    The domain is this process's ROS_DOMAIN_ID if set, else ``domain_id`` (reserve one
+    with `domain.reserve_domain_id` and hold it while the nodes run).
+    """
     env = dict(os.environ)
-    if "ROS_DOMAIN_ID" not in env:
-        env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else private_domain_id())
+    if not domain_id_set():
+        if domain_id is None:
+            raise ValueError("no ROS_DOMAIN_ID set and no domain_id given "
+                             "(reserve one with esail_ros.ros_tools.domain.reserve_domain_id)")
+        env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # the service runs on one machine
     root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
@@ -165,7 +174,7 @@ def summarize_recording(path: Path) -> str:
         return f"{path}: no summary (unfinished recording)"
     st = summary.statistics
     lines = [f"{path}: {st.message_count} messages, "
-             f"{(st.message_end_time - st.message_start_time) * 1e-9:.1f} s wall"]
+             f"{(st.message_end_time - st.message_start_time) * 1e-9:.1f} s of simulated time"]
     for cid, ch in sorted(summary.channels.items(), key=lambda kv: kv[1].topic):
         lines.append(f"  {ch.topic:<28} {st.channel_message_counts.get(cid, 0):>7}")
     return "\n".join(lines)
@@ -221,8 +230,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     ensure_local_discovery()
     if args.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    if domain_id_set():  # the user's choice
+        return _launch(args, params_file, params, None)
+    try:
+        reservation = reserve_domain_id()
+    except DomainsExhaustedError as exc:
+        print(f"esail launch: {exc}", file=sys.stderr)
+        return 2
+    previous = os.environ.get("ROS_DOMAIN_ID")  # unset or empty
+    with reservation:  # held until every node is stopped
+        os.environ["ROS_DOMAIN_ID"] = str(reservation.domain_id)  # for the progress node
+        try:
+            return _launch(args, params_file, params, reservation)
+        finally:
+            if previous is None:
+                os.environ.pop("ROS_DOMAIN_ID", None)
+            else:
+                os.environ["ROS_DOMAIN_ID"] = previous
+
+
+def _launch(args: argparse.Namespace, params_file: str, params,
+            reservation: DomainReservation | None) -> int:
+    """The run of `main` on the domain of ROS_DOMAIN_ID (reserved by ``reservation``)."""
     env = child_env()
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+    # The nodes hold the reservation too, so that it lasts while any of them lives.
+    keep_fds = (reservation.fd,) if reservation is not None else ()
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     bag = Path(args.out) if args.out else Path("bags") / f"{Path(params_file).stem}_{stamp}.mcap"
     bag.parent.mkdir(parents=True, exist_ok=True)
@@ -239,8 +271,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     overrides = {"simulator": sim_over, "controller": [],
                  "recorder": [f"output:={bag.resolve()}"]}
     end_s = args.duration if args.duration > 0 else float(params.end_time_s)
-    print(f"esail launch: {Path(params_file).name} on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
-          f"logs in {log_dir}", flush=True)
+    how = " (reserved)" if reservation is not None else ""
+    print(f"esail launch: {Path(params_file).name} on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}"
+          f"{how}, logs in {log_dir}", flush=True)
 
     interrupted: list[int] = []
     old = {s: signal.signal(s, lambda signum, _f: interrupted.append(signum))
@@ -257,7 +290,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             procs[name] = subprocess.Popen(
                 node_command(name, params_file, overrides[name]), env=env,
                 stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True,
-                preexec_fn=_die_with_parent)
+                preexec_fn=_die_with_parent, pass_fds=keep_fds)
             time.sleep(0.3 if name == "recorder" else 0.0)
         progress.start()
         while not interrupted:

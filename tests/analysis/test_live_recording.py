@@ -34,6 +34,7 @@ from esail_ros.analysis.reader import (
     read_batch_result,
     read_recording,
 )
+from tests.conftest import ROS_DOMAIN
 
 ROOT = Path(__file__).resolve().parents[2]
 NODES = ("simulator", "controller", "recorder")
@@ -71,8 +72,7 @@ def _short_params_file(tmp_path: Path, bag: Path) -> Path:
 
 
 def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(101 + os.getpid() % 100)
+    env = dict(os.environ)  # ROS_DOMAIN_ID: this process's, reserved by tests/conftest.py
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
     env["PYTHONUNBUFFERED"] = "1"
@@ -103,7 +103,7 @@ def record_live_run(tmp_path: Path) -> tuple[Path, Path, dict[str, str]]:
                 [sys.executable, "-m", f"esail_ros.nodes.{name}", "--ros-args",
                  "--params-file", str(params)],
                 env=env, cwd=tmp_path, stdout=logs[name], stderr=subprocess.STDOUT,
-                start_new_session=True,
+                start_new_session=True, pass_fds=(ROS_DOMAIN.fd,),  # the domain stays reserved
             )  # fmt: skip
         deadline = time.monotonic() + LIVE_TIMEOUT_S
         while time.monotonic() < deadline:

@@ -1,5 +1,6 @@
-"""Fixtures of the ROS tests: a private DDS domain per test process, node processes
-that are always stopped, an in-process rclpy node, short parameter files."""
+"""Fixtures of the ROS tests: a private DDS domain per test process (reserved by
+tests/conftest.py), node processes that are always stopped, an in-process rclpy node,
+short parameter files."""
 
 from __future__ import annotations
 
@@ -14,14 +15,10 @@ from pathlib import Path
 import pytest
 import yaml
 
+from ..conftest import ROS_DOMAIN
 
-def _domain_id() -> int:
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").lstrip("gw") or "0"
-    return 1 + (os.getpid() * 13 + int(worker) * 37) % 100
-
-
-# Before any rclpy.init in this process or its children.
-os.environ["ROS_DOMAIN_ID"] = str(_domain_id())
+# Before any rclpy.init in this process or its children. ROS_DOMAIN_ID is this test
+# process's reserved domain (tests/conftest.py).
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -59,8 +56,10 @@ class Procs:
         log = self.tmp_path / f"{key}.log"
         f = log.open("a")
         self._files.append(f)
+        # The node keeps the domain reserved while it lives (were pytest killed first).
         p = subprocess.Popen([sys.executable, "-m", module, *args], env=ros_env(),
-                             cwd=self.tmp_path, stdout=f, stderr=subprocess.STDOUT)
+                             cwd=self.tmp_path, stdout=f, stderr=subprocess.STDOUT,
+                             pass_fds=(ROS_DOMAIN.fd,))
         self.procs[key], self.logs[key] = p, log
         return p
 

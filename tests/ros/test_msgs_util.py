@@ -23,62 +23,207 @@ from msgs_util import names, qos, schemas
 pytestmark = pytest.mark.timeout(60)
 
 
+SEP = "=" * 80
+
+
+def _tree(root, files: dict[str, str]):
+    """A share/ directory with the given ``pkg/msg/Name.ext`` files."""
+    for rel, text in files.items():
+        path = root / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(text.encode())
+    return [root]
+
+
 @pytest.mark.parametrize("type_name", sorted(set(names.TOPIC_TYPES.values())))
 def test_schema_text_of_every_service_type_is_decodable(type_name):
     from mcap_ros2._dynamic import generate_dynamic
 
-    text = schemas.schema_text(type_name)
-    pkg, name = schemas.split_type_name(type_name)
-    main = schemas.msg_file(type_name).read_text()
-    assert text.startswith(main.rstrip("\n"))
+    encoding, text = schemas.schema_definition(type_name)
+    assert encoding == "ros2msg" and text == schemas.schema_text(type_name)
+    main = schemas.msg_file(type_name).read_bytes().decode()
     decoders = generate_dynamic(schemas.schema_name(type_name), text)
     assert schemas.schema_name(type_name) in decoders
-    # every dependency once, after a separator line and a MSG: line
-    blocks = text.split(schemas.SEPARATOR + "\n")
-    deps = [b.splitlines()[0] for b in blocks[1:]]
-    assert all(d.startswith("MSG: ") for d in deps)
-    assert len(deps) == len(set(deps))
+    # the type's own file verbatim, then each dependency once: "\n", 80 '=', "MSG: pkg/T"
+    blocks = text.split("\n" + SEP + "\n")
+    assert blocks[0] == main
+    heads = [b.split("\n", 1)[0] for b in blocks[1:]]
+    assert all(h.startswith("MSG: ") for h in heads) and len(heads) == len(set(heads))
+    for block in blocks[1:]:
+        head, body = block.split("\n", 1)
+        assert body == schemas.msg_file(head[5:]).read_bytes().decode()  # verbatim
+    assert SEP not in blocks[0]
 
 
-def test_schema_dependencies_in_rosbag2_layout():
+def test_header_schema_is_rosbag2s_text():
+    """std_msgs/Header as rosbag2 writes it: Header.msg, blank line, separator, Time.msg."""
+    header = schemas.msg_file("std_msgs/msg/Header").read_bytes().decode()
+    time_msg = schemas.msg_file("builtin_interfaces/msg/Time").read_bytes().decode()
+    assert "\nbuiltin_interfaces/Time stamp\n" in header and header.endswith("\n")
+    assert header.startswith("# Standard metadata")  # comments are kept
+    expected = header + "\n" + SEP + "\nMSG: builtin_interfaces/Time\n" + time_msg
+    assert schemas.schema_text("std_msgs/msg/Header") == expected
+    assert schemas.schema_text("std_msgs/Header") == expected
+
+
+def test_schema_layout_of_rosbag2s_own_test(tmp_path):
+    # rosbag2_cpp/test/rosbag2_cpp/test_local_message_definition_source.cpp, can_find_msg_deps
+    dirs = _tree(tmp_path, {
+        "rosbag2_test_msgdefs/msg/ComplexMsg.msg": "rosbag2_test_msgdefs/BasicMsg b\n",
+        "rosbag2_test_msgdefs/msg/BasicMsg.msg": "float32 c\n",
+    })
+    assert schemas.schema_text("rosbag2_test_msgdefs/ComplexMsg", dirs) == (
+        "rosbag2_test_msgdefs/BasicMsg b\n"
+        "\n"
+        "================================================================================\n"
+        "MSG: rosbag2_test_msgdefs/BasicMsg\n"
+        "float32 c\n")
+
+
+def test_schema_dependencies_sorted_depth_first_once(tmp_path):
+    root = ("# pkg/Commented c is a comment\n"
+            "pkg/Zeta z\n"
+            "Alpha a  # no package: this package\n"
+            "uint8 K=1\n"
+            "string<=5 s\n"
+            "\n"
+            "  pkg/Alpha[3] again\n"
+            "Beta[<=2] b\n")
+    dirs = _tree(tmp_path, {"pkg/msg/Root.msg": root, "pkg/msg/Alpha.msg": "pkg/Beta x\n",
+                            "pkg/msg/Beta.msg": "float64 y", "pkg/msg/Zeta.msg": "Beta q\n"})
+    assert schemas.msg_dependencies(root, "pkg") == ["pkg/Alpha", "pkg/Beta", "pkg/Zeta"]
+    assert schemas.schema_text("pkg/msg/Root", dirs) == (
+        root
+        + "\n" + SEP + "\nMSG: pkg/Alpha\npkg/Beta x\n"
+        + "\n" + SEP + "\nMSG: pkg/Beta\nfloat64 y"  # no final newline in that file
+        + "\n" + SEP + "\nMSG: pkg/Zeta\nBeta q\n")
+
+
+def test_schema_falls_back_to_idl_as_rosbag2(tmp_path):
+    dirs = _tree(tmp_path, {
+        "pkg/msg/Root.msg": "pkg/Gone g\n",
+        "pkg/msg/Root.idl": '#include "pkg/msg/Gone.idl"\nmodule pkg { };\n',
+        "pkg/msg/Gone.idl": "module pkg { };\n",
+    })
+    with pytest.raises(schemas.SchemaError, match="Gone"):
+        schemas.schema_text("pkg/msg/Root", dirs)
+    encoding, text = schemas.schema_definition("pkg/msg/Root", dirs)
+    assert encoding == "ros2idl"
+    assert text == (SEP + "\nIDL: pkg/msg/Root\n" + '#include "pkg/msg/Gone.idl"\nmodule pkg { };\n'
+                    + "\n" + SEP + "\nIDL: pkg/msg/Gone\nmodule pkg { };\n")
+
+
+def test_odometry_dependencies_in_rosbag2_order():
     text = schemas.schema_text("nav_msgs/msg/Odometry")
     heads = [line[5:] for line in text.splitlines() if line.startswith("MSG: ")]
-    assert heads[0] == "std_msgs/Header"
-    for dep in ("builtin_interfaces/Time", "geometry_msgs/PoseWithCovariance",
-                "geometry_msgs/Pose", "geometry_msgs/Point", "geometry_msgs/Quaternion",
-                "geometry_msgs/TwistWithCovariance", "geometry_msgs/Twist",
-                "geometry_msgs/Vector3"):
-        assert dep in heads
-    assert f"\n{'=' * 80}\nMSG: std_msgs/Header\n" in text
+    assert heads == ["geometry_msgs/PoseWithCovariance", "geometry_msgs/Pose",
+                     "geometry_msgs/Point", "geometry_msgs/Quaternion",
+                     "geometry_msgs/TwistWithCovariance", "geometry_msgs/Twist",
+                     "geometry_msgs/Vector3", "std_msgs/Header", "builtin_interfaces/Time"]
+    assert f"\n\n{SEP}\nMSG: std_msgs/Header\n# Standard metadata" in text
 
 
 def test_schema_errors_name_the_type():
     with pytest.raises(schemas.SchemaError, match="NoSuchType"):
         schemas.schema_text("std_msgs/msg/NoSuchType")
+    with pytest.raises(schemas.SchemaError, match="NoSuchType"):
+        schemas.schema_definition("std_msgs/msg/NoSuchType")
     assert schemas.type_hash("std_msgs/msg/UInt8").startswith("RIHS01_")
     assert schemas.header_stamp_offset("sensor_msgs/msg/JointState") == 0
     assert schemas.header_stamp_offset("rosgraph_msgs/msg/Clock") == 0
     assert schemas.header_stamp_offset("visualization_msgs/msg/MarkerArray") is None
 
 
-def test_field_types_skip_constants_and_bounds():
-    text = "uint8 A=1\nstring<=5 s\nint32[3] a\nHeader h\nfoo/Bar[<=4] b  # c\n"
-    assert schemas.field_types(text, "std_msgs") == ["std_msgs/Header", "foo/Bar"]
+#: rosbag2 (Jazzy) channel metadata of a latched topic as rclpy's graph reports it
+#: (history unknown, depth 0, infinite durations), written out by hand.
+JAZZY_LATCHED_YAML = """- history: unknown
+  depth: 0
+  reliability: reliable
+  durability: transient_local
+  deadline:
+    sec: 9223372036
+    nsec: 854775807
+  lifespan:
+    sec: 9223372036
+    nsec: 854775807
+  liveliness: automatic
+  liveliness_lease_duration:
+    sec: 9223372036
+    nsec: 854775807
+  avoid_ros_namespace_conventions: false"""
 
 
-def test_qos_profiles_and_yaml():
-    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+def test_offered_qos_yaml_is_jazzys_layout():
+    from rclpy.duration import Infinite
+    from rclpy.qos import (
+        DurabilityPolicy,
+        HistoryPolicy,
+        LivelinessPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+    )
 
+    graph = QoSProfile(history=HistoryPolicy.UNKNOWN, depth=0,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL, deadline=Infinite,
+                       lifespan=Infinite, liveliness=LivelinessPolicy.AUTOMATIC,
+                       liveliness_lease_duration=Infinite)
+    assert qos.offered_qos_profiles_yaml([graph]) == JAZZY_LATCHED_YAML
+    assert qos.offered_qos_profiles_yaml([]) == "[]"
+    loaded = yaml.safe_load(qos.offered_qos_profiles_yaml([qos.FAULT_STATUS, qos.STATE]))
+    assert [p["durability"] for p in loaded] == ["transient_local", "volatile"]
+    assert [p["history"] for p in loaded] == ["keep_last", "keep_last"]
+    assert loaded[0]["depth"] == 1 and loaded[0]["reliability"] == "reliable"
+    assert loaded[1]["deadline"] == {"sec": 0, "nsec": 0}  # unspecified
+    assert loaded[1]["liveliness"] == "system_default"
+    assert list(loaded[1]) == ["history", "depth", "reliability", "durability", "deadline",
+                               "lifespan", "liveliness", "liveliness_lease_duration",
+                               "avoid_ros_namespace_conventions"]
+    be = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
+    assert yaml.safe_load(qos.offered_qos_profiles_yaml([be]))[0]["reliability"] == "best_effort"
+
+
+def test_rosbag2_yaml_block_layout():
+    # the layout of a rosbag2 metadata.yaml (yaml-cpp's emitter)
+    text = qos.rosbag2_yaml({
+        "version": 9, "topics_with_message_count": [
+            {"topic_metadata": {"name": "/a", "offered_qos_profiles": [{"depth": 1}]},
+             "message_count": 3}],
+        "compression_format": "", "relative_file_paths": [], "custom_data": None,
+        "flag": False, "odd": "12: x"})
+    assert text == (
+        "version: 9\n"
+        "topics_with_message_count:\n"
+        "  - topic_metadata:\n"
+        "      name: /a\n"
+        "      offered_qos_profiles:\n"
+        "        - depth: 1\n"
+        "    message_count: 3\n"
+        'compression_format: ""\n'
+        "relative_file_paths:\n"
+        "  []\n"
+        "custom_data: ~\n"
+        "flag: false\n"
+        'odd: "12: x"')
+    assert yaml.safe_load(text)["odd"] == "12: x"
+
+
+def test_subscription_qos_adapts_to_offers():
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    be = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
     assert qos.profile_for(names.FAULT_STATUS).durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert qos.profile_for(names.HUB_ODOM).reliability == ReliabilityPolicy.RELIABLE
-    loaded = yaml.safe_load(qos.offered_qos_profiles_yaml([qos.FAULT_STATUS, qos.STATE]))
-    assert [p["durability"] for p in loaded] == [1, 2]  # rmw: transient local 1, volatile 2
-    assert loaded[0]["depth"] == 1 and loaded[0]["reliability"] == 1
-    assert loaded[1]["deadline"] == {"sec": 2147483647, "nsec": 4294967295}
     sub = qos.subscription_profile([qos.FAULT_STATUS])
     assert sub.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert sub.reliability == ReliabilityPolicy.RELIABLE
     mixed = qos.subscription_profile([qos.FAULT_STATUS, qos.STATE])
     assert mixed.durability == DurabilityPolicy.VOLATILE
+    assert qos.subscription_profile([qos.COMMAND, be]).reliability == ReliabilityPolicy.BEST_EFFORT
+    assert not qos.accepts(qos.recorder_profile(names.CMD_TORQUE), [qos.COMMAND, be])
+    assert qos.accepts(qos.subscription_profile([qos.COMMAND, be]), [qos.COMMAND, be])
+    assert not qos.accepts(qos.recorder_profile(names.FAULT_STATUS), [qos.STATE])
+    assert qos.accepts(qos.recorder_profile(names.HUB_ODOM), [qos.STATE, qos.FAULT_STATUS])
 
 
 def test_point_cloud_fields_and_round_trip():
@@ -179,7 +324,8 @@ def test_mcap_writer_round_trip_in_memory():
     buf = io.BytesIO()
     msgs = [conv.reels(0.05 * k, [10.0 + k, 10.0], [0.2, 0.2], [0.1, 0.1]) for k in range(5)]
     clock = [conv.clock_msg(0.01 * k) for k in range(5)]
-    with Ros2McapWriter(buf, chunk_size_bytes=256) as w:
+    with Ros2McapWriter(buf, chunk_size_bytes=256, ros_distro="jazzy",
+                        extra_metadata={"time_base": "simulation"}) as w:
         w.add_channel(names.TETHER_REELS, "sensor_msgs/msg/JointState",
                       qos.offered_qos_profiles_yaml([qos.STATE]),
                       schemas.type_hash("sensor_msgs/msg/JointState"))
@@ -198,11 +344,40 @@ def test_mcap_writer_round_trip_in_memory():
     assert summary.statistics.message_count == 10
     assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
     assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
-    ch = next(c for c in summary.channels.values() if c.topic == names.TETHER_REELS)
+    by_topic = {c.topic: c for c in summary.channels.values()}
+    ch = by_topic[names.TETHER_REELS]
     assert yaml.safe_load(ch.metadata["offered_qos_profiles"])[0]["depth"] == qos.STATE_DEPTH
     assert ch.metadata["topic_type_hash"].startswith("RIHS01_")
+    # rosbag2 writes both keys on every channel, empty if unknown
+    assert by_topic[names.CLOCK].metadata == {"offered_qos_profiles": "[]", "topic_type_hash": ""}
+    schema = summary.schemas[ch.schema_id]
+    assert schema.data.decode() == schemas.schema_text("sensor_msgs/msg/JointState")
     got = [(mm.log_time, mm.publish_time, list(dec.position))
            for _, c, mm, dec in reader.iter_decoded_messages(topics=[names.TETHER_REELS])]
     assert [g[0] for g in got] == [1000 + k for k in range(5)]
     assert [g[1] for g in got] == [50_000_000 * k for k in range(5)]
     assert [g[2][0] for g in got] == [10.0 + k for k in range(5)]
+
+    # the rosbag2 metadata records: at open (no topic yet) and at the end
+    records = list(reader.iter_metadata())
+    assert [r.name for r in records] == ["rosbag2", "rosbag2", "esail_ros"]
+    first, last = (yaml.safe_load(r.metadata["serialized_metadata"]) for r in records[:2])
+    assert set(records[0].metadata) == {"serialized_metadata"}
+    assert first["version"] == 9 and first["message_count"] == 0
+    assert first["topics_with_message_count"] == []
+    assert last["version"] == 9 and last["storage_identifier"] == "mcap"
+    assert last["ros_distro"] == "jazzy" and last["message_count"] == 10
+    assert last["starting_time"] == {"nanoseconds_since_epoch": 1000}
+    assert last["duration"] == {"nanoseconds": 4}
+    topics = {t["topic_metadata"]["name"]: t for t in last["topics_with_message_count"]}
+    reels = topics[names.TETHER_REELS]
+    assert reels["message_count"] == 5
+    assert reels["topic_metadata"]["type"] == "sensor_msgs/msg/JointState"
+    assert reels["topic_metadata"]["serialization_format"] == "cdr"
+    # version 9: the QoS is a YAML sequence in the bag metadata, strings for policies
+    assert reels["topic_metadata"]["offered_qos_profiles"] == yaml.safe_load(
+        ch.metadata["offered_qos_profiles"])
+    assert reels["topic_metadata"]["offered_qos_profiles"][0]["reliability"] == "reliable"
+    assert records[2].metadata["time_base"] == "simulation"
+    assert int(records[2].metadata["wall_last_message_ns"]) >= int(
+        records[2].metadata["wall_first_message_ns"]) > 1.6e18

@@ -12,6 +12,7 @@ import sys
 import time
 
 import pytest
+import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
@@ -91,8 +92,10 @@ def test_recorder_sigterm_leaves_a_valid_file(tmp_path, procs, peer):
     odom = got[names.HUB_ODOM]
     assert [p for _, p, _ in odom] == [50_000_000 * k for k in range(40)]  # header stamps
     assert [d.pose.pose.position.y for _, _, d in odom] == [float(k) for k in range(40)]
+    # log time: the simulation time of receipt, the latest /clock (sent right after)
     logs = [t for t, _, _ in odom]
-    assert logs == sorted(logs) and abs(logs[0] - time.time_ns()) < 120e9  # receive time
+    assert logs == sorted(logs) and 0 <= logs[0] and logs[-1] <= 50_000_000 * 39
+    assert [(t, p) for t, p, _ in got[names.CLOCK]] == [(50_000_000 * k,) * 2 for k in range(40)]
 
 
 @pytest.mark.timeout(90)
@@ -127,6 +130,84 @@ def test_recorder_sigkill_leaves_a_readable_prefix(tmp_path, procs, peer):
                 decode = factory.decoder_for(ch.message_encoding, schemas_by_id[ch.schema_id])
                 odom.append(decode(rec.data))
     assert [d.pose.pose.position.y for d in odom] == [float(k) for k in range(30)]
+
+
+@pytest.mark.timeout(90)
+def test_recorder_adapts_to_best_effort_publisher_and_keeps_one_time_base(tmp_path, procs,
+                                                                           peer):
+    """A best-effort third-party publisher of /esail/cmd/torque is recorded (the
+    recorder re-subscribes best effort), its channel says what it offers, and a
+    stamped (torque) and an unstamped (jam) topic share the /clock time base."""
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import UInt8
+
+    def stamp(ns: int) -> Time:
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    n = peer.node
+    t0_ns = 1_000 * 1_000_000_000  # sim time far from the wall clock (ns since 1970)
+    clock = n.create_publisher(Clock, names.CLOCK, qos.CLOCK)
+    jam = n.create_publisher(UInt8, names.FAULT_JAM, qos.FAULT_JAM)
+    bag = tmp_path / "be.mcap"
+    procs.start("recorder", "esail_ros.nodes.recorder", "--ros-args", "-p", f"output:={bag}",
+                "-p", "rescan_period_s:=0.2")
+    _wait_matched(peer, [clock, jam])
+    best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    torque = n.create_publisher(WrenchStamped, names.CMD_TORQUE, best_effort)
+    # the recorder's reliable subscription cannot match it: it must subscribe again
+    _wait_matched(peer, [torque])
+    peer.spin(0.5)
+    count = 20
+    for k in range(count):
+        t_ns = t0_ns + 50_000_000 * k
+        clock.publish(Clock(clock=stamp(t_ns)))
+        peer.spin(0.05)  # /clock reaches the recorder first
+        cmd = WrenchStamped()
+        cmd.header.stamp = stamp(t_ns - 1_000_000)  # stamped 1 ms before this /clock
+        cmd.wrench.torque.z = float(k)
+        torque.publish(cmd)
+        jam.publish(UInt8(data=k % 4 + 1))
+        peer.spin(0.05)
+    peer.spin(1.0)
+    assert procs.stop("recorder", signal.SIGTERM) == 0, procs.log("recorder")
+    assert "subscribing again" in procs.log("recorder")
+
+    with bag.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        channels = {c.topic: c for c in summary.channels.values()}
+        got: dict[str, list] = {}
+        for _, ch, msg, dec in reader.iter_decoded_messages():
+            got.setdefault(ch.topic, []).append((msg.log_time, msg.publish_time, dec))
+        records = list(reader.iter_metadata())
+    sent = [t0_ns + 50_000_000 * k for k in range(count)]
+    # every best-effort torque message, in order
+    assert [d.wrench.torque.z for _, _, d in got[names.CMD_TORQUE]] == [float(k)
+                                                                       for k in range(count)]
+    offered = yaml.safe_load(channels[names.CMD_TORQUE].metadata["offered_qos_profiles"])
+    assert [p["reliability"] for p in offered] == ["best_effort"]
+    assert channels[names.CMD_TORQUE].metadata["topic_type_hash"].startswith("RIHS01_")
+    jam_offered = yaml.safe_load(channels[names.FAULT_JAM].metadata["offered_qos_profiles"])
+    assert [p["reliability"] for p in jam_offered] == ["reliable"]
+    # one time base, simulation time: log = latest /clock; publish = stamp, else log
+    assert [(t, p) for t, p, _ in got[names.CLOCK]] == [(t, t) for t in sent]
+    assert [(t, p) for t, p, _ in got[names.CMD_TORQUE]] == [(t, t - 1_000_000) for t in sent]
+    assert [(t, p) for t, p, _ in got[names.FAULT_JAM]] == [(t, t) for t in sent]
+    # the rosbag2 record says version 9 (string policies) and lists the topics
+    bag_meta = [yaml.safe_load(r.metadata["serialized_metadata"])
+                for r in records if r.name == "rosbag2"]
+    assert len(bag_meta) == 2 and bag_meta[-1]["version"] == 9
+    final = {t["topic_metadata"]["name"]: t for t in bag_meta[-1]["topics_with_message_count"]}
+    assert final[names.CMD_TORQUE]["message_count"] == count
+    assert final[names.CMD_TORQUE]["topic_metadata"]["offered_qos_profiles"] == offered
+    assert bag_meta[-1]["starting_time"]["nanoseconds_since_epoch"] == min(
+        t for v in got.values() for t, _, _ in v)
+    esail = next(r.metadata for r in records if r.name == "esail_ros")
+    assert esail["time_base"] == "simulation"
+    assert abs(int(esail["wall_last_message_ns"]) - time.time_ns()) < 120e9
 
 
 def _tool(*args: str, timeout: float = 30.0) -> subprocess.Popen:

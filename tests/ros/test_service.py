@@ -88,7 +88,8 @@ def _close(a, b, rtol=1e-9) -> None:
 
 
 @pytest.mark.timeout(180)
-def test_lockstep_run_equals_sampled_batch_and_recording_is_complete(tmp_path, procs):
+@pytest.mark.parametrize("predict", [True, False], ids=["integrated_ahead", "plain"])
+def test_lockstep_run_equals_sampled_batch_and_recording_is_complete(tmp_path, procs, predict):
     from esail_ros.model.parameters import load_parameter_file
     from esail_ros.simulation import Simulation
 
@@ -98,7 +99,7 @@ def test_lockstep_run_equals_sampled_batch_and_recording_is_complete(tmp_path, p
     procs.node("recorder", "recorder", params_file, f"output:={bag}")
     procs.node("controller", "controller", params_file)
     sim = procs.node("simulator", "simulator", params_file, f"publish_rate_hz:={rate_hz}",
-                     "wait_for_subscribers:=true")
+                     "wait_for_subscribers:=true", f"predict_commands:={str(predict).lower()}")
     assert _wait_exit(sim, 150) == 0, procs.log("simulator")
     time.sleep(1.0)
     procs.stop("controller")
@@ -168,6 +169,9 @@ def test_lockstep_run_equals_sampled_batch_and_recording_is_complete(tmp_path, p
             [(a, b, c, conv.diagnostic_values(x)) for a, b, c, x in rec[names.DIAGNOSTICS]]
             if names.DIAG_RUN in d]
     assert stop[-1]["stop_reason"] == "end_time" and stop[-1]["run_state"] == "stopped"
+    # every period was integrated ahead on the predicted commands and adopted (or none)
+    assert int(stop[-1]["periods_integrated_ahead_adopted"]) == (ticks if predict else 0)
+    assert int(stop[-1]["periods_integrated_ahead_redone"]) == 0
     assert summary.statistics.message_count == sum(len(v) for v in rec.values())
 
 
@@ -281,7 +285,8 @@ def test_pause_step_reset_services(tmp_path, procs, peer):
     params_file = _live_params(tmp_path)
     watch = Watch(peer)
     procs.node("controller", "controller", params_file)
-    procs.node("simulator", "simulator", params_file, "publish_rate_hz:=100.0")
+    # an integer for a float parameter is taken
+    procs.node("simulator", "simulator", params_file, "publish_rate_hz:=100")
     watch.wait_t(0.1)
     n = peer.node
     base = f"/{names.SIMULATOR_NODE}"
@@ -310,12 +315,53 @@ def test_pause_step_reset_services(tmp_path, procs, peer):
     watch.wait_t(0.05)
 
 
+@pytest.mark.timeout(150)
+def test_step_waits_for_the_commands_of_its_own_tick(tmp_path, procs, peer):
+    """~/step never integrates on the last tick's commands: with no controller, the
+    step is held until a controller answers the current state, then exactly one
+    period runs, with that answer (its torque is what the simulator then reports)."""
+    from std_srvs.srv import SetBool, Trigger
+
+    params_file = _live_params(tmp_path, command_timeout_s=60.0)
+    watch = Watch(peer)
+    procs.node("controller", "controller", params_file)
+    procs.node("simulator", "simulator", params_file, "publish_rate_hz:=100.0")
+    watch.wait_t(0.1)
+    n = peer.node
+    base = f"/{names.SIMULATOR_NODE}"
+    pause = n.create_client(SetBool, f"{base}/pause")
+    step = n.create_client(Trigger, f"{base}/step")
+
+    def call(client, request):
+        assert peer.spin(20, client.service_is_ready), client.srv_name
+        future = client.call_async(request)
+        assert peer.spin(20, future.done)
+        return future.result()
+
+    # kill the controller, then pause: the current tick's commands never arrive
+    procs.stop("controller", signal.SIGKILL)
+    peer.spin(0.5)
+    assert call(pause, SetBool.Request(data=True)).success
+    peer.spin(0.5)
+    t0 = watch.t_s
+    res = call(step, Trigger.Request())
+    assert res.success and "when its commands arrive" in res.message, res.message
+    peer.spin(1.5)
+    assert watch.t_s == t0, "stepped on stale commands"
+    procs.node("controller2", "controller", params_file)
+    # the republished state reaches the new controller; its answer releases the step
+    assert peer.spin(30, lambda: watch.t_s > t0 + 1e-9), "the held step never ran"
+    peer.spin(1.0)
+    assert abs(watch.t_s - (t0 + TC_S)) < 1e-9, "more than one period ran while paused"
+
+
 @pytest.mark.timeout(90)
 @pytest.mark.parametrize(("where", "name", "value"), [
     ("shared", "dt_s", -0.001),
     ("shared", "tether_count", 1),
     ("node", "on_command_timeout", "maybe"),
     ("node", "publish_rate_hz", 0.0),
+    ("node", "lockstep", "sometimes"),  # a string for a boolean
 ])
 def test_bad_parameter_file_exits_non_zero_naming_the_parameter(tmp_path, procs, where, name,
                                                                 value):
@@ -324,8 +370,9 @@ def test_bad_parameter_file_exits_non_zero_naming_the_parameter(tmp_path, procs,
         nodes={"esail_simulator": {name: value}} if where == "node" else None)
     sim = procs.node("simulator", "simulator", params_file)
     code = _wait_exit(sim, 60)
-    assert code not in (0, -999), procs.log("simulator")
-    assert name in procs.log("simulator")
+    log = procs.log("simulator")
+    assert code == 2, log
+    assert name in log and "Traceback" not in log, log
 
 
 @pytest.mark.timeout(150)

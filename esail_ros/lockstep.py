@@ -1,0 +1,179 @@
+"""The simulator node's lockstep logic, without ROS: which commands answer which tick,
+and a period integrated ahead while the commands travel.
+
+`TickCommands` holds the torque and thrust received for the current control tick
+(matched by their stamp, in integer nanoseconds) and the latest of each whatever
+their stamp.
+
+`SpeculativeStepper` hides the round trip to the controller. When the state of
+tick k goes out, it starts integrating period k on a fork of the simulation in a
+worker thread, holding the commands it *predicts* the controller will send (the
+same pure law on the same message). When the real commands arrive it compares
+them bit for bit with the prediction: equal, it adopts the fork; different (another
+controller, a jam in between), it throws the fork away and integrates with the real
+commands. Either way the state after the period is exactly that of a plain
+``sim.advance(torque, thrust)`` with the commands received: only the wall time
+changes. The integrator releases the GIL, so the worker runs beside the executor.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+
+import numpy as np
+
+from .simulation import Simulation
+
+#: GIL switch interval while a period is integrated ahead, s. The worker needs the GIL
+#: for a moment to start a period and to leave the compiled kernel; while the main
+#: thread runs Python (publishing), CPython lets it wait up to the switch interval
+#: (5 ms by default). Measured at a 0.05 s control period (Case E, recorder on): the
+#: ROS/batch ratio went from 2.26 to 1.88 with 50 µs.
+GIL_SWITCH_INTERVAL_S = 5e-5
+#: After this many wrong predictions in a row the stepper stops predicting ...
+MISSES_BEFORE_BACKOFF = 8
+#: ... for this many ticks, then tries again (a foreign controller costs no CPU).
+BACKOFF_TICKS = 500
+
+
+class TickCommands:
+    """Torque and thrust commands of the current control tick, matched by stamp."""
+
+    def __init__(self) -> None:
+        self.tick_ns: int | None = None
+        self.torque: np.ndarray | None = None  # stamped with tick_ns
+        self.thrust: np.ndarray | None = None
+        self.latest_torque = np.zeros(3)
+        self.latest_thrust: np.ndarray | None = None
+        self.received = 0
+
+    def new_tick(self, tick_ns: int) -> None:
+        """The state of tick `tick_ns` went out: forget the commands of the last tick."""
+        if tick_ns != self.tick_ns:
+            self.tick_ns = int(tick_ns)
+            self.torque = self.thrust = None
+
+    def offer(self, kind: str, stamp_ns: int, value: np.ndarray) -> bool:
+        """A command arrived ("torque" or "thrust"). Returns True if it is for this tick."""
+        if kind not in ("torque", "thrust"):
+            raise ValueError(f"unknown command kind {kind!r}")
+        self.received += 1
+        setattr(self, f"latest_{kind}", value)
+        if self.tick_ns is not None and int(stamp_ns) == self.tick_ns:
+            setattr(self, kind, value)
+            return True
+        return False
+
+    @property
+    def complete(self) -> bool:
+        """Both commands of this tick are in."""
+        return self.torque is not None and self.thrust is not None
+
+    def take(self) -> tuple[np.ndarray, np.ndarray]:
+        """The commands of this tick (both must be in); clears them."""
+        if not self.complete:
+            raise RuntimeError("the commands of this tick are not complete")
+        out = (self.torque, self.thrust)
+        self.torque = self.thrust = None
+        return out
+
+    def latest(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """The last torque and thrust received, whatever tick they answered (hold)."""
+        return self.latest_torque, self.latest_thrust
+
+
+class SpeculativeStepper:
+    """Advances `sim` one control period, integrating ahead on predicted commands.
+
+    Parameters
+    ----------
+    sim : the simulation (advanced in place; a fork's state is adopted into it).
+    predict : ``predict() -> (torque, thrust)``, the commands expected for the current
+      state; None disables speculation.
+    """
+
+    def __init__(self, sim: Simulation,
+                 predict: Callable[[], tuple[np.ndarray, np.ndarray]] | None) -> None:
+        self.sim = sim
+        self.predict = predict
+        self._pool = None
+        if predict is not None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="esail-ahead")
+            sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL_S))
+        self._ahead: Future | None = None
+        self._predicted: tuple[np.ndarray, np.ndarray] | None = None
+        self._valid = False
+        self.hits = 0
+        self.misses = 0
+        self._misses_in_row = 0
+        self._backoff_left = 0
+
+    # ------------------------------------------------------------ prediction
+    def start_ahead(self) -> None:
+        """The state of this tick went out: integrate the period ahead on a fork."""
+        self.discard()
+        if self._pool is None or self.sim.finished:
+            return
+        if self._backoff_left > 0:
+            self._backoff_left -= 1
+            return
+        torque, thrust = self.predict()
+        torque = np.array(torque, dtype=float)
+        thrust = np.array(thrust, dtype=float)
+        fork = self.sim.fork()
+        self._predicted = (torque, thrust)
+        self._valid = True
+        self._ahead = self._pool.submit(self._integrate, fork, torque, thrust)
+
+    @staticmethod
+    def _integrate(fork: Simulation, torque: np.ndarray, thrust: np.ndarray) -> Simulation:
+        fork.advance(torque_body_nm=torque, thrust_n=thrust)
+        return fork
+
+    def invalidate(self) -> None:
+        """The simulation's state changed under the fork (a jam, a reset): don't adopt it."""
+        self._valid = False
+
+    def discard(self) -> None:
+        """Drop the period integrated ahead, if any (waits for the worker)."""
+        if self._ahead is not None:
+            self._ahead.result()
+        self._ahead = None
+        self._predicted = None
+        self._valid = False
+
+    @property
+    def pending(self) -> bool:
+        return self._ahead is not None
+
+    # ------------------------------------------------------------ stepping
+    def advance(self, torque: np.ndarray, thrust: np.ndarray | None) -> bool:
+        """Advance one period holding (torque, thrust). Returns True if the period
+        integrated ahead was adopted (its commands were exactly these)."""
+        ahead, predicted, valid = self._ahead, self._predicted, self._valid
+        self._ahead, self._predicted, self._valid = None, None, False
+        if ahead is not None:
+            fork = ahead.result()
+            if (valid and thrust is not None
+                    and np.array_equal(predicted[0], np.asarray(torque, dtype=float))
+                    and np.array_equal(predicted[1], np.asarray(thrust, dtype=float))):
+                self.sim.adopt(fork)
+                self.hits += 1
+                self._misses_in_row = 0
+                return True
+            self.misses += 1
+            self._misses_in_row += 1
+            if self._misses_in_row >= MISSES_BEFORE_BACKOFF:
+                self._misses_in_row = 0
+                self._backoff_left = BACKOFF_TICKS
+        self.sim.advance(torque_body_nm=torque, thrust_n=thrust)
+        return False
+
+    def close(self) -> None:
+        """Stop the worker thread."""
+        self.discard()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
