@@ -19,6 +19,7 @@ changes. The integrator releases the GIL, so the worker runs beside the executor
 from __future__ import annotations
 
 import sys
+import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 
@@ -32,6 +33,8 @@ from .simulation import Simulation
 #: (5 ms by default). Measured at a 0.05 s control period (Case E, recorder on): the
 #: ROS/batch ratio went from 2.26 to 1.88 with 50 µs.
 GIL_SWITCH_INTERVAL_S = 5e-5
+#: Longest wait for the worker to enter the kernel after a period is handed to it, s.
+HANDSHAKE_TIMEOUT_S = 0.01
 #: After this many wrong predictions in a row the stepper stops predicting ...
 MISSES_BEFORE_BACKOFF = 8
 #: ... for this many ticks, then tries again (a foreign controller costs no CPU).
@@ -99,14 +102,21 @@ class SpeculativeStepper:
         self.sim = sim
         self.predict = predict
         self._pool = None
+        self._switch_interval_s = sys.getswitchinterval()
         if predict is not None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="esail-ahead")
-            sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL_S))
+            sys.setswitchinterval(min(self._switch_interval_s, GIL_SWITCH_INTERVAL_S))
         self._ahead: Future | None = None
         self._predicted: tuple[np.ndarray, np.ndarray] | None = None
         self._valid = False
+        self.reset_counters()
+
+    def reset_counters(self) -> None:
+        """Zero the figures (hits, misses, worker errors) and the back-off."""
         self.hits = 0
         self.misses = 0
+        self.worker_errors = 0
+        self.last_worker_error: str | None = None
         self._misses_in_row = 0
         self._backoff_left = 0
 
@@ -123,14 +133,29 @@ class SpeculativeStepper:
         torque = np.array(torque, dtype=float)
         thrust = np.array(thrust, dtype=float)
         fork = self.sim.fork()
+        entered = threading.Event()
+        fork.before_kernel = entered.set
         self._predicted = (torque, thrust)
         self._valid = True
         self._ahead = self._pool.submit(self._integrate, fork, torque, thrust)
+        # Hand the GIL over until the worker is in the compiled kernel: otherwise it
+        # waits for the GIL while this thread publishes (measured: ~0.9 ms late).
+        entered.wait(HANDSHAKE_TIMEOUT_S)
 
     @staticmethod
     def _integrate(fork: Simulation, torque: np.ndarray, thrust: np.ndarray) -> Simulation:
         fork.advance(torque_body_nm=torque, thrust_n=thrust)
         return fork
+
+    def _collect(self, ahead: Future) -> Simulation | None:
+        """The fork integrated ahead, or None if the worker raised (counted, kept in
+        `last_worker_error`; the period is then integrated in this thread)."""
+        try:
+            return ahead.result()
+        except Exception as exc:  # noqa: BLE001 - a fork is disposable; report, go on
+            self.worker_errors += 1
+            self.last_worker_error = f"{type(exc).__name__}: {exc}"
+            return None
 
     def invalidate(self) -> None:
         """The simulation's state changed under the fork (a jam, a reset): don't adopt it."""
@@ -138,11 +163,11 @@ class SpeculativeStepper:
 
     def discard(self) -> None:
         """Drop the period integrated ahead, if any (waits for the worker)."""
-        if self._ahead is not None:
-            self._ahead.result()
-        self._ahead = None
+        ahead, self._ahead = self._ahead, None
         self._predicted = None
         self._valid = False
+        if ahead is not None:
+            self._collect(ahead)
 
     @property
     def pending(self) -> bool:
@@ -151,14 +176,13 @@ class SpeculativeStepper:
     # ------------------------------------------------------------ stepping
     def advance(self, torque: np.ndarray, thrust: np.ndarray | None) -> bool:
         """Advance one period holding (torque, thrust). Returns True if the period
-        integrated ahead was adopted (its commands were exactly these)."""
+        integrated ahead was adopted (its commands were these, bit for bit)."""
         ahead, predicted, valid = self._ahead, self._predicted, self._valid
         self._ahead, self._predicted, self._valid = None, None, False
         if ahead is not None:
-            fork = ahead.result()
-            if (valid and thrust is not None
-                    and np.array_equal(predicted[0], np.asarray(torque, dtype=float))
-                    and np.array_equal(predicted[1], np.asarray(thrust, dtype=float))):
+            fork = self._collect(ahead)
+            if (fork is not None and valid and thrust is not None
+                    and _same_bits(predicted[0], torque) and _same_bits(predicted[1], thrust)):
                 self.sim.adopt(fork)
                 self.hits += 1
                 self._misses_in_row = 0
@@ -172,8 +196,15 @@ class SpeculativeStepper:
         return False
 
     def close(self) -> None:
-        """Stop the worker thread."""
+        """Stop the worker thread and restore the GIL switch interval."""
         self.discard()
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+            sys.setswitchinterval(self._switch_interval_s)
+
+
+def _same_bits(expected: np.ndarray, value: np.ndarray) -> bool:
+    """Bit-identical float64 arrays (array_equal would take -0.0 for 0.0)."""
+    got = np.asarray(value, dtype=float)
+    return got.shape == expected.shape and got.tobytes() == expected.tobytes()

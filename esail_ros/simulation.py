@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -109,6 +110,8 @@ class Simulation:
         self._Lmax = params.division_lengths_m.copy()
         self._Ls = params.standard_lengths_m
         self._H0 = params.hub_inertia_kg_m2
+        #: called (no arguments) right before each compiled integrator call, or None
+        self.before_kernel: Callable[[], None] | None = None
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -126,6 +129,12 @@ class Simulation:
         self._period_index = 0
         self.halvings = 0
 
+    #: The attributes that advance(), jam() and reset() change: fork() copies them,
+    #: adopt() takes them over; everything else is set up once and only read.
+    EVOLVING = ("state", "jammed", "_pending_jams", "stop_reason", "divisions",
+                "last_torque_body_nm", "last_thrust_n", "stats", "_period_stats",
+                "_period_index", "halvings")
+
     def fork(self) -> Simulation:
         """An independent copy of the evolving state that shares the immutable setup.
 
@@ -134,20 +143,22 @@ class Simulation:
         for the commands, then `adopt`s it or throws it away.
         """
         other = copy.copy(self)
-        other.state = self.state.copy()
-        other.jammed = self.jammed.copy()
-        other._pending_jams = list(self._pending_jams)
-        other.last_torque_body_nm = self.last_torque_body_nm.copy()
-        other.last_thrust_n = self.last_thrust_n.copy()
-        other.stats = self.stats.copy()
-        other._period_stats = self._period_stats.copy()
+        other.before_kernel = None
+        for name in self.EVOLVING:
+            value = getattr(self, name)
+            if isinstance(value, SystemState | np.ndarray):
+                value = value.copy()
+            elif isinstance(value, list):
+                value = list(value)  # of immutable tuples
+            setattr(other, name, value)
         return other
 
     def adopt(self, other: Simulation) -> None:
         """Take over the evolving state of `other`, a fork of this simulation."""
         if other.params is not self.params:
             raise ValueError("adopt() takes a fork of this simulation")
-        self.__dict__.update(other.__dict__)
+        for name in self.EVOLVING:
+            setattr(self, name, getattr(other, name))
 
     @property
     def t_s(self) -> float:
@@ -271,6 +282,8 @@ class Simulation:
         law = self._continuous_law
         t_box = st.t_s
         stats = np.zeros(STAT_COUNT)
+        if self.before_kernel is not None:
+            self.before_kernel()  # e.g. a thread handshake: the kernel releases the GIL
         status, done = advance(
             n_steps, t_box, dt, self._A, self._Ab, self._b, self._c, self._bA,
             st.hub, st.x, st.v, st.p, st.pdot, st.node_start, st.node_count,

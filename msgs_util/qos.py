@@ -31,12 +31,14 @@ from rclpy.qos import (
 
 from . import names
 
-#: Depth of the state topics' history: the recorder must not lose a burst.
-STATE_DEPTH = 100
-#: Depth of the command topics' history (the recorder must not lose a burst either).
-COMMAND_DEPTH = 100
+#: Depth of the state topics' history. A reliable writer keeps at most this many samples
+#: a reader has not acknowledged: the recorder may fall 1000 control ticks (10 s of
+#: simulated time at 0.01 s) behind under load and still lose nothing.
+STATE_DEPTH = 1000
+#: Depth of the command topics' history, for the same reason.
+COMMAND_DEPTH = 1000
 #: Depth of the recorder's subscriptions: a slow recorder queues, it does not drop.
-RECORDER_DEPTH = 1000
+RECORDER_DEPTH = 5000
 
 #: State published by the simulator (/esail/..., /diagnostics): reliable, volatile.
 STATE = QoSProfile(

@@ -53,7 +53,8 @@ def declare_node_parameters(node, defaults: dict[str, object]) -> dict[str, obje
 
     An integer is taken for a float parameter (``-p publish_rate_hz:=50``, which rclpy
     would otherwise refuse with a traceback); any other type mismatch raises
-    `ParameterError` naming the parameter, the node and the value.
+    `ParameterError` naming the parameter, the node and the value. The values are read
+    once, so a later ``ros2 param set`` of one of them is refused with that reason.
     """
     from rcl_interfaces.msg import ParameterDescriptor
 
@@ -71,6 +72,18 @@ def declare_node_parameters(node, defaults: dict[str, object]) -> dict[str, obje
                 f"parameter '{name}' = {value!r} of {node.get_name()}: must be a "
                 f"{ {bool: 'boolean', float: 'number', int: 'integer', str: 'string'}[kind] }")
         values[name] = value
+
+    def refuse_changes(changed):
+        from rcl_interfaces.msg import SetParametersResult
+
+        mine = [p.name for p in changed if p.name in defaults]
+        if not mine:
+            return SetParametersResult(successful=True)
+        return SetParametersResult(successful=False, reason=(
+            f"{node.get_name()} reads {', '.join(mine)} at start only: restart the node "
+            "(or pass it in the parameter file) to change it"))
+
+    node.add_on_set_parameters_callback(refuse_changes)
     return values
 
 

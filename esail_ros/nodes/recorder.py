@@ -60,7 +60,7 @@ from mcap.writer import CompressionType, Writer
 
 from msgs_util import names, qos, schemas
 
-from . import declare_node_parameters, case_label, params_files_from_argv, run_node
+from . import case_label, declare_node_parameters, params_files_from_argv, run_node
 
 NODE_PARAMETERS: dict[str, object] = {
     "output": "",
@@ -71,6 +71,11 @@ NODE_PARAMETERS: dict[str, object] = {
     "executor": "events",
 }
 LIBRARY = "esail_ros recorder"
+#: Rescans during which a replaced subscription is kept beside its successor (so that
+#: nothing is lost while the new one is matched), with duplicates dropped.
+RESUBSCRIBE_OVERLAP_SCANS = 2
+#: Messages per topic remembered to drop the copies the two subscriptions both receive.
+DEDUPE_WINDOW = 20000
 #: The ROS distribution written into the bag metadata (``ROS_DISTRO`` if set).
 ROS_DISTRO = "jazzy"
 #: rosbag2's "not started yet" starting time (``nanoseconds::max()``).
@@ -292,6 +297,10 @@ def make_node(argv: Sequence[str]):
             self.output = Path(out)
             self._subs: dict[str, object] = {}
             self._sub_qos: dict[str, object] = {}
+            #: topic -> [replaced subscription, scans left] while the new one settles
+            self._retiring: dict[str, list] = {}
+            #: topic -> hashes of the messages written lately (insertion-ordered)
+            self._recent: dict[str, dict[int, None]] = {}
             self._types: dict[str, str] = {}
             self._stamped: dict[str, bool] = {}
             #: simulation time of receipt: the latest /clock received, ns
@@ -330,6 +339,14 @@ def make_node(argv: Sequence[str]):
         def rescan(self) -> None:
             """Subscribe to recorded topics that appeared since the last scan; adapt the QoS
             of a subscription that cannot match a publisher that appeared."""
+            for topic in list(self._retiring):
+                entry = self._retiring[topic]
+                entry[1] -= 1
+                if entry[1] == 0:
+                    self.destroy_subscription(entry[0])
+                elif entry[1] < 0:  # one scan after: its last messages are in
+                    del self._retiring[topic]
+                    self._recent.pop(topic, None)
             for topic, types in self.get_topic_names_and_types():
                 if not names.is_recorded(topic) or not types:
                     continue
@@ -352,7 +369,13 @@ def make_node(argv: Sequence[str]):
                 f"{topic}: a publisher the subscription cannot match appeared: subscribing "
                 f"again {profile.reliability.name.lower()}, {profile.durability.name.lower()}")
             self._subscribe(topic, self._types[topic], profile)
-            self.destroy_subscription(old)
+            # keep the old one until the new one is matched; the copies both get are
+            # dropped by content (a repeated identical message is a re-send anyway)
+            prior = self._retiring.get(topic)
+            if prior is not None and prior[1] > 0:
+                self.destroy_subscription(prior[0])
+            self._retiring[topic] = [old, RESUBSCRIBE_OVERLAP_SCANS]
+            self._recent.setdefault(topic, {})
             if self.writer.channel_id(topic) is not None:
                 self.writer.update_offered_qos(
                     topic, qos.offered_qos_profiles_yaml(self._offered(topic)))
@@ -372,6 +395,14 @@ def make_node(argv: Sequence[str]):
                 clock_ns = cdr_stamp_ns(data)
                 if clock_ns is not None:
                     self.sim_time_ns = clock_ns
+            recent = self._recent.get(topic)
+            if recent is not None:
+                key = hash(data)
+                if key in recent:
+                    return  # the other subscription's copy is written already
+                recent[key] = None
+                if len(recent) > DEDUPE_WINDOW:
+                    del recent[next(iter(recent))]
             log_ns = self.sim_time_ns
             if self.writer.channel_id(topic) is None:
                 self._register(topic)

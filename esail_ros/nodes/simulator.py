@@ -28,7 +28,7 @@ import numpy as np
 from msgs_util import conversions as conv
 from msgs_util import names, qos
 
-from . import declare_node_parameters, case_label, params_files_from_argv, run_node
+from . import case_label, declare_node_parameters, params_files_from_argv, run_node
 
 #: Wall period of the watchdog (timeouts, start gate, republishing), s.
 WATCHDOG_PERIOD_S = 0.05
@@ -36,7 +36,7 @@ WATCHDOG_PERIOD_S = 0.05
 #: so that a controller that (re)joins late gets a state to answer.
 REPUBLISH_PERIOD_S = 0.5
 #: Longest wait (wall s) for subscribers with wait_for_subscribers before starting anyway.
-SUBSCRIBER_WAIT_LIMIT_S = 15.0
+SUBSCRIBER_WAIT_LIMIT_S = 60.0
 #: Longest wait for the last messages to be acknowledged at exit, s.
 FLUSH_TIMEOUT_S = 3.0
 
@@ -309,6 +309,7 @@ def make_node(argv: Sequence[str]):
                                               if self.ticks else float("nan")),
                 "periods_integrated_ahead_adopted": self.stepper.hits,
                 "periods_integrated_ahead_redone": self.stepper.misses,
+                "periods_integrated_ahead_errors": self.stepper.worker_errors,
             }
             for j in range(self.m):
                 values[f"element_count_{j + 1}"] = int(s.element_count[j])
@@ -357,7 +358,13 @@ def make_node(argv: Sequence[str]):
             """Advance one control period holding (torque, thrust), then publish."""
             self.wait_total_s += time.monotonic() - self.waiting_since
             jammed_before = self.sim.jammed.copy()
+            errors = self.stepper.worker_errors
             self.stepper.advance(torque, thrust)
+            if self.stepper.worker_errors > errors:
+                self._event(names.DIAG_RUN, WARN,
+                            f"integrating ahead failed at t = {self.sim.t_s:.6g} s "
+                            f"({self.stepper.last_worker_error}); the period was integrated "
+                            "again in the main thread")
             self.ticks += 1
             for j in np.flatnonzero(self.sim.jammed & ~jammed_before):
                 # a jam of the case's schedule: tell the controller before the next state
@@ -448,7 +455,8 @@ def make_node(argv: Sequence[str]):
                             "ignored", tether=j, accepted=False, t_s=self.sim.t_s)
                 return
             try:
-                self.stepper.invalidate()  # the period integrated ahead had no jam
+                if not self.sim.jammed[j - 1]:
+                    self.stepper.invalidate()  # the period integrated ahead had no jam
                 self.sim.jam(j - 1)
             except ValueError as exc:
                 self._event(names.DIAG_FAULT, WARN, f"jam of tether {j} refused: {exc}",
@@ -459,8 +467,9 @@ def make_node(argv: Sequence[str]):
                         tether=j, accepted=True, t_s=self.sim.t_s)
 
         def _subscribers_ready(self) -> bool:
-            """Every state topic has a subscriber, and the command topics have one besides
-            this node's own (the recorder), so a recording misses nothing from t = 0."""
+            """Every state topic has a subscriber, the command topics have one besides this
+            node's own (the recorder), and in lockstep the controller is there, so a
+            recording misses nothing from t = 0 and has no repeated first state."""
             return not self._missing_subscribers()
 
         def _missing_subscribers(self) -> list[str]:
@@ -471,8 +480,13 @@ def make_node(argv: Sequence[str]):
             missing = [t for t, p in self.pub.items() if p.get_subscription_count() == 0]
             missing += [t for t in (names.CMD_TORQUE, names.CMD_THRUST)
                         if self.count_subscribers(t) < 2]
-            if self.lockstep and self.pub[names.HUB_ODOM].get_subscription_count() == 1:
-                missing.append(f"{names.HUB_ODOM} (a second subscriber: the controller)")
+            if self.lockstep:
+                # the controller: a publisher of both commands, a second odometry subscriber
+                missing += [f"{t} (a publisher: the controller)"
+                            for t in (names.CMD_TORQUE, names.CMD_THRUST)
+                            if self.count_publishers(t) == 0]
+                if self.pub[names.HUB_ODOM].get_subscription_count() == 1:
+                    missing.append(f"{names.HUB_ODOM} (a second subscriber: the controller)")
             return missing
 
         def _watchdog(self) -> None:
@@ -526,6 +540,7 @@ def make_node(argv: Sequence[str]):
         # ------------------------------------------------------------ services
         def _srv_pause(self, request, response):
             self.paused = bool(request.data)
+            self.step_pending = False  # a step belongs to the pause it was asked in
             self.waiting_since = self.last_command_wall = time.monotonic()  # no stale timeout
             response.success = True
             response.message = f"{'paused' if self.paused else 'running'} at t = {self.sim.t_s} s"
@@ -540,6 +555,13 @@ def make_node(argv: Sequence[str]):
                 response.message = ("step needs a paused, running simulation (call ~/pause "
                                     "true first)")
                 return response
+            if self.step_pending:
+                response.success = False
+                response.message = (f"a step from t = {self.sim.t_s} s is already waiting "
+                                    "for its commands")
+                return response
+            if self.timed_out and self.lockstep and self.commands.complete:
+                self._resume_after_timeout()
             if not self.lockstep:
                 self._tick(*self.commands.latest())
             elif self.commands.complete:
@@ -559,6 +581,7 @@ def make_node(argv: Sequence[str]):
         def _srv_reset(self, request, response):
             self._hold_ticker.cancel()
             self.stepper.discard()
+            self.stepper.reset_counters()
             self.sim.reset()
             paused = self.paused
             self._reset_run_state()
@@ -604,7 +627,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from esail_ros.model.parameters import ParameterError
 
     return run_node("esail-simulator", argv, make_node, (ParameterError,),
-                    done=lambda node: node.done, on_stopped=_after_stop)
+                    done=lambda node: node.done, on_stopped=_after_stop,
+                    on_exit=lambda node: node.stepper.close())
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -27,14 +27,24 @@ def controller_answer(params, law, sim):
 
 
 def same_state(a: Simulation, b: Simulation) -> bool:
-    return (a.t_s == b.t_s and np.array_equal(a.state.hub, b.state.hub)
-            and np.array_equal(a.state.x, b.state.x) and np.array_equal(a.state.v, b.state.v)
-            and np.array_equal(a.state.p, b.state.p)
-            and np.array_equal(a.jammed, b.jammed)
-            and np.array_equal(a.last_thrust_n, b.last_thrust_n))
+    """Every evolving attribute equal, bit for bit (the state's every array too)."""
+    for name in Simulation.EVOLVING:
+        x, y = getattr(a, name), getattr(b, name)
+        if name == "state":
+            fields = ("hub", "x", "v", "p", "pdot", "node_start", "node_count",
+                      "p1_initial", "Ua", "Uh")
+            if x.t_s != y.t_s or any(getattr(x, f).tobytes() != getattr(y, f).tobytes()
+                                     for f in fields):
+                return False
+        elif isinstance(x, np.ndarray):
+            if x.shape != y.shape or x.tobytes() != y.tobytes():
+                return False
+        elif x != y:
+            return False
+    return True
 
 
-def run_pair(params, predict_error=0.0, jam_at=None):
+def run_pair(params, predict_error=0.0, jam_at=None, periods=PERIODS):
     """A plain simulation and one advanced through the stepper, same real commands."""
     law = SampledPD(params)
     plain = Simulation(params, control="external")
@@ -46,7 +56,9 @@ def run_pair(params, predict_error=0.0, jam_at=None):
 
     stepper = SpeculativeStepper(ahead, predict)
     try:
-        for k in range(PERIODS):
+        for k in range(periods):
+            if plain.finished:
+                break
             stepper.start_ahead()
             if k == jam_at:  # a jam arrives while the period is integrated ahead
                 stepper.invalidate()
@@ -68,6 +80,50 @@ def test_right_predictions_are_adopted_and_change_nothing(params):
     assert np.array_equal(plain.stats, ahead.stats)
 
 
+def test_divisions_a_scheduled_jam_mid_period_and_the_end_time_ahead(params):
+    # short standard elements: the first element divides within a few periods; tether 2
+    # jams in the middle of a period; the case ends after 26 periods
+    eventful = params.replace(standard_element_length_m=6.1, jam_tether=2, jam_time_s=0.525,
+                              end_time_s=1.3)
+    plain, ahead, stepper = run_pair(eventful, periods=40)
+    assert plain.divisions >= 1 and plain.jammed.tolist() == [False, True, False, False]
+    assert plain.stop_reason == "end_time" and plain.t_s == pytest.approx(1.3)
+    assert stepper.hits == 26 and stepper.misses == 0
+
+
+def test_a_failing_worker_is_counted_and_the_period_redone(params):
+    sim = Simulation(params, control="external")
+    plain = Simulation(params, control="external")
+    calls = {"n": 0}
+
+    def predict():
+        calls["n"] += 1
+        if calls["n"] == 2:  # the fork of the second period gets a bad thrust vector
+            return np.zeros(3), np.zeros(7)
+        return np.zeros(3), np.full(4, params.thrust_n)
+
+    stepper = SpeculativeStepper(sim, predict)
+    try:
+        for _ in range(3):
+            stepper.start_ahead()
+            stepper.advance(np.zeros(3), np.full(4, params.thrust_n))
+            plain.advance(torque_body_nm=np.zeros(3), thrust_n=np.full(4, params.thrust_n))
+    finally:
+        stepper.close()
+    assert stepper.worker_errors == 1 and stepper.hits == 2 and stepper.misses == 1
+    assert "Error" in stepper.last_worker_error  # e.g. ValueError: shapes
+    assert same_state(plain, sim)
+
+
+def test_a_minus_zero_is_not_a_zero():
+    # the comparison is bitwise: -0.0 predicted, +0.0 received is a miss
+    from esail_ros.lockstep import _same_bits
+
+    assert _same_bits(np.array([0.0, 1.0]), [0.0, 1.0])
+    assert not _same_bits(np.array([-0.0, 1.0]), [0.0, 1.0])
+    assert not _same_bits(np.array([0.0, 1.0]), [0.0, 1.0, 2.0])
+
+
 def test_wrong_predictions_are_redone_with_the_real_commands(params):
     _, _, stepper = run_pair(params, predict_error=1e-12)
     assert stepper.hits == 0
@@ -84,10 +140,12 @@ def test_a_jam_during_the_period_ahead_discards_it(params):
 def test_fork_leaves_the_original_untouched(params):
     sim = Simulation(params, control="external")
     x0, hub0, t0 = sim.state.x.copy(), sim.state.hub.copy(), sim.t_s
+    before = sim.fork()  # a copy of every evolving attribute, to compare with
     fork = sim.fork()
     for _ in range(3):
         fork.advance()
     fork.jam(2)
+    assert same_state(sim, before)
     assert sim.t_s == t0 and np.array_equal(sim.state.x, x0)
     assert np.array_equal(sim.state.hub, hub0) and not sim.jammed.any()
     sim.adopt(fork)

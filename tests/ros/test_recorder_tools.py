@@ -274,3 +274,40 @@ def test_jam_tool_without_simulator_fails_fast(peer):
     proc = _tool("esail_ros.ros_tools.jam", "300")
     out = _run_while_spinning(peer, proc, 30)
     assert proc.returncode == 2 and "UInt8" in out, out
+
+
+@pytest.mark.timeout(120)
+def test_resubscribing_loses_and_repeats_nothing_of_a_running_stream(tmp_path, procs, peer):
+    """A reliable torque stream runs while a best-effort publisher joins: the recorder
+    switches its subscription, keeping the old one until the new one is matched, and the
+    recording has every message of the stream exactly once, in order."""
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    n = peer.node
+    reliable = n.create_publisher(WrenchStamped, names.CMD_TORQUE, qos.COMMAND)
+    bag = tmp_path / "switch.mcap"
+    procs.start("recorder", "esail_ros.nodes.recorder", "--ros-args", "-p", f"output:={bag}",
+                "-p", "rescan_period_s:=0.2")
+    _wait_matched(peer, [reliable])
+    count, joined_at = 300, 60
+    late = None
+    for k in range(count):
+        if k == joined_at:  # a third party joins best effort: the recorder must switch
+            late = n.create_publisher(WrenchStamped, names.CMD_TORQUE,
+                                      QoSProfile(depth=10,
+                                                 reliability=ReliabilityPolicy.BEST_EFFORT))
+        cmd = WrenchStamped()
+        cmd.header.stamp.sec = k
+        cmd.wrench.torque.z = float(k)
+        reliable.publish(cmd)
+        peer.spin(0.01)
+    assert late is not None
+    peer.spin(1.5)
+    assert procs.stop("recorder", signal.SIGTERM) == 0, procs.log("recorder")
+    assert "subscribing again" in procs.log("recorder")
+    with bag.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        got = [dec.wrench.torque.z for _, ch, _, dec in reader.iter_decoded_messages()
+               if ch.topic == names.CMD_TORQUE]
+    assert got == [float(k) for k in range(count)]

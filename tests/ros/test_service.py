@@ -305,6 +305,16 @@ def test_pause_step_reset_services(tmp_path, procs, peer):
     t0 = watch.t_s
     peer.spin(1.0)
     assert watch.t_s == t0
+    # parameters are read at start: a later set is refused, with the reason
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    setter = n.create_client(SetParameters, f"{base}/set_parameters")
+    change = ParameterMsg(name="publish_rate_hz", value=ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE, double_value=5.0))
+    result = call(setter, SetParameters.Request(parameters=[change])).results[0]
+    assert not result.successful and "restart" in result.reason, result.reason
     res = call(step, Trigger.Request())
     assert res.success, res.message
     assert peer.spin(5, lambda: watch.t_s >= t0 + TC_S - 1e-9) and abs(
