@@ -1,7 +1,8 @@
 """Benchmark: Case E, batch vs the ROS service in lockstep (with the recorder), same run.
 
     python bench/bench_ros.py [--duration 100] [--case E] [--compare-executors]
-                              [--control-period S]
+                              [--control-period S] [--compare-plain]
+                              [--sim-param NAME:=VALUE] [--no-recorder-run]
 
 Prints: the batch wall time (sampled control, in-process), the ROS wall time of the
 simulator's run (first tick to stop; the three nodes as separate processes on a
@@ -9,8 +10,10 @@ private domain, recorder included), their ratio (target <= 1.5 at a 0.01 s contr
 period and 20 Hz publishing), the lockstep wait per control tick (publish the state,
 the controller answers, both commands received), the ROS cost per tick, the rate of
 /esail/tethers/points (per sim second and per wall second) and the topic table
-(messages, mean size) from the recording. With --compare-executors the ROS run is
-repeated with rclpy's SingleThreadedExecutor in every node.
+(messages, mean size) from the recording, the CPU seconds of each node process, and
+how many periods integrated ahead were adopted. With --compare-executors the ROS run
+is repeated with rclpy's SingleThreadedExecutor in every node; with --compare-plain
+with ``predict_commands:=false`` (no period integrated ahead).
 """
 
 from __future__ import annotations
