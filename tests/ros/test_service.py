@@ -6,6 +6,7 @@ and always stops them. These tests need the physics core (esail_ros.simulation).
 
 from __future__ import annotations
 
+import functools
 import signal
 import subprocess
 import sys
@@ -188,6 +189,24 @@ def _spin_until_exit(peer, proc, seconds: float = 60.0) -> tuple[int, str]:
     return proc.returncode, out
 
 
+def _simulator_clients(peer):
+    """Clients of the simulator's ~/pause, ~/step and ~/reset."""
+    from std_srvs.srv import SetBool, Trigger
+
+    base = f"/{names.SIMULATOR_NODE}"
+    return (peer.node.create_client(SetBool, f"{base}/pause"),
+            peer.node.create_client(Trigger, f"{base}/step"),
+            peer.node.create_client(Trigger, f"{base}/reset"))
+
+
+def _call(peer, client, request):
+    """Call a service and spin until its answer (bounded)."""
+    assert peer.spin(20, client.service_is_ready), client.srv_name
+    future = client.call_async(request)
+    assert peer.spin(20, future.done)
+    return future.result()
+
+
 def _live_params(tmp_path, **node_values):
     return short_params(tmp_path, shared={"dt_s": 0.005, "end_time_s": 500.0},
                         nodes={"esail_simulator": node_values} if node_values else None)
@@ -290,15 +309,8 @@ def test_pause_step_reset_services(tmp_path, procs, peer):
     watch.wait_t(0.1)
     n = peer.node
     base = f"/{names.SIMULATOR_NODE}"
-    pause = n.create_client(SetBool, f"{base}/pause")
-    step = n.create_client(Trigger, f"{base}/step")
-    reset = n.create_client(Trigger, f"{base}/reset")
-
-    def call(client, request):
-        assert peer.spin(20, client.service_is_ready), client.srv_name
-        future = client.call_async(request)
-        assert peer.spin(20, future.done)
-        return future.result()
+    pause, step, reset = _simulator_clients(peer)
+    call = functools.partial(_call, peer)
 
     assert call(pause, SetBool.Request(data=True)).success
     peer.spin(0.5)
@@ -329,7 +341,7 @@ def test_pause_step_reset_services(tmp_path, procs, peer):
 def test_step_waits_for_the_commands_of_its_own_tick(tmp_path, procs, peer):
     """~/step never integrates on the last tick's commands: with no controller, the
     step is held until a controller answers the current state, then exactly one
-    period runs, with that answer (its torque is what the simulator then reports)."""
+    period runs."""
     from std_srvs.srv import SetBool, Trigger
 
     params_file = _live_params(tmp_path, command_timeout_s=60.0)
@@ -337,16 +349,8 @@ def test_step_waits_for_the_commands_of_its_own_tick(tmp_path, procs, peer):
     procs.node("controller", "controller", params_file)
     procs.node("simulator", "simulator", params_file, "publish_rate_hz:=100.0")
     watch.wait_t(0.1)
-    n = peer.node
-    base = f"/{names.SIMULATOR_NODE}"
-    pause = n.create_client(SetBool, f"{base}/pause")
-    step = n.create_client(Trigger, f"{base}/step")
-
-    def call(client, request):
-        assert peer.spin(20, client.service_is_ready), client.srv_name
-        future = client.call_async(request)
-        assert peer.spin(20, future.done)
-        return future.result()
+    pause, step, _ = _simulator_clients(peer)
+    call = functools.partial(_call, peer)
 
     # kill the controller, then pause: the current tick's commands never arrive
     procs.stop("controller", signal.SIGKILL)
