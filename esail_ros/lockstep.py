@@ -3,7 +3,7 @@ and a period integrated ahead while the commands travel.
 
 `TickCommands` holds the torque and thrust received for the current control tick
 (matched by their stamp, in integer nanoseconds) and the latest of each whatever
-their stamp.
+their stamp. `CommandWatchdog` says when the commands are late (wall clock).
 
 `SpeculativeStepper` hides the round trip to the controller. When the state of
 tick k goes out, it starts integrating period k on a fork of the simulation in a
@@ -85,6 +85,62 @@ class TickCommands:
     def latest(self) -> tuple[np.ndarray, np.ndarray | None]:
         """The last torque and thrust received, whatever tick they answered (hold)."""
         return self.latest_torque, self.latest_thrust
+
+
+class CommandWatchdog:
+    """When commands are late, on the wall clock (s, any monotonic origin).
+
+    In lockstep a timeout runs from the last state sent (the commands answer it); in
+    free run from the last command received. Before any command a lockstep run only
+    reports, once, that no controller has answered: it keeps waiting, holds nothing.
+    """
+
+    def __init__(self, timeout_s: float, lockstep: bool, now_s: float) -> None:
+        self.timeout_s = float(timeout_s)
+        self.lockstep = bool(lockstep)
+        self.reset(now_s)
+
+    def reset(self, now_s: float) -> None:
+        """A new run: nothing received yet."""
+        self.commands_seen = False
+        self.timed_out = False
+        self.no_controller_reported = False
+        self.state_sent_s = now_s
+        self.last_command_s = now_s
+
+    def state_sent(self, now_s: float) -> None:
+        self.state_sent_s = now_s
+
+    def command_received(self, now_s: float) -> None:
+        self.commands_seen = True
+        self.last_command_s = now_s
+
+    def rearm(self, now_s: float) -> None:
+        """Start the clock again (after a pause: no timeout for the time paused)."""
+        self.state_sent_s = self.last_command_s = now_s
+
+    def resumed(self) -> None:
+        """The commands are back after a timeout."""
+        self.timed_out = False
+
+    def last_command_age_s(self, now_s: float) -> float:
+        return now_s - self.last_command_s
+
+    def check(self, now_s: float) -> tuple[str, float] | None:
+        """("no_controller" | "timed_out", seconds waited) when one starts, else None."""
+        if not self.commands_seen:
+            waited = now_s - self.state_sent_s
+            if self.lockstep and not self.no_controller_reported and waited > self.timeout_s:
+                self.no_controller_reported = True
+                return "no_controller", waited
+            return None
+        if self.timed_out:
+            return None
+        waited = now_s - (self.state_sent_s if self.lockstep else self.last_command_s)
+        if waited > self.timeout_s:
+            self.timed_out = True
+            return "timed_out", waited
+        return None
 
 
 class SpeculativeStepper:

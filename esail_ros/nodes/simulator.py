@@ -78,7 +78,7 @@ def make_node(argv: Sequence[str]):
     from visualization_msgs.msg import MarkerArray
 
     from esail_ros.control.laws import SampledPD, sampled_commands
-    from esail_ros.lockstep import SpeculativeStepper, TickCommands
+    from esail_ros.lockstep import CommandWatchdog, SpeculativeStepper, TickCommands
     from esail_ros.model.outputs import hub_quaternion_xyzw
     from esail_ros.model.parameters import ParameterError
     from esail_ros.simulation import Simulation
@@ -192,13 +192,9 @@ def make_node(argv: Sequence[str]):
         def _reset_run_state(self) -> None:
             self.commands = TickCommands()
             self.step_pending = False  # ~/step asked while the tick's commands travel
-            self.commands_seen = False
-            self.last_command_wall = time.monotonic()
-            self.waiting_since = time.monotonic()
-            self.no_controller_reported = False
+            self.watch = CommandWatchdog(self.command_timeout_s, self.lockstep, time.monotonic())
             self.last_odom_wall = 0.0
             self.paused = False
-            self.timed_out = False
             self.stop_reason: str | None = None
             self.next_publish_s = float(self.sim.t_s)
             self.next_clock_s = float(self.sim.t_s)
@@ -242,8 +238,8 @@ def make_node(argv: Sequence[str]):
             """State of tick t_k: odometry always, the rest when due (or forced)."""
             self._publish_odom()
             self.commands.new_tick(self.t_ns)
-            self.waiting_since = time.monotonic()
-            if self.lockstep and self.stop_reason is None and not self.timed_out:
+            self.watch.state_sent(time.monotonic())
+            if self.lockstep and self.stop_reason is None and not self.watch.timed_out:
                 self.stepper.start_ahead()  # integrates while the commands travel
             if (self.clock_rate_hz == 0 or force_all
                     or self.sim.t_s >= self.next_clock_s - 0.25 * self.tc_s):
@@ -278,9 +274,9 @@ def make_node(argv: Sequence[str]):
                 return "starting"
             if self.paused:
                 return "paused"
-            if self.timed_out:
+            if self.watch.timed_out:
                 return "holding" if self.on_timeout == "hold" else "paused_no_commands"
-            if self.lockstep and not self.commands_seen:
+            if self.lockstep and not self.watch.commands_seen:
                 return "waiting_for_controller"
             return "running"
 
@@ -317,13 +313,13 @@ def make_node(argv: Sequence[str]):
             statuses = [conv.diagnostic_status(names.DIAG_RUN, level, values["run_state"]
                                                if reason is None else f"stopped: {reason}",
                                                values)]
-            cmd_level = WARN if self.timed_out else OK
-            age = now - self.last_command_wall
+            cmd_level = WARN if self.watch.timed_out else OK
+            age = self.watch.last_command_age_s(now)
             statuses.append(conv.diagnostic_status(
                 names.DIAG_COMMANDS, cmd_level,
                 (f"no commands for {age:.2f} s (timeout {self.command_timeout_s} s): "
                  f"{'holding the last commands' if self.on_timeout == 'hold' else 'paused'}")
-                if self.timed_out else "commands ok",
+                if self.watch.timed_out else "commands ok",
                 {"command_timeout_s": self.command_timeout_s, "last_command_age_s": age,
                  "on_command_timeout": self.on_timeout}))
             statuses.extend(self.events)
@@ -356,7 +352,7 @@ def make_node(argv: Sequence[str]):
 
         def _tick(self, torque: np.ndarray, thrust: np.ndarray | None) -> None:
             """Advance one control period holding (torque, thrust), then publish."""
-            self.wait_total_s += time.monotonic() - self.waiting_since
+            self.wait_total_s += time.monotonic() - self.watch.state_sent_s
             jammed_before = self.sim.jammed.copy()
             errors = self.stepper.worker_errors
             self.stepper.advance(torque, thrust)
@@ -410,12 +406,12 @@ def make_node(argv: Sequence[str]):
             if self.paused and not self.step_pending:
                 return
             self.step_pending = False
-            if self.timed_out:
+            if self.watch.timed_out:
                 self._resume_after_timeout()
             self._tick(*self.commands.take())
 
         def _resume_after_timeout(self) -> None:
-            self.timed_out = False
+            self.watch.resumed()
             self._hold_ticker.cancel()
             self._event(names.DIAG_COMMANDS, OK,
                         f"commands are back at t = {self.sim.t_s:.6g} s: resuming")
@@ -424,15 +420,14 @@ def make_node(argv: Sequence[str]):
             """Free run, or holding after a command timeout: advance with the latest commands."""
             if not self._can_run():
                 return
-            if not self.lockstep and self.timed_out and self.on_timeout == "pause":
+            if not self.lockstep and self.watch.timed_out and self.on_timeout == "pause":
                 return
             self._tick(*self.commands.latest())
 
         # ------------------------------------------------------------ callbacks
         def _command_arrived(self) -> None:
-            self.commands_seen = True
-            self.last_command_wall = time.monotonic()
-            if not self.lockstep and self.timed_out:
+            self.watch.command_received(time.monotonic())
+            if not self.lockstep and self.watch.timed_out:
                 self._resume_after_timeout()
 
         def _on_command(self, kind: str, parse, msg) -> None:
@@ -506,42 +501,38 @@ def make_node(argv: Sequence[str]):
             # a (re)joining controller gets a state to answer (also for a held ~/step)
             awaiting = (self.lockstep and not self.commands.complete
                         and (not self.paused or self.step_pending)
-                        and (not self.timed_out or self.on_timeout == "pause"))
+                        and (not self.watch.timed_out or self.on_timeout == "pause"))
             if awaiting and now - self.last_odom_wall > REPUBLISH_PERIOD_S:
                 self._publish_odom()
-                if not self.commands_seen:
+                if not self.watch.commands_seen:
                     self._publish_diagnostics()
             if not self._can_run():
                 return
-            if not self.commands_seen:
-                # no controller yet: say so once (lockstep keeps waiting, nothing is held)
-                if (self.lockstep and not self.no_controller_reported
-                        and now - self.waiting_since > self.command_timeout_s):
-                    self.no_controller_reported = True
-                    self._event(names.DIAG_COMMANDS, WARN,
-                                f"no command received {now - self.waiting_since:.2f} s after "
-                                f"the first state (command_timeout_s = "
-                                f"{self.command_timeout_s}): waiting for a controller")
+            late = self.watch.check(now)
+            if late is None:
                 return
-            if self.timed_out:
-                return
-            since = self.waiting_since if self.lockstep else self.last_command_wall
-            if now - since > self.command_timeout_s:
-                self.timed_out = True
-                self.stepper.discard()  # its commands will not come
-                action = ("holding the last commands" if self.on_timeout == "hold"
-                          else "paused until commands return")
+            kind, waited = late
+            if kind == "no_controller":
+                # lockstep keeps waiting for a first controller; nothing is held
                 self._event(names.DIAG_COMMANDS, WARN,
-                            f"no commands for {now - since:.2f} s at t = {self.sim.t_s:.6g} s "
-                            f"(command_timeout_s = {self.command_timeout_s}): {action}")
-                if self.lockstep and self.on_timeout == "hold":
-                    self._hold_ticker.reset()
+                            f"no command received {waited:.2f} s after the first state "
+                            f"(command_timeout_s = {self.command_timeout_s}): waiting for "
+                            "a controller")
+                return
+            self.stepper.discard()  # its commands will not come
+            action = ("holding the last commands" if self.on_timeout == "hold"
+                      else "paused until commands return")
+            self._event(names.DIAG_COMMANDS, WARN,
+                        f"no commands for {waited:.2f} s at t = {self.sim.t_s:.6g} s "
+                        f"(command_timeout_s = {self.command_timeout_s}): {action}")
+            if self.lockstep and self.on_timeout == "hold":
+                self._hold_ticker.reset()
 
         # ------------------------------------------------------------ services
         def _srv_pause(self, request, response):
             self.paused = bool(request.data)
             self.step_pending = False  # a step belongs to the pause it was asked in
-            self.waiting_since = self.last_command_wall = time.monotonic()  # no stale timeout
+            self.watch.rearm(time.monotonic())  # no timeout for the time paused
             response.success = True
             response.message = f"{'paused' if self.paused else 'running'} at t = {self.sim.t_s} s"
             self._publish_diagnostics()
@@ -560,7 +551,7 @@ def make_node(argv: Sequence[str]):
                 response.message = (f"a step from t = {self.sim.t_s} s is already waiting "
                                     "for its commands")
                 return response
-            if self.timed_out and self.lockstep and self.commands.complete:
+            if self.watch.timed_out and self.lockstep and self.commands.complete:
                 self._resume_after_timeout()
             if not self.lockstep:
                 self._tick(*self.commands.latest())

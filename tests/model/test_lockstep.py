@@ -176,3 +176,30 @@ def test_tick_commands_match_by_stamp():
     assert not cmds.complete
     with pytest.raises(ValueError):
         cmds.offer("force", 20_000_000, thrust)
+
+
+def test_command_watchdog_in_lockstep_and_free_run():
+    from esail_ros.lockstep import CommandWatchdog
+
+    w = CommandWatchdog(timeout_s=2.0, lockstep=True, now_s=100.0)
+    w.state_sent(100.0)
+    # no controller yet: reported once, never a timeout (nothing to hold)
+    assert w.check(101.9) is None
+    assert w.check(102.5) == ("no_controller", 2.5)
+    assert w.check(110.0) is None and not w.timed_out
+    # commands flow; lockstep times out from the last state sent, not the last command
+    w.command_received(110.0)
+    w.state_sent(110.1)
+    assert w.check(112.0) is None
+    kind, waited = w.check(112.2)
+    assert kind == "timed_out" and waited == pytest.approx(2.1) and w.timed_out
+    assert w.check(120.0) is None  # reported once
+    w.resumed()
+    w.rearm(130.0)  # e.g. unpaused: the paused time does not count
+    assert w.check(131.0) is None and w.last_command_age_s(131.0) == pytest.approx(1.0)
+
+    free = CommandWatchdog(timeout_s=1.0, lockstep=False, now_s=0.0)
+    assert free.check(5.0) is None  # free run reports no missing controller
+    free.command_received(5.0)
+    free.state_sent(5.9)  # states do not reset a free-run timeout
+    assert free.check(6.05) == ("timed_out", pytest.approx(1.05))
