@@ -1037,9 +1037,11 @@ def _assemble_recording(
         wall_ns = reels.log_ns[-1] - reels.log_ns[0] if len(reels.log_ns) > 1 else 0
     if wall_ns > 0:
         wall = wall_ns * 1e-9
+    # the whole run's real-time factor when its wall span is known; else the last one
+    # /diagnostics reported (a 0.2 s window, noisy at the stop)
     rtf = rtf_values[-1] if rtf_values else math.nan
-    if not math.isfinite(rtf) and math.isfinite(wall) and n > 1:
-        rtf = (t[-1] - t[0]) / wall  # no RTF in /diagnostics: from the log times
+    if math.isfinite(wall) and n > 1 and t[-1] > t[0]:
+        rtf = (t[-1] - t[0]) / wall
     return RunSeries(
         label=label or (case if case else p.stem),
         source=p,

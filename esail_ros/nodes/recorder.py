@@ -278,6 +278,7 @@ TIME_BASE = {
 def make_node(argv: Sequence[str]):
     """Build the recorder node (rclpy must be initialised); it opens the output file."""
     from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from msgs_util import conversions as conv
 
@@ -359,15 +360,26 @@ def make_node(argv: Sequence[str]):
                 if sub is False:
                     self._subscribe(topic, types[0],
                                     qos.subscription_profile(offered, qos.RECORDER_DEPTH))
-                elif not qos.accepts(self._sub_qos[topic], offered):
-                    self._resubscribe(topic, qos.subscription_profile(offered,
-                                                                      qos.RECORDER_DEPTH))
+                    continue
+                wanted = qos.subscription_profile(offered, qos.RECORDER_DEPTH)
+                current = self._sub_qos[topic]
+                if not qos.accepts(current, offered):
+                    self._resubscribe(topic, wanted, "a publisher the subscription cannot "
+                                                     "match appeared")
+                elif (current.reliability != wanted.reliability
+                      and wanted.reliability == ReliabilityPolicy.RELIABLE):
+                    # the best-effort publisher left: reliable again (durability kept, so
+                    # no latched sample is replayed)
+                    self._resubscribe(topic, QoSProfile(
+                        history=wanted.history, depth=wanted.depth,
+                        reliability=wanted.reliability, durability=current.durability),
+                        "every publisher is reliable again")
 
-        def _resubscribe(self, topic: str, profile) -> None:
+        def _resubscribe(self, topic: str, profile, why: str) -> None:
             old = self._subs[topic]
             self.get_logger().warning(
-                f"{topic}: a publisher the subscription cannot match appeared: subscribing "
-                f"again {profile.reliability.name.lower()}, {profile.durability.name.lower()}")
+                f"{topic}: {why}: subscribing again {profile.reliability.name.lower()}, "
+                f"{profile.durability.name.lower()}")
             self._subscribe(topic, self._types[topic], profile)
             # keep the old one until the new one is matched; the copies both get are
             # dropped by content (a repeated identical message is a re-send anyway)

@@ -134,6 +134,9 @@ def test_live_recording_equals_batch(tmp_path):
         rec = read_recording(bag)
     assert rec.t_s[0] == 0.0 and rec.t_s[-1] >= LIVE_DURATION_S - 1e-9, f"logs: {logs}"
     assert rec.stop_reason == "end_time", rec.summary
+    # the run's real-time factor: simulated span over the recorder's wall-clock span
+    assert 0 < rec.wall_time_s < 240
+    assert rec.real_time_factor == pytest.approx((rec.t_s[-1] - rec.t_s[0]) / rec.wall_time_s)
 
     result = tmp_path / "case_E_batch.npz"
     run_case(

@@ -278,9 +278,10 @@ def test_jam_tool_without_simulator_fails_fast(peer):
 
 @pytest.mark.timeout(120)
 def test_resubscribing_loses_and_repeats_nothing_of_a_running_stream(tmp_path, procs, peer):
-    """A reliable torque stream runs while a best-effort publisher joins: the recorder
-    switches its subscription, keeping the old one until the new one is matched, and the
-    recording has every message of the stream exactly once, in order."""
+    """A reliable torque stream runs while a best-effort publisher joins, then leaves: the
+    recorder switches its subscription to best effort and back, keeping the old one until
+    the new one is matched, and the recording has every message of the stream exactly
+    once, in order."""
     from geometry_msgs.msg import WrenchStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -303,11 +304,23 @@ def test_resubscribing_loses_and_repeats_nothing_of_a_running_stream(tmp_path, p
         reliable.publish(cmd)
         peer.spin(0.01)
     assert late is not None
+    peer.spin(1.0)
+    # the best-effort publisher leaves: the recorder goes back to reliable, losing nothing
+    n.destroy_publisher(late)
+    assert peer.spin(20, lambda: "reliable again" in procs.log("recorder")), \
+        procs.log("recorder")
+    for k in range(count, count + 100):
+        cmd = WrenchStamped()
+        cmd.header.stamp.sec = k
+        cmd.wrench.torque.z = float(k)
+        reliable.publish(cmd)
+        peer.spin(0.01)
     peer.spin(1.5)
     assert procs.stop("recorder", signal.SIGTERM) == 0, procs.log("recorder")
-    assert "subscribing again" in procs.log("recorder")
+    assert "cannot match appeared: subscribing again best_effort" in procs.log("recorder")
+    assert "reliable again: subscribing again reliable" in procs.log("recorder")
     with bag.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         got = [dec.wrench.torque.z for _, ch, _, dec in reader.iter_decoded_messages()
                if ch.topic == names.CMD_TORQUE]
-    assert got == [float(k) for k in range(count)]
+    assert got == [float(k) for k in range(count + 100)]
