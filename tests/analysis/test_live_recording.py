@@ -148,17 +148,11 @@ def test_live_recording_equals_batch(tmp_path):
         snapshot_interval_s=LIVE_DURATION_S / 2,
     )
     bat = read_batch_result(result)
-    # The recorder can miss the first commands: the simulator waits for the
-    # recorder's subscriptions to its own topics, not to the controller's. Every
-    # command recorded must equal the batch's; the missing ones must be early.
+    # The start gate waits for the recorder's subscriptions and for the controller, so
+    # no command is missing (the first sample may have none: the reader pairs each
+    # sample with the command held over the period that ends there).
     missing = np.flatnonzero(~np.isfinite(rec.control_torque_body_nm).all(axis=1))
-    assert np.all(rec.t_s[missing] <= 0.25 * LIVE_DURATION_S), rec.t_s[missing]
-    if missing.size > 1:
-        warnings.warn(
-            f"the live recording misses {missing.size - 1} early torque command(s) "
-            f"(t = {rec.t_s[missing[1:]].round(3).tolist()} s): recorder start race",
-            stacklevel=1,
-        )
+    assert missing.tolist() in ([], [0]), rec.t_s[missing]
     assert_same_series(rec, bat, series_atol=LIVE_ATOL, position_rtol=1e-12, command_fraction=0.5)
 
     # the recorder's own file cut as by a crash: read up to the cut, with a warning
