@@ -87,6 +87,30 @@ class TickCommands:
         return self.latest_torque, self.latest_thrust
 
 
+class RateSchedule:
+    """The control ticks at which a topic of ``rate_hz`` (simulation time) is due.
+
+    A tick within a quarter period of the next instant publishes it (so 20 Hz on a
+    0.01 s tick publishes every fifth tick, without drift); ``rate_hz`` 0 means every
+    tick.
+    """
+
+    def __init__(self, rate_hz: float, tick_s: float, start_s: float = 0.0) -> None:
+        self.rate_hz = float(rate_hz)
+        self.tolerance_s = 0.25 * float(tick_s)
+        self.next_s = float(start_s)
+
+    def due(self, t_s: float, force: bool = False) -> bool:
+        """Whether to publish at tick `t_s` (always if `force`); moves past it if so."""
+        if self.rate_hz == 0:
+            return True
+        if not (force or t_s >= self.next_s - self.tolerance_s):
+            return False
+        while self.next_s <= t_s + self.tolerance_s:
+            self.next_s += 1.0 / self.rate_hz
+        return True
+
+
 class CommandWatchdog:
     """When commands are late, on the wall clock (s, any monotonic origin).
 

@@ -78,7 +78,12 @@ def make_node(argv: Sequence[str]):
     from visualization_msgs.msg import MarkerArray
 
     from esail_ros.control.laws import SampledPD, sampled_commands
-    from esail_ros.lockstep import CommandWatchdog, SpeculativeStepper, TickCommands
+    from esail_ros.lockstep import (
+        CommandWatchdog,
+        RateSchedule,
+        SpeculativeStepper,
+        TickCommands,
+    )
     from esail_ros.model.outputs import hub_quaternion_xyzw
     from esail_ros.model.parameters import ParameterError
     from esail_ros.simulation import Simulation
@@ -196,8 +201,8 @@ def make_node(argv: Sequence[str]):
             self.last_odom_wall = 0.0
             self.paused = False
             self.stop_reason: str | None = None
-            self.next_publish_s = float(self.sim.t_s)
-            self.next_clock_s = float(self.sim.t_s)
+            self.rate_topics_due = RateSchedule(self.publish_rate_hz, self.tc_s, self.sim.t_s)
+            self.clock_due = RateSchedule(self.clock_rate_hz, self.tc_s, self.sim.t_s)
             self.ticks = 0
             self.wait_total_s = 0.0
             self.rtf_mark = (time.monotonic(), float(self.sim.t_s))
@@ -220,11 +225,7 @@ def make_node(argv: Sequence[str]):
             self.last_odom_wall = time.monotonic()
 
         def _publish_clock(self) -> None:
-            t = self.sim.t_s
-            if self.clock_rate_hz > 0:
-                while self.next_clock_s <= t + 0.25 * self.tc_s:
-                    self.next_clock_s += 1.0 / self.clock_rate_hz
-            self.pub[names.CLOCK].publish(conv.clock_msg(t, self._clock_msg))
+            self.pub[names.CLOCK].publish(conv.clock_msg(self.sim.t_s, self._clock_msg))
 
         def _predict_commands(self) -> tuple[np.ndarray, np.ndarray]:
             """What the controller answers to the odometry just sent (same law, same
@@ -241,13 +242,9 @@ def make_node(argv: Sequence[str]):
             self.watch.state_sent(time.monotonic())
             if self.lockstep and self.stop_reason is None and not self.watch.timed_out:
                 self.stepper.start_ahead()  # integrates while the commands travel
-            if (self.clock_rate_hz == 0 or force_all
-                    or self.sim.t_s >= self.next_clock_s - 0.25 * self.tc_s):
+            if self.clock_due.due(self.sim.t_s, force_all):
                 self._publish_clock()  # after the odometry: off the round trip's path
-            t = self.sim.t_s
-            if force_all or t >= self.next_publish_s - 0.25 * self.tc_s:
-                while self.next_publish_s <= t + 0.25 * self.tc_s:
-                    self.next_publish_s += 1.0 / self.publish_rate_hz
+            if self.rate_topics_due.due(self.sim.t_s, force_all):
                 self._publish_rate_topics()
 
         def _publish_rate_topics(self) -> None:

@@ -203,3 +203,20 @@ def test_command_watchdog_in_lockstep_and_free_run():
     free.command_received(5.0)
     free.state_sent(5.9)  # states do not reset a free-run timeout
     assert free.check(6.05) == ("timed_out", pytest.approx(1.05))
+
+
+def test_rate_schedule_picks_ticks_without_drift():
+    from esail_ros.lockstep import RateSchedule
+
+    tick = 0.01
+    ticks = [round(k * tick, 10) for k in range(1001)]  # 10 s of 0.01 s ticks
+    at_20hz = RateSchedule(20.0, tick)
+    due = [t for t in ticks if at_20hz.due(t)]
+    assert len(due) == 201 and due[:3] == [0.0, 0.05, 0.1] and due[-1] == 10.0
+    assert all(t == pytest.approx(0.05 * k) for k, t in enumerate(due))  # no drift
+    every = RateSchedule(0.0, tick)
+    assert all(every.due(t) for t in ticks[:50])
+    forced = RateSchedule(20.0, tick)
+    assert forced.due(0.0) and not forced.due(0.01) and forced.due(0.02, force=True)
+    # a forced publication does not shift the schedule: 0.05 s is still due, then 0.1 s
+    assert forced.due(0.05) and not forced.due(0.07) and forced.due(0.1)
