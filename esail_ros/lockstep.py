@@ -50,7 +50,6 @@ class TickCommands:
         self.thrust: np.ndarray | None = None
         self.latest_torque = np.zeros(3)
         self.latest_thrust: np.ndarray | None = None
-        self.received = 0
 
     def new_tick(self, tick_ns: int) -> None:
         """The state of tick `tick_ns` went out: forget the commands of the last tick."""
@@ -62,7 +61,6 @@ class TickCommands:
         """A command arrived ("torque" or "thrust"). Returns True if it is for this tick."""
         if kind not in ("torque", "thrust"):
             raise ValueError(f"unknown command kind {kind!r}")
-        self.received += 1
         setattr(self, f"latest_{kind}", value)
         if self.tick_ns is not None and int(stamp_ns) == self.tick_ns:
             setattr(self, kind, value)
@@ -248,10 +246,6 @@ class SpeculativeStepper:
         self._valid = False
         if ahead is not None:
             self._collect(ahead)
-
-    @property
-    def pending(self) -> bool:
-        return self._ahead is not None
 
     # ------------------------------------------------------------ stepping
     def advance(self, torque: np.ndarray, thrust: np.ndarray | None) -> bool:

@@ -11,10 +11,13 @@ transient-local only if every publisher is). The service's own topics are
 subscribed at start with the service's QoS (or the adapted one if publishers are
 already there); when a scan finds a publisher that this subscription cannot
 match (a best-effort or volatile third-party publisher), the subscription is
-re-created with the adapted QoS, so that publisher is recorded too (messages in
-flight during the switch can be lost). The channel's ``offered_qos_profiles``
-are the QoS the publishers offer, as the ROS graph reports them when the first
-message of the topic arrives (the service's profile if no publisher is known).
+re-created with the adapted QoS, so that publisher is recorded too, and made
+reliable again when every publisher is. The replaced subscription is kept for
+`RESUBSCRIBE_OVERLAP_SCANS` scans beside the new one, and the copies both receive
+are dropped by content, so a switch loses and repeats nothing. The channel's
+``offered_qos_profiles`` are the QoS the publishers offer, as the ROS graph
+reports them when the first message of the topic arrives (the service's profile
+if no publisher is known).
 
 **File layout** (rosbag2 of Jazzy, ``rosbag2_storage_mcap``): profile ``ros2``;
 one schema per type, ``ros2msg`` text built as rosbag2 builds it
@@ -357,11 +360,10 @@ def make_node(argv: Sequence[str]):
                 offered = self._offered(topic)
                 if not offered:
                     continue  # no publisher yet: its QoS decides ours, scan again later
-                if sub is False:
-                    self._subscribe(topic, types[0],
-                                    qos.subscription_profile(offered, qos.RECORDER_DEPTH))
-                    continue
                 wanted = qos.subscription_profile(offered, qos.RECORDER_DEPTH)
+                if sub is False:
+                    self._subscribe(topic, types[0], wanted)
+                    continue
                 current = self._sub_qos[topic]
                 if not qos.accepts(current, offered):
                     self._resubscribe(topic, wanted, "a publisher the subscription cannot "
