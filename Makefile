@@ -6,10 +6,10 @@ BIN = $(VENV)/bin
 
 .PHONY: demo batch test bench clean
 
-$(BIN)/.installed: pyproject.toml
+$(BIN)/.installed: pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --upgrade pip
-	$(BIN)/python -m pip install -e '.[dev]'
+	$(BIN)/python -m pip install -e '.[ros,dev]'
 	touch $@
 
 # Case E as three ROS 2 nodes (simulator, controller, recorder) in lockstep, recorded
