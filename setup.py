@@ -15,11 +15,28 @@ venv, ``pip install --prefix P``, or colcon's ``install/esail_ros``):
 from glob import glob
 
 from setuptools import setup
+from setuptools.dist import Distribution
 
 PACKAGE = "esail_ros"
 EXECUTABLES = ("esail", "esail-simulator", "esail-controller", "esail-recorder")
 
+
+
+class _Distribution(Distribution):
+    """colcon reads the configured distribution back with ``ast.literal_eval`` of its
+    repr; setuptools keeps pyproject's ``requires-python`` as a ``SpecifierSet``, which
+    does not read back. It becomes the string a ``python_requires=`` argument would be."""
+
+    def parse_config_files(self, *args, **kwargs):
+        super().parse_config_files(*args, **kwargs)
+        for obj in (self, self.metadata):
+            value = getattr(obj, "python_requires", None)
+            if value is not None and not isinstance(value, str):
+                obj.python_requires = str(value)
+
+
 setup(
+    distclass=_Distribution,
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
