@@ -18,7 +18,19 @@ import yaml
 
 ASTRONOMICAL_UNIT_M = 1.495978707e11
 CASE_LETTERS = "ABCDEFGHIJ"
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+def _config_dir() -> Path:
+    """The case files: beside the package in a source checkout or an editable install,
+    else where a regular install puts them (setup.py: <prefix>/share/esail_ros/config,
+    <prefix> being four levels above the package: <prefix>/lib/pythonX.Y/site-packages)."""
+    here = Path(__file__).resolve()
+    source = here.parents[2] / "config"
+    if source.is_dir() or len(here.parents) < 6:
+        return source
+    installed = here.parents[5] / "share" / "esail_ros" / "config"
+    return installed if installed.is_dir() else source
+
+
+CONFIG_DIR = _config_dir()
 
 
 class ParameterError(ValueError):
