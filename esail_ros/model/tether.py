@@ -13,13 +13,13 @@ its anchor and the last the remote unit.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import fsolve
 
 from .frames import rotation_b2g
-from .parameters import ModelParameters
+from .parameters import ModelParameters, ParameterError
 
 
 @dataclass
@@ -94,32 +94,118 @@ def initial_mesh(params: ModelParameters, j: int) -> np.ndarray:
     return np.array([0.0] + inner)
 
 
-def _radial_equilibrium(params: ModelParameters, p: np.ndarray, omega_spin: float) -> np.ndarray:
-    """Stretched radial distances s_k from the anchor of the free nodes, in centrifugal
-    equilibrium of a spin omega_spin about Z_b (consistent mass, remote unit lumped)."""
-    rho_a, ea, m_ru = params.rho_a_kg_m, params.ea_n, params.remote_unit_mass_kg
-    r0 = params.anchor_radius_m
+def _spin_stiffness(params: ModelParameters, p: np.ndarray,
+                    w2: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """K − ω² M of a straight radial tether over its free nodes (the anchor is fixed) and
+    the load ω² M r⁰ on the unstretched radii r⁰ (N). Returns (diagonal, coupling of node
+    k with k + 1, load, element stiffness EA/L_e)."""
     Lp = np.diff(p)
-    w2 = omega_spin**2
+    me = params.rho_a_kg_m * Lp
+    r_unstretched = params.anchor_radius_m + (p - p[0])
+    stiffness = params.ea_n / Lp
+    diag = stiffness - w2 * me / 3.0
+    diag[:-1] += stiffness[1:] - w2 * me[1:] / 3.0
+    diag[-1] -= w2 * params.remote_unit_mass_kg
+    coupling = -stiffness[1:] - w2 * me[1:] / 6.0
+    load = w2 * (me / 6.0 * r_unstretched[:-1] + me / 3.0 * r_unstretched[1:])
+    load[:-1] += w2 * (me[1:] / 3.0 * r_unstretched[1:-1] + me[1:] / 6.0 * r_unstretched[2:])
+    load[-1] += w2 * params.remote_unit_mass_kg * r_unstretched[-1]
+    return diag, coupling, load, stiffness
 
-    def residual(s_free: np.ndarray) -> np.ndarray:
-        s = np.concatenate([[0.0], s_free])
-        rad = r0 + s
-        res = np.zeros(s.size)
-        for e in range(Lp.size):
-            T = max(ea * ((s[e + 1] - s[e]) / Lp[e] - 1.0), 0.0)
-            me = rho_a * Lp[e]
-            # inertial (−centripetal) force minus elastic force, radial components
-            res[e] += -w2 * (me / 3.0 * rad[e] + me / 6.0 * rad[e + 1]) - T
-            res[e + 1] += -w2 * (me / 6.0 * rad[e] + me / 3.0 * rad[e + 1]) + T
-        res[-1] += -w2 * m_ru * rad[-1]
-        return res[1:] / ea
 
-    guess = p[1:] - p[0]
-    sol, info, ier, msg = fsolve(residual, guess, xtol=1e-14, full_output=True)
-    if ier != 1 and np.max(np.abs(residual(sol))) > 1e-12:
-        raise RuntimeError(f"initial centrifugal equilibrium not found: {msg}")
-    return sol
+def _ldl_pivots(diag: np.ndarray, coupling: np.ndarray) -> np.ndarray:
+    """Pivots d of the LDLᵀ factorisation of a symmetric tridiagonal matrix; it is
+    positive definite if and only if every pivot is > 0."""
+    d = diag.copy()
+    for k in range(1, d.size):
+        d[k] -= coupling[k - 1] ** 2 / d[k - 1]
+    return d
+
+
+def _solve_tridiagonal(diag: np.ndarray, coupling: np.ndarray, d: np.ndarray,
+                       rhs: np.ndarray) -> np.ndarray:
+    """Solve with the LDLᵀ pivots d of `_ldl_pivots`."""
+    y = rhs.copy()
+    for k in range(1, y.size):
+        y[k] -= coupling[k - 1] / d[k - 1] * y[k - 1]
+    x = y / d
+    for k in range(x.size - 2, -1, -1):
+        x[k] -= coupling[k] / d[k] * x[k + 1]
+    return x
+
+
+def _stable(params: ModelParameters, p: np.ndarray, omega_rad_s: float) -> bool:
+    diag, coupling = _spin_stiffness(params, p, omega_rad_s**2)[:2]
+    return bool(np.all(_ldl_pivots(diag, coupling) > 0.0))
+
+
+def critical_spin_rate_rad_s(params: ModelParameters, p: np.ndarray) -> float:
+    """The spin rate (rad/s) above which a tether meshed at p (m) has no stable
+    centrifugal equilibrium: the lowest ω at which K − ω² M is singular (bisection to
+    1e-12 relative)."""
+    lo, hi = 0.0, 1.0
+    while _stable(params, p, hi):
+        lo, hi = hi, 2.0 * hi
+    while hi - lo > 1e-12 * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _stable(params, p, mid) else (lo, mid)
+    return lo
+
+
+def radial_equilibrium(params: ModelParameters, p: np.ndarray, omega_spin_rad_s: float,
+                       tether: int = 0) -> np.ndarray:
+    """Stretched distances (m) from the anchor of a tether's free nodes in the centrifugal
+    equilibrium of a steady spin about Z_b, for the kernels' own discretisation (linear
+    elements, consistent mass, remote unit lumped at the tip), so that a steady spin
+    starts at rest in the rotating frame.
+
+    Straight and radial, node k is in equilibrium when T_{k−1} − T_k = ω² (M r)_k: the
+    tension drops across a node by its centrifugal load. With every element taut,
+    T_e = EA (ℓ_e/L_e − 1) is linear in the radii, so the equilibrium solves the symmetric
+    tridiagonal system (K − ω² M) u = ω² M r⁰ for the elongations u = r − r⁰ of the
+    unstretched radii r⁰ (unknowns u, not r, keep the strains exact to rounding). Its
+    off-diagonal is negative; when it is positive definite it is an M-matrix, so u > 0,
+    every tension is positive and grows towards the hub and the radii increase: the
+    unique, stable, monotonic equilibrium, for any element count and length. When it is
+    not, the spin is too fast for the tether's stiffness (the strain runs away) and there
+    is no stable equilibrium.
+
+    Parameters
+    ----------
+    params : the model parameters (ρA, EA, m_RU, anchor radius).
+    p : (n + 1,) material coordinates of the tether's nodes, anchor first (m).
+    omega_spin_rad_s : spin rate about Z_b (rad/s).
+    tether : index of the tether (0-based), for the error message.
+
+    Returns
+    -------
+    (n,) distances of the free nodes from the anchor, r_k − r_anchor (m).
+
+    Raises
+    ------
+    ParameterError : no stable equilibrium; the message names the parameters.
+    """
+    w2 = omega_spin_rad_s**2
+    unstretched = p[1:] - p[0]
+    if w2 == 0.0:
+        return unstretched
+    diag, coupling, load, stiffness = _spin_stiffness(params, p, w2)
+    pivots = _ldl_pivots(diag, coupling)
+    tension = None
+    if np.all(pivots > 0.0):
+        elongation = _solve_tridiagonal(diag, coupling, pivots, load)
+        tension = stiffness * np.diff(elongation, prepend=0.0)
+    # positive definite implies taut, hence monotonic; checked all the same
+    if tension is None or not np.all(np.isfinite(tension) & (tension > 0.0)):
+        limit = math.degrees(critical_spin_rate_rad_s(params, p))
+        raise ParameterError(
+            f"parameter 'initial_omega_deg_s': a spin of {math.degrees(omega_spin_rad_s):.6g}"
+            f" deg/s about Z_b has no stable centrifugal equilibrium of tether {tether + 1}"
+            f" (initial_length_m = {p[-1] - p[0]:g}, remote_unit_mass_kg ="
+            f" {params.remote_unit_mass_kg:g}, EA = {params.ea_n:.6g} N from"
+            f" youngs_modulus_pa and tether_diameter_m): the strain runs away above"
+            f" {limit:.6g} deg/s")
+    return unstretched + elongation
 
 
 def initial_state(params: ModelParameters) -> SystemState:
@@ -141,7 +227,7 @@ def initial_state(params: ModelParameters) -> SystemState:
     start = 0
     for j in range(m):
         p = initial_mesh(params, j)
-        s_free = _radial_equilibrium(params, p, omega0[2])
+        s_free = radial_equilibrium(params, p, omega0[2], tether=j)
         r = anchors[j]
         u = r / np.linalg.norm(r)
         body = np.vstack([r, r + s_free[:, None] * u])
