@@ -7,18 +7,16 @@ the headline figures.
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .analysis.metrics import LIBRATION_REPORT_LENGTHS_M, libration_at_lengths
 from .model.parameters import ModelParameters, load_parameter_file
 from .model.tether import SystemState
 from .simulation import Simulation, Snapshot
-
-LIBRATION_REPORT_LENGTHS_M = (110.0, 130.0, 160.0)
 
 # time series recorded at every output sample: result key -> Snapshot attribute
 SERIES = {
@@ -111,26 +109,6 @@ class _Recorder:
         out["remote_unit_mass_kg"] = np.float64(params.remote_unit_mass_kg)
         out["anchor_positions_body"] = params.anchor_positions_body_m
         return out
-
-
-def libration_at_lengths(deployed_m: np.ndarray, libration_rad: np.ndarray,
-                         lengths_m=LIBRATION_REPORT_LENGTHS_M) -> list[float | None]:
-    """In-plane libration (deg) when the deployed length first reaches each length."""
-    out: list[float | None] = []
-    for L in lengths_m:
-        # 1e-6 m: the reel's p₁ accumulates rounding over ~1e6 steps
-        above = np.nonzero(deployed_m >= L - 1e-6)[0]
-        if above.size == 0:
-            out.append(None)
-            continue
-        k = int(above[0])
-        if k == 0:
-            out.append(math.degrees(float(libration_rad[0])))
-            continue
-        f = (L - deployed_m[k - 1]) / (deployed_m[k] - deployed_m[k - 1])
-        a0, a1 = float(libration_rad[k - 1]), float(libration_rad[k])
-        out.append(math.degrees(a0 + f * (a1 - a0)))
-    return out
 
 
 def _progress_bar(total_s: float, enabled: bool):

@@ -12,10 +12,15 @@ import csv
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from esail_ros.analysis.metrics import (
+    LIBRATION_REPORT_LENGTHS_M,
+    finite_extreme,
+    libration_at_length,
+    libration_table_deg,
+)
 from esail_ros.analysis.reader import RunSeries
 
 __all__ = [
@@ -29,54 +34,9 @@ __all__ = [
 ]
 
 #: Deployed lengths at which the in-plane libration is tabulated, m.
-DEFAULT_LENGTHS_M: tuple[float, ...] = (110.0, 130.0, 160.0)
+DEFAULT_LENGTHS_M: tuple[float, ...] = LIBRATION_REPORT_LENGTHS_M
 #: Table cell for a length a tether did not reach.
 NOT_REACHED = "n/r"
-
-
-def libration_at_length(
-    deployed_length_m: np.ndarray, angle_rad: np.ndarray, length_m: float
-) -> float:
-    """Angle at the first time a tether reaches a deployed length.
-
-    Linear interpolation between the last sample below ``length_m`` and the
-    first at or above it (for a monotonic deployed length this is
-    ``np.interp(length_m, deployed_length_m, angle_rad)``); a tether already
-    that long at the first sample gives the first sample's angle.
-
-    Parameters
-    ----------
-    deployed_length_m : ndarray, shape (N,)
-        Deployed length of one tether over time, m.
-    angle_rad : ndarray, shape (N,)
-        The angle on the same samples, rad.
-    length_m : float
-        Deployed length of interest, m.
-
-    Returns
-    -------
-    float
-        The angle, rad; NaN if the tether never reached ``length_m``.
-    """
-    L = np.asarray(deployed_length_m, dtype=float)
-    a = np.asarray(angle_rad, dtype=float)
-    ok = np.isfinite(L) & np.isfinite(a)
-    L, a = L[ok], a[ok]
-    hits = np.flatnonzero(L >= length_m)
-    if hits.size == 0:
-        return math.nan
-    i = int(hits[0])
-    if i == 0 or L[i] == length_m:
-        return float(a[i])
-    L0, L1 = L[i - 1], L[i]
-    w = (length_m - L0) / (L1 - L0)
-    return float(a[i - 1] + w * (a[i] - a[i - 1]))
-
-
-def _nanext(a: np.ndarray, fn: Any) -> float:
-    a = np.asarray(a, dtype=float)
-    a = a[np.isfinite(a)]
-    return float(fn(a)) if a.size else math.nan
 
 
 def summarize_run(run: RunSeries, lengths_m: Sequence[float] = DEFAULT_LENGTHS_M) -> dict:
@@ -105,16 +65,7 @@ def summarize_run(run: RunSeries, lengths_m: Sequence[float] = DEFAULT_LENGTHS_M
         col = run.deployed_length_m[:, j]
         col = col[np.isfinite(col)]
         final.append(float(col[-1]) if col.size else math.nan)
-    lib: dict[float, list[float]] = {}
-    for length in lengths_m:
-        lib[float(length)] = [
-            math.degrees(
-                libration_at_length(
-                    run.deployed_length_m[:, j], run.libration_in_plane_rad[:, j], float(length)
-                )
-            )
-            for j in range(m)
-        ]
+    lib = libration_table_deg(run.deployed_length_m, run.libration_in_plane_rad, lengths_m)
     return {
         "label": run.label,
         "case": run.case or "",
@@ -124,12 +75,12 @@ def summarize_run(run: RunSeries, lengths_m: Sequence[float] = DEFAULT_LENGTHS_M
         "stop_time_s": float(run.stop_time_s),
         "final_deployed_length_m": final,
         "libration_in_plane_deg": lib,
-        "tension_hub_min_n": _nanext(run.tension_hub_n, np.min),
-        "tension_hub_max_n": _nanext(run.tension_hub_n, np.max),
-        "tension_remote_unit_min_n": _nanext(run.tension_remote_unit_n, np.min),
-        "tension_remote_unit_max_n": _nanext(run.tension_remote_unit_n, np.max),
-        "newton_iterations_max": _nanext(run.newton_iterations, np.max),
-        "constraint_violation_max_m": _nanext(np.abs(run.constraint_violation_m), np.max),
+        "tension_hub_min_n": finite_extreme(run.tension_hub_n, np.min),
+        "tension_hub_max_n": finite_extreme(run.tension_hub_n, np.max),
+        "tension_remote_unit_min_n": finite_extreme(run.tension_remote_unit_n, np.min),
+        "tension_remote_unit_max_n": finite_extreme(run.tension_remote_unit_n, np.max),
+        "newton_iterations_max": finite_extreme(run.newton_iterations, np.max),
+        "constraint_violation_max_m": finite_extreme(np.abs(run.constraint_violation_m), np.max),
         "real_time_factor": float(run.real_time_factor),
         "wall_time_s": float(run.wall_time_s),
         "jam_events": [(e.tether + 1, e.t_s) for e in run.jam_events],
