@@ -130,6 +130,7 @@ def test_model_doc_names_only_tests_that_exist():
      'names of the service (README.md, "The ROS 2 service").'),
     ("the state topics of spec/service.md. Lockstep",
      'the state topics of README.md ("The ROS 2 service"). Lockstep'),
+    ("tether (spec: no damping) this", "tether (docs/model.md §1: no damping) this"),
     ("a spec: str argument and respect of the specification", None),
 ])
 def test_rewrite_of_each_citation_form(old, new):

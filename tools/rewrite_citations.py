@@ -64,6 +64,7 @@ MODEL_RULES: list[tuple[re.Pattern, str | Callable[[re.Match], str]]] = [
     (re.compile(r"spec/model\.md(\s+)(?:section|§)\s*(\d+)"), r"docs/model.md\1§\2"),
     (re.compile(r"\bspec(\s*)§\s*(\d+)"), r"docs/model.md\1§\2"),
     (re.compile(r"\bthe spec's(\s+)T_b2g"), r"the T_b2g\1of docs/model.md §2"),
+    (re.compile(r"\(spec: no damping\)"), "(docs/model.md §1: no damping)"),
     (re.compile(r"spec/model\.md"), "docs/model.md"),
 ]
 #: A second citation of docs/model.md on the same line keeps only its section.
