@@ -257,6 +257,8 @@ def main() -> None:
                     help="MoorDyn coupling step and wrap check interval, s")
     ap.add_argument("--tethers", type=int, default=None,
                     help="lines MoorDyn is charged for (default: the case's tether count)")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="timed pairs of runs (project, then MoorDyn), alternated")
     ap.add_argument("--stability", action="store_true",
                     help="first try each --try-dt over --stability-time seconds")
     ap.add_argument("--try-dt", type=float, nargs="+", default=[2.5e-4, 3e-4, 5e-4])
@@ -290,31 +292,38 @@ def main() -> None:
 
         # project: compile and load once outside the timing (numba caches the kernels)
         run_case(params.case, duration_s=1.0, dt_s=args.dt, progress=False)
-        wall0 = time.perf_counter()
-        ours = run_case(params.case, dt_s=args.dt, progress=False)
-        ours_wall = time.perf_counter() - wall0
-        ours_stop = ours.summary["stop_reason"]
-        ours_t = float(ours.summary["stop_time_s"])
-
-        peer = run_moordyn(params, args.moordyn_dt, args.segments, args.coupling_dt,
-                           params.end_time_s, workdir)
-
-    print(f"esail_ros  dt {args.dt:g} s: {ours_stop} at {ours_t:.2f} s, "
-          f"{ours_wall:.2f} s wall for {params.tether_count} tethers "
-          f"(steps {ours.summary['steps']}, Newton mean "
-          f"{ours.summary['newton_iterations_mean']:.2f})")
-    if not peer.finite:
-        print(f"MoorDyn    dt {peer.dt_s:.2e} s: diverged at {peer.stop_time_s:.2f} s")
-        return
-    peer_label = (f"wrap at {peer.wrap_time_s:.2f} s" if peer.wrap_time_s is not None
-                  else f"no wrap by {peer.stop_time_s:.2f} s")
-    print(f"MoorDyn    dt {peer.dt_s:.2e} s: {peer_label}, {peer.wall_s:.2f} s wall per line, "
-          f"{tethers} × = {tethers * peer.wall_s:.2f} s")
-    ratio = tethers * peer.wall_s / ours_wall
-    print(f"wall-time ratio MoorDyn ({tethers} lines) / esail_ros: {ratio:.2f}")
-    if peer.wrap_time_s is not None and ours_stop == "wrap":
-        print(f"wrap-time difference: {ours_t - peer.wrap_time_s:+.2f} s")
-    print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
+        ratios = []
+        for rep in range(args.repeat):
+            # alternate the two sides so that a change of machine load hits both
+            load = os.getloadavg()[0]
+            wall0 = time.perf_counter()
+            ours = run_case(params.case, dt_s=args.dt, progress=False)
+            ours_wall = time.perf_counter() - wall0
+            ours_stop = ours.summary["stop_reason"]
+            ours_t = float(ours.summary["stop_time_s"])
+            peer = run_moordyn(params, args.moordyn_dt, args.segments, args.coupling_dt,
+                               params.end_time_s, workdir)
+            print(f"run {rep + 1}/{args.repeat} (load at start {load:.1f} on "
+                  f"{os.cpu_count()} cores)")
+            print(f"  esail_ros  dt {args.dt:g} s: {ours_stop} at {ours_t:.2f} s, "
+                  f"{ours_wall:.2f} s wall for {params.tether_count} tethers "
+                  f"(steps {ours.summary['steps']}, Newton mean "
+                  f"{ours.summary['newton_iterations_mean']:.2f})")
+            if not peer.finite:
+                print(f"  MoorDyn    dt {peer.dt_s:.2e} s: diverged at {peer.stop_time_s:.2f} s")
+                return
+            peer_label = (f"wrap at {peer.wrap_time_s:.2f} s" if peer.wrap_time_s is not None
+                          else f"no wrap by {peer.stop_time_s:.2f} s")
+            print(f"  MoorDyn    dt {peer.dt_s:.2e} s: {peer_label}, {peer.wall_s:.2f} s wall "
+                  f"per line, {tethers} lines {tethers * peer.wall_s:.2f} s")
+            ratios.append(tethers * peer.wall_s / ours_wall)
+            print(f"  wall-time ratio MoorDyn ({tethers} lines) / esail_ros: {ratios[-1]:.2f}")
+            if peer.wrap_time_s is not None and ours_stop == "wrap":
+                print(f"  wrap-time difference esail_ros − MoorDyn: "
+                      f"{ours_t - peer.wrap_time_s:+.3f} s")
+    if len(ratios) > 1:
+        print(f"ratio over {len(ratios)} runs: median {np.median(ratios):.2f}, "
+              f"range {min(ratios):.2f}–{max(ratios):.2f}")
 
 
 if __name__ == "__main__":
