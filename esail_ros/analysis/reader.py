@@ -13,7 +13,9 @@ in arrays (``tether_1`` on the topics is column 0) and named from 1 in labels.
 
 A recording that was not finished (the recorder killed, bytes cut off the end,
 no footer) is read sequentially up to the last complete record, with a
-:class:`RecordingTruncatedWarning`; anything that is neither a recording nor a
+:class:`RecordingTruncatedWarning`; one with a damaged chunk (its compressed data
+or CRC wrong) is read up to that chunk, with a :class:`RecordingCorruptedWarning`
+naming the chunk's byte offset; anything that is neither a recording nor a
 result raises :class:`InputFormatError` naming the file.
 """
 
@@ -36,6 +38,7 @@ import numpy as np
 __all__ = [
     "InputFormatError",
     "JamEvent",
+    "RecordingCorruptedWarning",
     "RecordingTruncatedWarning",
     "REQUIRED_BATCH_ARRAYS",
     "RunSeries",
@@ -109,6 +112,11 @@ class InputFormatError(ValueError):
 
 class RecordingTruncatedWarning(UserWarning):
     """A recording ended before its footer; it was read up to the cut."""
+
+
+class RecordingCorruptedWarning(RecordingTruncatedWarning):
+    """A chunk of a recording is damaged (undecompressable or CRC mismatch); the file
+    was read up to that chunk, as if it were cut there."""
 
 
 @dataclass(frozen=True)
@@ -620,26 +628,32 @@ class _Topic:
 class _SequentialRecords:
     """Records of an MCAP file in file order, read without its summary section.
 
-    Iterating stops quietly where the file is cut (a crashed recorder) and
-    says so in ``cut``; ``footer_seen`` tells a finished file.
+    Iterating stops quietly where the file is cut (a crashed recorder) or at the
+    first damaged chunk (its data does not decompress, or its CRC does not match)
+    and says so in ``cut`` (``corrupted`` for a damaged chunk); ``footer_seen``
+    tells a finished file.
     """
 
     def __init__(self, path: Path) -> None:
         self.path = path
         self.footer_seen = False
         self.cut: str | None = None
+        self.corrupted = False
 
     def __iter__(self) -> Iterator[Any]:
         from mcap.exceptions import McapError
-        from mcap.records import Footer
-        from mcap.stream_reader import StreamReader
+        from mcap.records import Chunk, Footer
+        from mcap.stream_reader import StreamReader, breakup_chunk
 
+        damaged = _chunk_decode_errors()
         size = self.path.stat().st_size
         with self.path.open("rb") as f:
             # no record can be longer than the file: a cut length field must not
-            # make the reader allocate gigabytes
-            records = iter(StreamReader(f, record_size_limit=size).records)
+            # make the reader allocate gigabytes; chunks are opened here, so that a
+            # damaged one is told apart from a cut file
+            records = iter(StreamReader(f, record_size_limit=size, emit_chunks=True).records)
             while True:
+                start = f.tell()
                 try:
                     record = next(records)
                 except StopIteration:
@@ -656,7 +670,34 @@ class _SequentialRecords:
                     return
                 if isinstance(record, Footer):
                     self.footer_seen = True
-                yield record
+                if not isinstance(record, Chunk):
+                    yield record
+                    continue
+                try:
+                    inner = breakup_chunk(record, validate_crc=True)
+                except damaged as exc:
+                    self.corrupted = True
+                    self.cut = (
+                        f"{self.path}: recording corrupted: the chunk at byte {start} of "
+                        f"{size} is damaged ({type(exc).__name__}: {exc}); read up to it"
+                    )
+                    return
+                yield from inner
+
+
+def _chunk_decode_errors() -> tuple[type[BaseException], ...]:
+    """Exceptions of decompressing and splitting a damaged chunk (zstd, lz4, CRC, records)."""
+    from mcap.exceptions import McapError
+
+    errors: list[type[BaseException]] = [McapError, ValueError, RuntimeError, EOFError,
+                                         MemoryError, struct.error]
+    try:
+        import zstandard
+
+        errors.append(zstandard.ZstdError)
+    except ImportError:  # mcap reads zstd chunks only with it
+        pass
+    return tuple(errors)
 
 
 def read_recording(
@@ -783,7 +824,8 @@ def read_recording(
         warnings.warn(note, UserWarning, stacklevel=2)
     if cut_note is not None:
         run.notes.insert(0, cut_note)
-        warnings.warn(cut_note, RecordingTruncatedWarning, stacklevel=2)
+        category = RecordingCorruptedWarning if records.corrupted else RecordingTruncatedWarning
+        warnings.warn(cut_note, category, stacklevel=2)
     return run
 
 
