@@ -1,7 +1,10 @@
 """Batch runner: one case, no ROS, the same stepping loop and control laws as the node.
 
 Writes the result file (NPZ, arrays documented in README.md) and a summary (JSON) with
-the headline figures.
+the headline figures. The output path is checked before the run
+(`run_guard.result_path`); a run interrupted by SIGINT/SIGTERM
+(`run_guard.interruption_flag`) stops at the next output sample and its result so far
+is written, with ``stop_reason: interrupted``.
 """
 
 from __future__ import annotations
@@ -9,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,6 +20,7 @@ import numpy as np
 
 from .model.parameters import ModelParameters, load_parameter_file
 from .model.tether import SystemState
+from .run_guard import OutputPathError, interruption_flag, result_path  # noqa: F401 (API)
 from .simulation import Simulation, Snapshot
 
 LIBRATION_REPORT_LENGTHS_M = (110.0, 130.0, 160.0)
@@ -143,8 +148,12 @@ def _progress_bar(total_s: float, enabled: bool):
 
 
 def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
-                   label: str = "") -> tuple[dict, dict]:
-    """Run sim until duration_s (or a stop); return (arrays, summary)."""
+                   label: str = "", stop: Callable[[], bool] | None = None) -> tuple[dict, dict]:
+    """Run sim until duration_s (or a stop); return (arrays, summary).
+
+    ``stop()`` (e.g. an `InterruptionFlag`) is asked at every output sample; when it
+    is true the run ends there with ``stop_reason`` ``interrupted``.
+    """
     params = sim.params
     rec = _Recorder()
     out_every = max(1, int(round(params.output_interval_s / sim.control_period_s)))
@@ -159,13 +168,16 @@ def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
     rec.snapshot(sim, snap)
     k = 0
     last_bar_t = 0.0
-    while k < n_periods and not sim.finished:
+    interrupted = False
+    while k < n_periods and not sim.finished and not interrupted:
         sim.advance()
         k += 1
         if k % out_every == 0 or sim.finished or k == n_periods:
+            interrupted = (stop is not None and not sim.finished and k < n_periods
+                           and bool(stop()))
             snap = sim.snapshot()
             rec.sample(snap)
-            if k % snap_every == 0 or sim.finished or k == n_periods:
+            if k % snap_every == 0 or sim.finished or k == n_periods or interrupted:
                 rec.snapshot(sim, snap)
             if bar is not None and (sim.t_s - last_bar_t >= 1.0 or sim.finished):
                 wall = time.perf_counter() - wall0
@@ -178,7 +190,7 @@ def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
     wall = time.perf_counter() - wall0
     if bar is not None:
         bar.close()
-    stop_reason = sim.stop_reason or "end_time"
+    stop_reason = sim.stop_reason or ("interrupted" if interrupted else "end_time")
     arrays = rec.arrays(params)
     stats = sim.stats
     steps = int(stats[0])
@@ -222,7 +234,7 @@ def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
 def run_case(case_or_yaml: str | Path | ModelParameters, duration_s: float | None = None,
              dt_s: float | None = None, control: str | None = None,
              out_path: str | Path | None = None, progress: bool = True,
-             **overrides) -> BatchResult:
+             stop: Callable[[], bool] | None = None, **overrides) -> BatchResult:
     """Run one case in batch.
 
     Parameters
@@ -231,8 +243,18 @@ def run_case(case_or_yaml: str | Path | ModelParameters, duration_s: float | Non
     duration_s : simulated time (s); default the case's end_time_s.
     dt_s : integration step (s); default the case's.
     control : "continuous" | "sampled" | "off"; default the case's.
-    out_path : NPZ path to write (a .json summary is written beside it); None: no files.
+    out_path : NPZ path to write (a .json summary is written beside it), checked before
+        the run (`result_path`: a directory gets ``case_<case>.npz``); None: no files.
+    stop : asked at every output sample; true ends the run (``stop_reason``
+        ``interrupted``), e.g. the flag of `interruption_flag`.
     overrides : further ModelParameters fields.
+
+    Raises
+    ------
+    ParameterError
+        If a parameter is invalid.
+    OutputPathError
+        If ``out_path`` cannot be written (before any simulation).
     """
     params = (case_or_yaml if isinstance(case_or_yaml, ModelParameters)
               else load_parameter_file(case_or_yaml))
@@ -247,9 +269,11 @@ def run_case(case_or_yaml: str | Path | ModelParameters, duration_s: float | Non
         changes["end_time_s"] = float(duration_s)
     if changes:
         params = params.replace(**changes)
+    if out_path is not None:
+        out_path = result_path(out_path, params.case)
     sim = Simulation(params)
     arrays, summary = run_simulation(sim, params.end_time_s, progress=progress,
-                                     label=f"case {params.case}")
+                                     label=f"case {params.case}", stop=stop)
     result = BatchResult(params, arrays, summary)
     if out_path is not None:
         write_result(result, out_path)

@@ -6,13 +6,18 @@
     esail jam J
     esail analyze INPUT... [--out DIR]
     esail study [CASES] [--out DIR]
+
+Exit codes, the same for every command: 0 completed (end time or wrap), 1 the run
+failed (step_failed, a node died), 2 bad input, 130/143 interrupted (SIGINT/SIGTERM).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from .model.parameters import ParameterError
@@ -24,21 +29,37 @@ def _run(argv: list[str]) -> int:
     ap.add_argument("--duration", type=float, default=None, help="simulated time, s")
     ap.add_argument("--dt", type=float, default=None, help="integration step, s")
     ap.add_argument("--control", choices=["continuous", "sampled", "off"], default=None)
-    ap.add_argument("--out", default=None, help="result file (.npz); a .json summary goes beside")
+    ap.add_argument("--out", default=None,
+                    help="result file (.npz; a .json summary goes beside), or an existing "
+                         "directory for case_<X>.npz in it (default bags/case_<X>.npz)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
-    from .batch import run_case
+    from .run_guard import OutputPathError, interruption_flag, result_path
 
-    try:
-        stem = args.case.upper() if len(args.case) == 1 else Path(args.case).stem
-        out = args.out or f"bags/case_{stem}.npz"
-        result = run_case(args.case, duration_s=args.duration, dt_s=args.dt,
-                          control=args.control, out_path=out, progress=not args.no_progress)
-    except ParameterError as exc:
+    stem = args.case.upper() if len(args.case) == 1 else Path(args.case).stem
+    try:  # before the physics is even imported: a bad --out costs nothing
+        out = result_path(args.out or f"bags/case_{stem}.npz", stem)
+    except OutputPathError as exc:
         print(f"esail run: {exc}", file=sys.stderr)
         return 2
+    # SIGINT/SIGTERM from here on end the run at its next output sample, result written
+    with interruption_flag() as interrupted:
+        from .batch import run_case
+
+        try:
+            result = run_case(args.case, duration_s=args.duration, dt_s=args.dt,
+                              control=args.control, out_path=out,
+                              progress=not args.no_progress, stop=interrupted)
+        except (ParameterError, OutputPathError) as exc:
+            print(f"esail run: {exc}", file=sys.stderr)
+            return 2
     print(json.dumps(result.summary, indent=2))
     print(f"result: {result.out_path}  summary: {result.out_path.with_suffix('.json')}")
+    if interrupted:
+        print(f"esail run: interrupted by {signal.Signals(interrupted.signum).name} at "
+              f"t = {result.summary['stop_time_s']:.3f} s; the result so far is written",
+              file=sys.stderr)
+        return interrupted.exit_code
     return 0 if result.summary["stop_reason"] != "step_failed" else 1
 
 
@@ -59,16 +80,28 @@ COMMANDS = {
 }
 
 
+def _terminated(signum: int, _frame) -> None:
+    raise SystemExit(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """The ``esail`` command; returns the exit code (the table of the module docstring)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
         print(__doc__)
         return 0 if argv and argv[0] in ("-h", "--help") else 2
     cmd, rest = argv[0], argv[1:]
-    if cmd == "run":
-        return _run(rest)
-    module, func = COMMANDS[cmd]
-    return _delegate(module, func, rest)
+    # SIGTERM ends like Ctrl-C, without a traceback, where a command does not handle it
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminated)
+    try:
+        if cmd == "run":
+            return _run(rest)
+        module, func = COMMANDS[cmd]
+        return _delegate(module, func, rest)
+    except KeyboardInterrupt:
+        print(f"esail {cmd}: interrupted", file=sys.stderr)
+        return 128 + signal.SIGINT
 
 
 if __name__ == "__main__":
