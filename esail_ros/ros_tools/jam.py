@@ -7,6 +7,7 @@ what the simulator answered on /esail/fault/status and /diagnostics.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 
@@ -20,9 +21,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("tether", type=int, help="tether number J, 1-based")
     ap.add_argument("--wait", type=float, default=5.0, help="wait for the simulator, s")
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
-    if not 0 <= args.tether <= 255:
-        print(f"esail jam: tether {args.tether} does not fit std_msgs/UInt8 (0..255)",
+    if not 1 <= args.tether <= 255:  # 1-based, sent as std_msgs/UInt8
+        print(f"esail jam: tether {args.tether}: must be 1..255 (tethers are numbered from 1)",
               file=sys.stderr)
+        return 2
+    if not math.isfinite(args.wait) or args.wait <= 0:
+        print(f"esail jam: --wait {args.wait:g}: must be > 0 s", file=sys.stderr)
         return 2
 
     from diagnostic_msgs.msg import DiagnosticArray

@@ -5,15 +5,19 @@ whole run, see `domain`, unless one is set or given) with discovery limited to t
 machine. The recorder starts first and the simulator waits for subscribers on every
 topic, so the recording begins at t = 0.
 Progress is read from /diagnostics. Ctrl-C (or SIGTERM) is forwarded to every node
-(simulator first, recorder last, so the recording gets the last state); the exit
-code is non-zero if any node failed. The recording's path and a summary are printed
-at the end.
+(simulator first, recorder last, so the recording gets the last state). The recording's
+path and a summary are printed at the end. The exit code is the run's verdict, as for
+every ``esail`` command: 0 the simulator stopped at the end time or on a wrap, 1 the run
+failed (``step_failed``, a node died, the stop reason unknown), 2 a bad option, 130/143
+interrupted (SIGINT/SIGTERM).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -25,12 +29,16 @@ from pathlib import Path
 from msgs_util import names
 
 from . import ensure_local_discovery
-from .domain import DomainReservation, DomainsExhaustedError, reserve_domain_id
+from .domain import MAX_DOMAIN_ID, DomainReservation, DomainsExhaustedError, reserve_domain_id
 
 NODES = ("recorder", "controller", "simulator")
 STOP_ORDER = ("simulator", "controller", "recorder")
 #: Grace time per node after SIGINT before SIGTERM, then SIGKILL, s.
 STOP_GRACE_S = 10.0
+#: Stop reasons of a completed run (both are results); any other is a failure.
+COMPLETED = ("end_time", "wrap")
+#: The simulator's log line at a stop (esail_ros.nodes.simulator).
+_STOPPED_LINE = re.compile(r"stopped at t = (\S+) s: (\w+)")
 
 
 def _die_with_parent() -> None:
@@ -164,20 +172,99 @@ def _stop(procs: dict[str, subprocess.Popen], grace_s: float = STOP_GRACE_S) -> 
 
 
 def summarize_recording(path: Path) -> str:
-    """A few lines about a recording: topics, message counts, sim-time span."""
+    """A few lines about a recording: topics, message counts, sim-time span.
+
+    A recording without its summary section (the recorder killed) is counted record
+    by record up to where it is cut.
+    """
     from mcap.reader import make_reader
 
-    with path.open("rb") as f:
-        reader = make_reader(f)
-        summary = reader.get_summary()
+    try:
+        with path.open("rb") as f:
+            summary = make_reader(f).get_summary()
+    except Exception:  # noqa: BLE001 - a cut file: its summary is unreadable
+        summary = None
     if summary is None or summary.statistics is None:
-        return f"{path}: no summary (unfinished recording)"
+        return _count_records(path)
     st = summary.statistics
     lines = [f"{path}: {st.message_count} messages, "
              f"{(st.message_end_time - st.message_start_time) * 1e-9:.1f} s of simulated time"]
     for cid, ch in sorted(summary.channels.items(), key=lambda kv: kv[1].topic):
         lines.append(f"  {ch.topic:<28} {st.channel_message_counts.get(cid, 0):>7}")
     return "\n".join(lines)
+
+
+def _count_records(path: Path) -> str:
+    """`summarize_recording` of an unfinished file: read in order up to its cut."""
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    topics: dict[int, str] = {}
+    counts: dict[str, int] = {}
+    first = last = None
+    size = path.stat().st_size
+    cut = "its end"
+    with path.open("rb") as f:
+        records = iter(StreamReader(f, record_size_limit=size).records)
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                break
+            except Exception:  # noqa: BLE001 - where the file is cut or damaged
+                cut = f"byte {f.tell()} of {size}"
+                break
+            if isinstance(record, Channel):
+                topics[record.id] = record.topic
+            elif isinstance(record, Message):
+                topic = topics.get(record.channel_id, f"channel {record.channel_id}")
+                counts[topic] = counts.get(topic, 0) + 1
+                first = record.log_time if first is None else min(first, record.log_time)
+                last = record.log_time if last is None else max(last, record.log_time)
+    span = (last - first) * 1e-9 if first is not None else 0.0
+    lines = [f"{path}: unfinished recording (no summary), read up to {cut}: "
+             f"{sum(counts.values())} messages, {span:.1f} s of simulated time"]
+    lines += [f"  {topic:<28} {n:>7}" for topic, n in sorted(counts.items())]
+    return "\n".join(lines)
+
+
+def simulator_log_status(log: Path) -> dict[str, str]:
+    """``t_s`` and ``stop_reason`` of the simulator's last stop line in its log ({} if none)."""
+    try:
+        found = _STOPPED_LINE.findall(log.read_text(errors="replace"))
+    except OSError:
+        return {}
+    return {"t_s": found[-1][0], "stop_reason": found[-1][1]} if found else {}
+
+
+def check_options(args: argparse.Namespace) -> str | None:
+    """The first bad option of ``esail launch`` as a one-line message, or None."""
+    for name, value in (("--duration", args.duration), ("--rate", args.rate),
+                        ("--real-time-factor", args.real_time_factor)):
+        if not math.isfinite(value) or value < 0:
+            zero = {"--duration": "the case's end time", "--rate": "the file's rate",
+                    "--real-time-factor": "as fast as possible"}[name]
+            return f"{name} {value:g}: must be a number >= 0 (0: {zero})"
+    if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
+        return (f"--domain-id {args.domain_id}: must be 0..{MAX_DOMAIN_ID} (Fast DDS takes "
+                "UDP ports 7400 + 250 * id)")
+    if args.domain_id is None and domain_id_set():
+        text = os.environ["ROS_DOMAIN_ID"].strip()
+        if not (text.isdigit() and 0 <= int(text) <= MAX_DOMAIN_ID):
+            return f"ROS_DOMAIN_ID={text}: must be an integer 0..{MAX_DOMAIN_ID}"
+    return None
+
+
+def verdict(reason: str | None, failed: Sequence[str], interrupted: Sequence[int]) -> int:
+    """Exit code of a launch: 1 if a node failed, 128 + signal if interrupted, 0 if the
+    simulator stopped at the end time or on a wrap, else 1 (``step_failed``, unknown)."""
+    if failed:
+        return 1
+    if interrupted:
+        return 128 + int(interrupted[0])
+    if reason == "interrupted":  # the simulator alone was stopped by a signal
+        return 128 + signal.SIGINT
+    return 0 if reason in COMPLETED else 1
 
 
 def last_run_status(path: Path) -> dict[str, str]:
@@ -200,7 +287,7 @@ def last_run_status(path: Path) -> dict[str, str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``esail launch CASE_OR_YAML [options]``; returns 0 when every node ended cleanly."""
+    """``esail launch CASE_OR_YAML [options]``; returns the run's verdict (module docstring)."""
     ap = argparse.ArgumentParser(prog="esail launch", description=__doc__.splitlines()[0])
     ap.add_argument("case", help="case letter A..J or a parameter file (YAML)")
     ap.add_argument("--duration", type=float, default=0.0, help="simulated time, s (0: case)")
@@ -214,6 +301,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--log-dir", default="", help="node logs here (default: beside the bag)")
     ap.add_argument("--quiet", action="store_true", help="no progress display")
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
+    bad = check_options(args)
+    if bad is not None:
+        print(f"esail launch: {bad}", file=sys.stderr)
+        return 2
 
     from esail_ros.model.parameters import (
         ParameterError,
@@ -321,20 +412,23 @@ def _launch(args: argparse.Namespace, params_file: str, params,
     v = progress.values
     if v.get("stop_reason") in (None, "none") and not args.no_record and bag.exists():
         v = last_run_status(bag) or v
+    if v.get("stop_reason") in (None, "none"):
+        v = simulator_log_status(log_dir / "simulator.log") or v
+    reason = v.get("stop_reason")
+    reason = None if reason == "none" else reason
     if v:
-        reason = v.get("stop_reason")
-        if reason in (None, "none") and interrupted:
-            reason = "interrupted"
-        print(f"stopped at t = {float(v.get('t_s', 'nan')):.3f} s: {reason}")
+        shown = reason or ("interrupted" if interrupted else "unknown")
+        print(f"stopped at t = {float(v.get('t_s', 'nan')):.3f} s: {shown}")
     if not args.no_record and bag.exists():
         try:
             print(summarize_recording(bag))
         except Exception as exc:  # noqa: BLE001 - the path matters more than the summary
             print(f"(no summary: {exc})")
         print(f"recording: {bag}")
-    if failed:
-        return 1
-    return 130 if interrupted else 0
+    code = verdict(reason, failed, interrupted)
+    if code == 1 and not failed:
+        print(f"esail launch: the run failed: {reason or 'stop reason unknown'}", file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

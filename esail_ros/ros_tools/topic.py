@@ -20,11 +20,15 @@ import yaml
 from . import DISCOVERY_WAIT_S, spin_for, start_node
 
 
-def _resolve(node, executor, topic: str, wait_s: float) -> str | None:
-    """Type name of ``topic`` once a publisher is seen, within ``wait_s`` seconds."""
+def _resolve(node, executor, topic: str, wait_s: float,
+             flag: Sequence[int] = ()) -> str | None:
+    """Type name of ``topic`` once a publisher is seen, within ``wait_s`` seconds (or
+    until ``flag`` is not empty)."""
     found: dict[str, str] = {}
 
     def seen() -> bool:
+        if flag:
+            return True
         for name, types in node.get_topic_names_and_types():
             if name == topic and types and node.count_publishers(topic) > 0:
                 found["type"] = types[0]
@@ -42,16 +46,25 @@ def _subscription_qos(node, topic: str):
 
 
 def _interrupt_flag() -> list[int]:
+    """SIGINT/SIGTERM from now on only append to the returned list (the loops poll it)."""
     flag: list[int] = []
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda signum, _f: flag.append(signum))
     return flag
 
 
+def _interrupted_code(flag: list[int], code: int) -> int:
+    """128 + the signal if one arrived (130/143, as every esail command), else ``code``."""
+    return 128 + flag[0] if flag else code
+
+
 def cmd_list(args) -> int:
+    flag = _interrupt_flag()
     node, executor = start_node("esail_topic_list")
     try:
-        spin_for(executor, args.wait)
+        spin_for(executor, args.wait, lambda: bool(flag))
+        if flag:
+            return _interrupted_code(flag, 0)
         for name, types in sorted(node.get_topic_names_and_types()):
             print(f"{name} [{', '.join(types)}]" if args.show_types else name)
         return 0
@@ -59,10 +72,11 @@ def cmd_list(args) -> int:
         _close(node)
 
 
-def _resolve_or_report(node, executor, args, verb: str) -> str | None:
-    """The topic's type, or None after saying on stderr that nothing publishes it."""
-    type_name = _resolve(node, executor, args.topic, args.wait)
-    if type_name is None:
+def _resolve_or_report(node, executor, args, verb: str, flag: list[int]) -> str | None:
+    """The topic's type, or None after saying on stderr that nothing publishes it (or
+    quietly if interrupted)."""
+    type_name = _resolve(node, executor, args.topic, args.wait, flag)
+    if type_name is None and not flag:
         print(f"esail topic {verb}: no publisher on {args.topic} within {args.wait} s",
               file=sys.stderr)
     return type_name
@@ -71,11 +85,12 @@ def _resolve_or_report(node, executor, args, verb: str) -> str | None:
 def cmd_echo(args) -> int:
     from msgs_util.conversions import message_class, message_to_dict
 
+    flag = _interrupt_flag()
     node, executor = start_node("esail_topic_echo")
     try:
-        type_name = _resolve_or_report(node, executor, args, "echo")
+        type_name = _resolve_or_report(node, executor, args, "echo", flag)
         if type_name is None:
-            return 1
+            return _interrupted_code(flag, 1)
         cls = message_class(type_name)
         count = {"n": 0}
         limit = 1 if args.once else args.count
@@ -89,11 +104,11 @@ def cmd_echo(args) -> int:
             print(text + "---", flush=True)
 
         node.create_subscription(cls, args.topic, on_msg, _subscription_qos(node, args.topic))
-        flag = _interrupt_flag()
         deadline = time.monotonic() + args.timeout if args.timeout > 0 else math.inf
         while not flag and not (limit and count["n"] >= limit) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)
-        return 0 if count["n"] or not (args.once or args.timeout > 0) else 1
+        return _interrupted_code(flag, 0 if count["n"] or not (args.once or args.timeout > 0)
+                                 else 1)
     finally:
         _close(node)
 
@@ -101,11 +116,12 @@ def cmd_echo(args) -> int:
 def cmd_hz(args) -> int:
     from msgs_util.conversions import message_class
 
+    flag = _interrupt_flag()
     node, executor = start_node("esail_topic_hz")
     try:
-        type_name = _resolve_or_report(node, executor, args, "hz")
+        type_name = _resolve_or_report(node, executor, args, "hz", flag)
         if type_name is None:
-            return 1
+            return _interrupted_code(flag, 1)
         arrivals: deque[float] = deque(maxlen=args.window + 1)
         total = {"n": 0, "bytes": 0}
 
@@ -116,7 +132,6 @@ def cmd_hz(args) -> int:
 
         node.create_subscription(message_class(type_name), args.topic, on_raw,
                                  _subscription_qos(node, args.topic), raw=True)
-        flag = _interrupt_flag()
         t_end = time.monotonic() + args.duration if args.duration > 0 else math.inf
         next_report = time.monotonic() + 1.0
         rate = 0.0
@@ -127,7 +142,7 @@ def cmd_hz(args) -> int:
                 rate = report_rate(list(arrivals), total)
         if total["n"] and rate == 0.0:
             rate = report_rate(list(arrivals), total)
-        return 0 if total["n"] else 1
+        return _interrupted_code(flag, 0 if total["n"] else 1)
     finally:
         _close(node)
 
