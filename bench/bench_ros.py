@@ -172,7 +172,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                     help="extra environment of the nodes (e.g. FASTDDS_BUILTIN_TRANSPORTS=SHM)")
     args = ap.parse_args(argv)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    from esail_ros.ros_tools import loopback_env
+
+    loopback_env(os.environ)  # as esail launch runs the nodes: DDS on loopback only
     if args.control_period is not None:
         args.case = str(_case_with_control_period(args.case, args.control_period))
         print(f"control period {args.control_period:g} s")

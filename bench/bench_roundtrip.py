@@ -74,12 +74,14 @@ def main() -> None:
     if args.answerer:
         answerer(args.executor)
         return
+    from esail_ros.ros_tools import loopback_env
     from esail_ros.ros_tools.domain import reserve_domain_id
 
     domain = reserve_domain_id()  # a private domain, held until this process ends
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain.domain_id),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    # as esail launch runs the nodes: DDS on loopback only (the package's Fast DDS profile)
+    os.environ["ROS_DOMAIN_ID"] = str(domain.domain_id)
+    loopback_env(os.environ)
+    env = dict(os.environ)
     child = subprocess.Popen([sys.executable, __file__, "--answerer", "--executor",
                               args.executor], env=env, pass_fds=(domain.fd,))
     try:

@@ -1,9 +1,10 @@
 """``esail launch CASE_OR_YAML``: the simulator, controller and recorder as processes.
 
 The nodes run on a private ROS domain (a free ``ROS_DOMAIN_ID`` reserved here for the
-whole run, see `domain`, unless one is set or given) with discovery limited to this
-machine. The recorder starts first and the simulator waits for subscribers on every
-topic, so the recording begins at t = 0.
+whole run, see `domain`, unless one is set or given), with every DDS socket on the
+loopback interface (`loopback_env`) unless ``--network``. The recorder starts first
+and the simulator waits for subscribers on every topic, so the recording begins at
+t = 0.
 Progress is read from /diagnostics. Ctrl-C (or SIGTERM) is forwarded to every node
 (simulator first, recorder last, so the recording gets the last state). The recording's
 path and a summary are printed at the end. The exit code is the run's verdict, as for
@@ -28,7 +29,7 @@ from pathlib import Path
 
 from msgs_util import names
 
-from . import ensure_local_discovery
+from . import loopback_env
 from .domain import MAX_DOMAIN_ID, DomainReservation, DomainsExhaustedError, reserve_domain_id
 
 NODES = ("recorder", "controller", "simulator")
@@ -57,8 +58,9 @@ def domain_id_set() -> bool:
     return bool(os.environ.get("ROS_DOMAIN_ID", "").strip())
 
 
-def child_env(domain_id: int | None = None) -> dict[str, str]:
-    """Environment of the node processes: domain, localhost discovery, this package importable.
+def child_env(domain_id: int | None = None, network: bool = False) -> dict[str, str]:
+    """Environment of the node processes: domain, DDS on the loopback interface only
+    (`loopback_env`; ``network``: the network), this package importable.
 
     The domain is this process's ROS_DOMAIN_ID if set, else ``domain_id`` (reserve one
     with `domain.reserve_domain_id` and hold it while the nodes run).
@@ -69,7 +71,7 @@ def child_env(domain_id: int | None = None) -> dict[str, str]:
             raise ValueError("no ROS_DOMAIN_ID set and no domain_id given "
                              "(reserve one with esail_ros.ros_tools.domain.reserve_domain_id)")
         env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # the service runs on one machine
+    loopback_env(env, network)  # the service runs on one machine unless told otherwise
     root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
     env.setdefault("PYTHONUNBUFFERED", "1")
@@ -300,6 +302,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID to use")
     ap.add_argument("--log-dir", default="", help="node logs here (default: beside the bag)")
     ap.add_argument("--quiet", action="store_true", help="no progress display")
+    ap.add_argument("--network", action="store_true",
+                    help="DDS on every interface (default: loopback only, docs/network.md)")
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
     bad = check_options(args)
     if bad is not None:
@@ -318,7 +322,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ParameterError as exc:
         print(f"esail launch: {exc}", file=sys.stderr)
         return 2
-    ensure_local_discovery()
+    loopback_env(os.environ, args.network)  # the launcher's own node (progress) too
     if args.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
     if domain_id_set():  # the user's choice
@@ -343,7 +347,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _launch(args: argparse.Namespace, params_file: str, params,
             reservation: DomainReservation | None) -> int:
     """The run of `main` on the domain of ROS_DOMAIN_ID (reserved by ``reservation``)."""
-    env = child_env()
+    env = child_env(network=args.network)
     # The nodes hold the reservation too, so that it lasts while any of them lives.
     keep_fds = (reservation.fd,) if reservation is not None else ()
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")

@@ -15,11 +15,14 @@ from pathlib import Path
 import pytest
 import yaml
 
+from esail_ros.ros_tools import loopback_env
+
 from ..conftest import ROS_DOMAIN
 
 # Before any rclpy.init in this process or its children. ROS_DOMAIN_ID is this test
-# process's reserved domain (tests/conftest.py).
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# process's reserved domain (tests/conftest.py); DDS binds loopback only (the profile of
+# esail_ros.ros_tools.LOOPBACK_PROFILE; tests/conftest.py sets it too).
+loopback_env(os.environ)
 
 ROOT = Path(__file__).resolve().parents[2]
 
