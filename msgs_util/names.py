@@ -36,6 +36,15 @@ FAULT_JAM = "/esail/fault/jam"
 SRV_PAUSE = "~/pause"
 SRV_STEP = "~/step"
 SRV_RESET = "~/reset"
+#: The recorder's start handshake (std_srvs/SetBool; data: a controller belongs to the run).
+SRV_RECORDER_READY = "~/ready"
+RECORDER_READY_SERVICE = f"/{RECORDER_NODE}/ready"
+
+#: Topics the simulator publishes, the controller publishes, anyone publishes (the jam).
+SIMULATOR_TOPICS: tuple[str, ...] = (CLOCK, HUB_ODOM, TETHER_POINTS, TETHER_REELS,
+                                     TETHER_LIBRATION, REMOTE_UNITS, MARKERS, DIAGNOSTICS,
+                                     FAULT_STATUS)
+CONTROLLER_TOPICS: tuple[str, ...] = (CMD_TORQUE, CMD_THRUST)
 
 #: Topic -> ROS type name ("pkg/msg/Type") of every topic of the service.
 TOPIC_TYPES: dict[str, str] = {

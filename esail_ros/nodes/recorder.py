@@ -282,6 +282,7 @@ def make_node(argv: Sequence[str]):
     """Build the recorder node (rclpy must be initialised); it opens the output file."""
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_srvs.srv import SetBool
 
     from msgs_util import conversions as conv
 
@@ -318,10 +319,49 @@ def make_node(argv: Sequence[str]):
             self.create_timer(float(g("rescan_period_s")), self.rescan)
             self.create_timer(float(g("flush_period_s")), self.writer.flush)
             self.rescan()
+            self.create_service(SetBool, names.SRV_RECORDER_READY, self._srv_ready)
             self.get_logger().info(f"recording to {self.output}")
 
         def _param(self, name: str):
             return self._values[name]
+
+        def unmatched(self, with_controller: bool) -> list[str]:
+            """What keeps the recording from missing nothing of a run starting now.
+
+            On every topic of the service, each publisher in the graph (strangers too)
+            must be matched by this node's subscription, with a QoS that accepts it,
+            and the service's own publishers must be among them, known by node name: the
+            simulator on its topics and, if ``with_controller``, the controller on the
+            commands. Empty when ready.
+            """
+            missing = []
+            for topic in names.SIMULATOR_TOPICS + names.CONTROLLER_TOPICS + (names.FAULT_JAM,):
+                sub = self._subs.get(topic)
+                if sub is None:
+                    continue  # not recordable here (warned at start)
+                # a publisher of another type is another DDS topic: it never matches
+                infos = [i for i in self.get_publishers_info_by_topic(topic)
+                         if i.topic_type == self._types[topic]]
+                nodes = {i.node_name for i in infos}
+                if topic in names.SIMULATOR_TOPICS and names.SIMULATOR_NODE not in nodes:
+                    missing.append(f"{topic}: no publisher {names.SIMULATOR_NODE}")
+                if (with_controller and topic in names.CONTROLLER_TOPICS
+                        and names.CONTROLLER_NODE not in nodes):
+                    missing.append(f"{topic}: no publisher {names.CONTROLLER_NODE}")
+                if not qos.accepts(self._sub_qos[topic], [i.qos_profile for i in infos]):
+                    missing.append(f"{topic}: a publisher waits for a QoS switch")
+                matched = sub.get_publisher_count()
+                if matched < len(infos):
+                    missing.append(f"{topic}: {matched} of {len(infos)} publishers matched")
+            return missing
+
+        def _srv_ready(self, request, response):
+            """~/ready (SetBool, data: a controller belongs to the run): success when
+            `unmatched` is empty, else the message says what is missing."""
+            missing = self.unmatched(bool(request.data))
+            response.success = not missing
+            response.message = "; ".join(missing) if missing else "every publisher matched"
+            return response
 
         def _offered(self, topic: str) -> list:
             return [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]

@@ -25,6 +25,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from esail_ros.command_check import (
+    DEFAULT_MAX_THRUST_N,
+    DEFAULT_MAX_TORQUE_NM,
+    REFUSAL_KINDS,
+    CommandGate,
+    Refusal,
+)
 from msgs_util import conversions as conv
 from msgs_util import names, qos
 
@@ -35,8 +42,10 @@ WATCHDOG_PERIOD_S = 0.05
 #: While waiting for commands, the current odometry is sent again this often (wall s),
 #: so that a controller that (re)joins late gets a state to answer.
 REPUBLISH_PERIOD_S = 0.5
-#: Longest wait (wall s) for subscribers with wait_for_subscribers before starting anyway.
-SUBSCRIBER_WAIT_LIMIT_S = 60.0
+#: With wait_for_subscribers, what the start still waits for is logged this often, wall s.
+SUBSCRIBER_WAIT_REPORT_S = 60.0
+#: Wall period of the questions to the recorder's ~/ready while the start waits, s.
+READY_ASK_PERIOD_S = 0.2
 #: Longest wait for the last messages to be acknowledged at exit, s.
 FLUSH_TIMEOUT_S = 3.0
 
@@ -53,6 +62,8 @@ NODE_PARAMETERS: dict[str, object] = {
     "executor": "events",
     "predict_commands": True,
     "clock_rate_hz": 0.0,
+    "max_torque_nm": DEFAULT_MAX_TORQUE_NM,
+    "max_thrust_n": DEFAULT_MAX_THRUST_N,
 }
 
 
@@ -107,6 +118,8 @@ def make_node(argv: Sequence[str]):
             self.wait_for_subscribers = bool(g("wait_for_subscribers"))
             self.predict_commands = bool(g("predict_commands"))
             self.clock_rate_hz = float(g("clock_rate_hz"))
+            self.max_torque_nm = float(g("max_torque_nm"))
+            self.max_thrust_n = float(g("max_thrust_n"))
             self.created_wall = time.monotonic()
             self._check_node_parameters()
             self.params, self.params_path = _load_model(argv, str(g("case")))
@@ -117,6 +130,9 @@ def make_node(argv: Sequence[str]):
             self.m = int(self.params.tether_count)
             self.tc_s = float(self.sim.control_period_s)
             self._law = SampledPD(self.params)
+            self.gate = CommandGate(
+                [names.tether_joint_name(j) for j in range(self.m)], names.FRAME_BODY,
+                self.max_torque_nm, self.max_thrust_n, lockstep=self.lockstep)
             self.stepper = SpeculativeStepper(
                 self.sim, self._predict_commands if self.lockstep and self.predict_commands
                 else None)
@@ -138,19 +154,19 @@ def make_node(argv: Sequence[str]):
                 names.FAULT_STATUS: self.create_publisher(
                     UInt8MultiArray, names.FAULT_STATUS, qos.FAULT_STATUS),
             }
-            self.create_subscription(
-                WrenchStamped, names.CMD_TORQUE,
-                lambda msg: self._on_command("torque", conv.torque_from_command, msg),
-                qos.COMMAND)
-            self.create_subscription(
-                JointState, names.CMD_THRUST,
-                lambda msg: self._on_command(
-                    "thrust", lambda m: conv.thrust_from_command(m, self.m), msg),
-                qos.COMMAND)
+            self.create_subscription(WrenchStamped, names.CMD_TORQUE, self._on_torque,
+                                     qos.COMMAND)
+            self.create_subscription(JointState, names.CMD_THRUST, self._on_thrust,
+                                     qos.COMMAND)
             self.create_subscription(UInt8, names.FAULT_JAM, self._on_jam, qos.FAULT_JAM)
             self.create_service(SetBool, names.SRV_PAUSE, self._srv_pause)
             self.create_service(Trigger, names.SRV_STEP, self._srv_step)
             self.create_service(Trigger, names.SRV_RESET, self._srv_reset)
+            self._ready_client = self.create_client(SetBool, names.RECORDER_READY_SERVICE)
+            self._ready_call = None
+            self._ready_asked_wall = 0.0
+            self._recorder_says = "not asked yet"
+            self._wait_reported_wall = time.monotonic()
             self.create_timer(WATCHDOG_PERIOD_S, self._watchdog)
             pace = self.real_time_factor if self.real_time_factor > 0 else 0.0
             self._ticker = self.create_timer(max(1e-4, self.tc_s / pace) if pace else 1e-4,
@@ -193,6 +209,9 @@ def make_node(argv: Sequence[str]):
                 bad("clock_rate_hz", "must be >= 0 (0 = at every control tick)")
             if self.duration_s < 0:
                 bad("duration_s", "must be >= 0 (0 = the case's end time)")
+            for name in ("max_torque_nm", "max_thrust_n"):
+                if not 0 < float(self._param(name)) < float("inf"):
+                    bad(name, "must be finite and > 0")
 
         def _reset_run_state(self) -> None:
             self.commands = TickCommands()
@@ -208,6 +227,9 @@ def make_node(argv: Sequence[str]):
             self.rtf_mark = (time.monotonic(), float(self.sim.t_s))
             self.rtf = float("nan")
             self.events: list = []
+            #: refusals counted when the state of this tick went out (a stall on them)
+            self.refused_at_tick = self.gate.refused_total
+            self.last_diag_wall = 0.0
 
 
         # ------------------------------------------------------------ publishing
@@ -239,6 +261,7 @@ def make_node(argv: Sequence[str]):
             """State of tick t_k: odometry always, the rest when due (or forced)."""
             self._publish_odom()
             self.commands.new_tick(self.t_ns)
+            self.refused_at_tick = self.gate.refused_total
             self.watch.state_sent(time.monotonic())
             if self.lockstep and self.stop_reason is None and not self.watch.timed_out:
                 self.stepper.start_ahead()  # integrates while the commands travel
@@ -310,18 +333,46 @@ def make_node(argv: Sequence[str]):
             statuses = [conv.diagnostic_status(names.DIAG_RUN, level, values["run_state"]
                                                if reason is None else f"stopped: {reason}",
                                                values)]
-            cmd_level = WARN if self.watch.timed_out else OK
             age = self.watch.last_command_age_s(now)
-            statuses.append(conv.diagnostic_status(
-                names.DIAG_COMMANDS, cmd_level,
-                (f"no commands for {age:.2f} s (timeout {self.command_timeout_s} s): "
-                 f"{'holding the last commands' if self.on_timeout == 'hold' else 'paused'}")
-                if self.watch.timed_out else "commands ok",
-                {"command_timeout_s": self.command_timeout_s, "last_command_age_s": age,
-                 "on_command_timeout": self.on_timeout}))
+            stall = self._refusal_stall()
+            cmd_level = WARN if self.watch.timed_out or stall else OK
+            if self.watch.timed_out:
+                held = "holding the last commands" if self.on_timeout == "hold" else "paused"
+                message = (f"no commands for {age:.2f} s (timeout {self.command_timeout_s} s): "
+                           f"{held}")
+            else:
+                message = "commands ok"
+            if stall:
+                message = stall if message == "commands ok" else f"{message}; {stall}"
+            cmd_values = {"command_timeout_s": self.command_timeout_s,
+                          "last_command_age_s": age, "on_command_timeout": self.on_timeout,
+                          "commands_accepted": self.gate.accepted,
+                          "commands_refused": self.gate.refused_total,
+                          "max_torque_nm": self.max_torque_nm,
+                          "max_thrust_n": self.max_thrust_n}
+            for kind in REFUSAL_KINDS:
+                cmd_values[f"refused_{kind}"] = self.gate.refused[kind]
+            statuses.append(conv.diagnostic_status(names.DIAG_COMMANDS, cmd_level, message,
+                                                   cmd_values))
             statuses.extend(self.events)
             self.events = []
             self.pub[names.DIAGNOSTICS].publish(conv.diagnostic_array(s.t_s, statuses))
+            self.last_diag_wall = now
+
+        def _stall_suffix(self) -> str:
+            stall = self._refusal_stall()
+            return f" ({stall})" if stall else ""
+
+        def _refusal_stall(self) -> str:
+            """Why the run waits, if only refused commands came since this tick's state
+            went out (e.g. all stamped in the future); "" otherwise."""
+            since = self.gate.refused_total - self.refused_at_tick
+            if not (self.lockstep and self.started and self.stop_reason is None
+                    and since > 0 and not self.commands.complete):
+                return ""
+            last = self.gate.last_refusal
+            return (f"waiting at t = {self.sim.t_s:.6g} s: {since} command(s) refused since "
+                    f"this state went out, last {last.kind}: {last.reason}")
 
         def _event(self, name: str, level: int, message: str, **values) -> None:
             """Report an event on /diagnostics now (and log it)."""
@@ -427,17 +478,34 @@ def make_node(argv: Sequence[str]):
             if not self.lockstep and self.watch.timed_out:
                 self._resume_after_timeout()
 
-        def _on_command(self, kind: str, parse, msg) -> None:
-            """/esail/cmd/torque or /esail/cmd/thrust: a bad message is logged and ignored."""
-            try:
-                value = parse(msg)
-            except ValueError as exc:
-                topic = names.CMD_TORQUE if kind == "torque" else names.CMD_THRUST
-                self.get_logger().warning(f"{topic} ignored: {exc}")
+        def _on_torque(self, msg) -> None:
+            t = msg.wrench.torque
+            stamp_ns = conv.stamp_ns(msg.header.stamp)
+            self._on_command("torque", stamp_ns, self.gate.check_torque(
+                stamp_ns, msg.header.frame_id, (t.x, t.y, t.z), self.commands.tick_ns))
+
+        def _on_thrust(self, msg) -> None:
+            stamp_ns = conv.stamp_ns(msg.header.stamp)
+            self._on_command("thrust", stamp_ns, self.gate.check_thrust(
+                stamp_ns, msg.name, msg.effort, self.commands.tick_ns))
+
+        def _on_command(self, kind: str, stamp_ns: int, value) -> None:
+            """A command checked by the gate: a refused one never reaches the simulation;
+            the first of each kind of refusal is logged and reported, all are counted."""
+            if isinstance(value, Refusal):
+                self._refused(kind, value)
                 return
-            self.commands.offer(kind, conv.stamp_ns(msg.header.stamp), value)
+            self.commands.offer(kind, stamp_ns, value)
             self._command_arrived()
             self._maybe_advance()
+
+        def _refused(self, kind: str, refusal: Refusal) -> None:
+            topic = names.CMD_TORQUE if kind == "torque" else names.CMD_THRUST
+            if self.gate.first_of_kind(refusal):
+                self._event(names.DIAG_COMMANDS, WARN,
+                            f"{topic} refused ({refusal.kind}): {refusal.reason}; further "
+                            f"{refusal.kind} refusals are counted on {names.DIAGNOSTICS}",
+                            refusal=refusal.kind, topic=topic, t_s=self.sim.t_s)
 
         def _on_jam(self, msg) -> None:
             j = int(msg.data)
@@ -459,39 +527,79 @@ def make_node(argv: Sequence[str]):
                         tether=j, accepted=True, t_s=self.sim.t_s)
 
         def _subscribers_ready(self) -> bool:
-            """Every state topic has a subscriber, the command topics have one besides this
-            node's own (the recorder), and in lockstep the controller is there, so a
-            recording misses nothing from t = 0 and has no repeated first state."""
-            return not self._missing_subscribers()
+            """The start gate of wait_for_subscribers: nothing of the run can be missed
+            by the recorder, and in lockstep the controller is there."""
+            if self._missing_subscribers():
+                return False
+            return self._recorder_ready()
 
         def _missing_subscribers(self) -> list[str]:
-            """Topics still short of the subscribers the start waits for: one on every
-            state topic; the recorder besides this node on the commands; in lockstep,
-            the controller besides the recorder on odometry (its first state must not
-            go to the recorder alone)."""
-            missing = [t for t, p in self.pub.items() if p.get_subscription_count() == 0]
-            missing += [t for t in (names.CMD_TORQUE, names.CMD_THRUST)
-                        if self.count_subscribers(t) < 2]
-            if self.lockstep:
-                # the controller: a publisher of both commands, a second odometry subscriber
-                missing += [f"{t} (a publisher: the controller)"
-                            for t in (names.CMD_TORQUE, names.CMD_THRUST)
-                            if self.count_publishers(t) == 0]
-                if self.pub[names.HUB_ODOM].get_subscription_count() == 1:
-                    missing.append(f"{names.HUB_ODOM} (a second subscriber: the controller)")
+            """What the start still waits for, as seen in this node's graph.
+
+            The service's own nodes are known by name, so a stranger (any other node on
+            the domain, subscribing or publishing on our topics) is never taken for
+            them: the recorder must subscribe to every topic of this node and to the
+            commands; in lockstep the controller must subscribe to odometry and the fault
+            status and publish both commands. Every subscriber whose QoS matches ours must
+            be matched by our publisher (messages before the match would not reach it).
+            """
+            missing = []
+            for topic, pub in self.pub.items():
+                # a subscriber of another type is another DDS topic: it never matches
+                infos = [i for i in self.get_subscriptions_info_by_topic(topic)
+                         if i.topic_type == names.TOPIC_TYPES[topic]]
+                nodes = {i.node_name for i in infos}
+                if names.RECORDER_NODE not in nodes:
+                    missing.append(f"{topic} (subscriber {names.RECORDER_NODE})")
+                if (self.lockstep and topic in (names.HUB_ODOM, names.FAULT_STATUS)
+                        and names.CONTROLLER_NODE not in nodes):
+                    missing.append(f"{topic} (subscriber {names.CONTROLLER_NODE})")
+                offered = [qos.profile_for(topic)]
+                compatible = sum(qos.accepts(i.qos_profile, offered) for i in infos)
+                matched = pub.get_subscription_count()
+                if matched < compatible:
+                    missing.append(f"{topic} ({matched} of {compatible} subscribers matched)")
+            for topic in names.CONTROLLER_TOPICS:
+                if names.RECORDER_NODE not in {
+                        i.node_name for i in self.get_subscriptions_info_by_topic(topic)}:
+                    missing.append(f"{topic} (subscriber {names.RECORDER_NODE})")
+                if self.lockstep and names.CONTROLLER_NODE not in {
+                        i.node_name for i in self.get_publishers_info_by_topic(topic)}:
+                    missing.append(f"{topic} (publisher {names.CONTROLLER_NODE})")
             return missing
+
+        def _recorder_ready(self) -> bool:
+            """Ask the recorder (~/ready, asynchronously) whether its subscriptions
+            matched every publisher, the controller's included in lockstep: only it
+            knows. True once it said so."""
+            call = self._ready_call
+            if call is not None and call.done():
+                self._ready_call = None
+                answer = call.result()
+                if answer is not None and answer.success:
+                    return True
+                self._recorder_says = answer.message if answer is not None else "no answer"
+            now = time.monotonic()
+            if (self._ready_call is None and now - self._ready_asked_wall > READY_ASK_PERIOD_S
+                    and self._ready_client.service_is_ready()):
+                self._ready_asked_wall = now
+                self._ready_call = self._ready_client.call_async(
+                    SetBool.Request(data=self.lockstep))
+            return False
 
         def _watchdog(self) -> None:
             now = time.monotonic()
             if not self.started:
                 if not self.wait_for_subscribers or self._subscribers_ready():
                     self._start()
-                elif now - self.created_wall > SUBSCRIBER_WAIT_LIMIT_S:
+                elif now - self._wait_reported_wall > SUBSCRIBER_WAIT_REPORT_S:
+                    # never start with a recording that would miss messages: keep waiting
+                    self._wait_reported_wall = now
+                    missing = self._missing_subscribers()
                     self.get_logger().warning(
-                        f"wait_for_subscribers: after {SUBSCRIBER_WAIT_LIMIT_S:g} s still no "
-                        f"subscriber on {', '.join(self._missing_subscribers())}; "
-                        "starting anyway")
-                    self._start()
+                        f"wait_for_subscribers: after {now - self.created_wall:.0f} s still "
+                        "waiting for " + (", ".join(missing) if missing else
+                                          f"the recorder: {self._recorder_says}"))
                 return
             if self.stop_reason is not None:
                 return
@@ -503,6 +611,9 @@ def make_node(argv: Sequence[str]):
                 self._publish_odom()
                 if not self.watch.commands_seen:
                     self._publish_diagnostics()
+            if (awaiting and self._refusal_stall()
+                    and now - self.last_diag_wall > REPUBLISH_PERIOD_S):
+                self._publish_diagnostics()  # the stall and its cause, while it lasts
             if not self._can_run():
                 return
             late = self.watch.check(now)
@@ -514,14 +625,15 @@ def make_node(argv: Sequence[str]):
                 self._event(names.DIAG_COMMANDS, WARN,
                             f"no command received {waited:.2f} s after the first state "
                             f"(command_timeout_s = {self.command_timeout_s}): waiting for "
-                            "a controller")
+                            "a controller" + self._stall_suffix())
                 return
             self.stepper.discard()  # its commands will not come
             action = ("holding the last commands" if self.on_timeout == "hold"
                       else "paused until commands return")
             self._event(names.DIAG_COMMANDS, WARN,
                         f"no commands for {waited:.2f} s at t = {self.sim.t_s:.6g} s "
-                        f"(command_timeout_s = {self.command_timeout_s}): {action}")
+                        f"(command_timeout_s = {self.command_timeout_s}): {action}"
+                        + self._stall_suffix())
             if self.lockstep and self.on_timeout == "hold":
                 self._hold_ticker.reset()
 
@@ -570,6 +682,7 @@ def make_node(argv: Sequence[str]):
             self._hold_ticker.cancel()
             self.stepper.discard()
             self.stepper.reset_counters()
+            self.gate.reset_counts()
             self.sim.reset()
             paused = self.paused
             self._reset_run_state()
