@@ -57,8 +57,16 @@ FAULT_STATUS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
-#: /esail/fault/jam: reliable, volatile.
+#: /esail/fault/jam: reliable, volatile (the simulator's subscription: a jam is applied
+#: when it arrives, never replayed).
 FAULT_JAM = COMMAND
+#: `esail jam`'s publisher: transient-local, depth 1, so that a reader matched only after
+#: the jam went out (the recorder, discovered late) still receives it; volatile readers
+#: (the simulator) match it too and get nothing replayed.
+FAULT_JAM_TOOL = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 
 def profile_for(topic: str) -> QoSProfile:
@@ -71,8 +79,9 @@ def profile_for(topic: str) -> QoSProfile:
 
 
 def recorder_profile(topic: str) -> QoSProfile:
-    """The recorder's subscription QoS for a topic of the service: its QoS, deeper history."""
-    base = profile_for(topic)
+    """The recorder's subscription QoS for a topic of the service: its QoS, deeper history;
+    transient-local on /esail/fault/jam, to get the jam tool's message if matched late."""
+    base = FAULT_JAM_TOOL if topic == names.FAULT_JAM else profile_for(topic)
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORDER_DEPTH,
                       reliability=base.reliability, durability=base.durability)
 

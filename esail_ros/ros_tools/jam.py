@@ -12,6 +12,19 @@ from collections.abc import Sequence
 
 from . import spin_for, start_node
 
+#: Longest wait for the recorder's subscription to match after the jam, s (longer than
+#: Fast DDS's 3 s participant announcement period).
+RECORDER_DISCOVERY_S = 3.5
+
+
+def recorder_matched(node, pub) -> bool:
+    """The recorder subscribes to /esail/fault/jam and every subscriber known is matched."""
+    from msgs_util import names
+
+    subs = node.get_subscriptions_info_by_topic(names.FAULT_JAM)
+    return (any(i.node_name == names.RECORDER_NODE for i in subs)
+            and pub.get_subscription_count() >= len(subs))
+
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``esail jam J [--wait S]``; returns 0 if the simulator confirmed the jam,
@@ -26,6 +39,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
     from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.duration import Duration
     from std_msgs.msg import UInt8, UInt8MultiArray
 
     from msgs_util import conversions as conv
@@ -33,7 +47,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     node, executor = start_node("esail_jam")
     try:
-        pub = node.create_publisher(UInt8, names.FAULT_JAM, qos.FAULT_JAM)
+        pub = node.create_publisher(UInt8, names.FAULT_JAM, qos.FAULT_JAM_TOOL)
         answer: dict[str, object] = {}
 
         def on_status(msg) -> None:
@@ -59,6 +73,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         answer.pop("jammed", None)
         pub.publish(UInt8(data=args.tether))
         spin_for(executor, args.wait, lambda: "jammed" in answer or "refused" in answer)
+        # The recorder may be discovered seconds after the simulator (measured: it was
+        # not in the graph when the jam went out). The publisher is transient-local, so
+        # it gets the jam once matched: stay until it is, and it acknowledged.
+        spin_for(executor, RECORDER_DISCOVERY_S, lambda: recorder_matched(node, pub))
+        pub.wait_for_all_acked(Duration(seconds=args.wait))
         if "refused" in answer:
             print(f"esail jam: {answer['refused']}", file=sys.stderr)
             return 1
