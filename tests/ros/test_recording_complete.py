@@ -3,8 +3,9 @@ while the service starts, must cost the recording nothing.
 
 Real processes (simulator, controller, recorder) on this test process's private domain;
 the stranger is the test's own rclpy node (another DDS participant), created at the racy
-moment: once the simulator's node is in the graph but before its run starts (it is still
-loading its kernels, the recorder still discovering). The MCAP is read back with
+moment: once the simulator's node is in the graph, before the controller starts and
+before the run starts (the simulator is still loading its kernels, the recorder still
+discovering). The MCAP is read back with
 mcap_ros2 and every per-tick message of the service (odometry, /clock, both commands) is
 counted by stamp.
 """
@@ -90,11 +91,13 @@ def test_a_stranger_at_start_up_costs_the_recording_nothing(tmp_path, procs, pee
     params_file = short_params(tmp_path, shared={"dt_s": 0.005, "end_time_s": duration_s})
     bag = tmp_path / "run.mcap"
     procs.node("recorder", "recorder", params_file, f"output:={bag}")
-    procs.node("controller", "controller", params_file)
     sim = procs.node("simulator", "simulator", params_file, "wait_for_subscribers:=true")
     assert peer.spin(120, lambda: names.SIMULATOR_NODE in peer.node.get_node_names()), \
         procs.log("simulator")
+    # the racy moment: the stranger is on the domain before the controller (which, in a
+    # launch under load, is seconds late), while the recorder still discovers both
     _make_stranger(peer, kind)
+    procs.node("controller", "controller", params_file)
     assert peer.spin(180, lambda: sim.poll() is not None), procs.log("simulator")
     assert sim.returncode == 0, procs.log("simulator")
     peer.spin(1.0)  # the last messages reach the recorder
