@@ -1,0 +1,125 @@
+"""The service's transform tree as ``tf2_msgs/msg/TFMessage``: schema text and CDR bytes.
+
+tf2_msgs has no pip wheel, so the type cannot be imported here; the Foxglove bridge
+(`esail_ros.nodes.foxglove`) synthesises ``/tf`` from each odometry with the
+functions below, which import no rclpy:
+
+* `TF_MESSAGE_SCHEMA_TEXT` is the ros2msg schema of ``tf2_msgs/msg/TFMessage`` as
+  rosbag2 would write it (`msgs_util.schemas`): the type's definition, then its one
+  dependency ``geometry_msgs/TransformStamped`` with its own dependencies, from the
+  installed geometry_msgs and std_msgs files;
+* `encode_tf_message` serialises a list of `Transform` to CDR (XCDR1, little
+  endian, the encapsulation ``00 01 00 00`` that rmw_fastrtps writes);
+* `odometry_transforms` gives the two transforms of the service's frames
+  (`FRAME_HUB_INERTIAL`): ``heliocentric`` -> ``esail_hub_inertial`` (the hub's
+  position, no rotation) -> ``esail_body`` (the hub's attitude).
+"""
+
+from __future__ import annotations
+
+import functools
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from . import names, schemas
+
+TF_TOPIC = "/tf"
+TF_MESSAGE_TYPE = "tf2_msgs/msg/TFMessage"
+#: The installed text of tf2_msgs/msg/TFMessage.msg (its one field).
+TF_MESSAGE_DEFINITION = "geometry_msgs/TransformStamped[] transforms\n"
+#: Frame at the hub's centre of mass with the heliocentric axes (not rotating).
+FRAME_HUB_INERTIAL = "esail_hub_inertial"
+
+_ENCAPSULATION_CDR_LE = b"\x00\x01\x00\x00"
+
+
+@functools.lru_cache(maxsize=1)
+def tf_message_schema_text() -> str:
+    """The ros2msg schema text of ``tf2_msgs/msg/TFMessage``, as rosbag2 builds it."""
+    dependency = "geometry_msgs/TransformStamped"
+    return (TF_MESSAGE_DEFINITION + "\n" + schemas.delimiter(dependency)
+            + schemas.schema_text(dependency))
+
+
+@dataclass(frozen=True)
+class Transform:
+    """One ``geometry_msgs/TransformStamped``: the pose of ``child_frame`` in ``parent_frame``.
+
+    Attributes
+    ----------
+    stamp_ns : time stamp, ns (the service's simulation time).
+    parent_frame, child_frame : frame ids (header.frame_id, child_frame_id).
+    translation_m : (x, y, z) of the child's origin in the parent frame, m.
+    rotation_xyzw : unit quaternion (x, y, z, w) of the child's axes in the parent's.
+    """
+
+    stamp_ns: int
+    parent_frame: str
+    child_frame: str
+    translation_m: tuple[float, float, float]
+    rotation_xyzw: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+
+
+class _CdrWriter:
+    """XCDR1 little-endian writer; alignment counts from after the encapsulation header."""
+
+    def __init__(self) -> None:
+        self.body = bytearray()
+
+    def _align(self, size: int) -> None:
+        self.body += b"\x00" * (-len(self.body) % size)
+
+    def uint32(self, value: int) -> None:
+        self._align(4)
+        self.body += struct.pack("<I", value)
+
+    def int32(self, value: int) -> None:
+        self._align(4)
+        self.body += struct.pack("<i", value)
+
+    def float64s(self, values: Sequence[float]) -> None:
+        self._align(8)
+        self.body += struct.pack(f"<{len(values)}d", *values)
+
+    def string(self, text: str) -> None:
+        data = text.encode("utf-8") + b"\x00"  # the length counts the terminating NUL
+        self.uint32(len(data))
+        self.body += data
+
+
+def encode_tf_message(transforms: Sequence[Transform]) -> bytes:
+    """CDR bytes of a ``tf2_msgs/msg/TFMessage`` holding ``transforms`` in order.
+
+    A negative stamp is refused (``builtin_interfaces/Time`` of the service is
+    non-negative simulation time).
+    """
+    w = _CdrWriter()
+    w.uint32(len(transforms))
+    for tr in transforms:
+        if tr.stamp_ns < 0:
+            raise ValueError(f"transform {tr.child_frame!r}: negative stamp {tr.stamp_ns} ns")
+        sec, nanosec = divmod(int(tr.stamp_ns), 1_000_000_000)
+        w.int32(sec)
+        w.uint32(nanosec)
+        w.string(tr.parent_frame)
+        w.string(tr.child_frame)
+        w.float64s(tuple(float(v) for v in tr.translation_m))
+        w.float64s(tuple(float(v) for v in tr.rotation_xyzw))
+    return _ENCAPSULATION_CDR_LE + bytes(w.body)
+
+
+def odometry_transforms(stamp_ns: int, hub_position_m: Sequence[float],
+                        hub_quaternion_xyzw: Sequence[float]) -> list[Transform]:
+    """The service's transform tree at one odometry message.
+
+    ``heliocentric`` -> `FRAME_HUB_INERTIAL` (translation = the hub's heliocentric
+    position, identity rotation) -> ``esail_body`` (no translation, rotation = the
+    hub's attitude quaternion), both stamped ``stamp_ns``.
+    """
+    return [
+        Transform(stamp_ns, names.FRAME_HELIOCENTRIC, FRAME_HUB_INERTIAL,
+                  tuple(hub_position_m)),
+        Transform(stamp_ns, FRAME_HUB_INERTIAL, names.FRAME_BODY, (0.0, 0.0, 0.0),
+                  tuple(hub_quaternion_xyzw)),
+    ]
