@@ -4,6 +4,7 @@
     esail launch CASE_OR_YAML ...        the three nodes as processes (esail_ros.ros_tools)
     esail topic list | echo TOPIC | hz TOPIC
     esail jam J
+    esail replay FILE.mcap [--rate R] [--loop] [--start-paused]   a recording, live again
     esail analyze INPUT... [--out DIR]
     esail study [CASES] [--out DIR]
 """
@@ -54,6 +55,7 @@ COMMANDS = {
     "launch": ("esail_ros.ros_tools.launch", "main"),
     "topic": ("esail_ros.ros_tools.topic", "main"),
     "jam": ("esail_ros.ros_tools.jam", "main"),
+    "replay": ("esail_ros.ros_tools.replay", "main"),
     "analyze": ("esail_ros.analysis", "analyze_main"),
     "study": ("esail_ros.analysis", "study_main"),
 }

@@ -27,8 +27,8 @@ from msgs_util import names
 from . import ensure_local_discovery
 from .domain import DomainReservation, DomainsExhaustedError, reserve_domain_id
 
-NODES = ("recorder", "controller", "simulator")
-STOP_ORDER = ("simulator", "controller", "recorder")
+NODES = ("recorder", "foxglove", "controller", "simulator")
+STOP_ORDER = ("simulator", "controller", "foxglove", "recorder")
 #: Grace time per node after SIGINT before SIGTERM, then SIGKILL, s.
 STOP_GRACE_S = 10.0
 
@@ -213,6 +213,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID to use")
     ap.add_argument("--log-dir", default="", help="node logs here (default: beside the bag)")
     ap.add_argument("--quiet", action="store_true", help="no progress display")
+    ap.add_argument("--foxglove", action="store_true",
+                    help="also run the Foxglove WebSocket bridge (docs/foxglove.md)")
+    ap.add_argument("--port", type=int, default=8765, help="Foxglove bridge port (0: any)")
+    ap.add_argument("--host", default="127.0.0.1", help="Foxglove bridge bind address")
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
 
     from esail_ros.model.parameters import (
@@ -269,7 +273,8 @@ def _launch(args: argparse.Namespace, params_file: str, params,
     if args.rate > 0:
         sim_over.append(f"publish_rate_hz:={args.rate}")
     overrides = {"simulator": sim_over, "controller": [],
-                 "recorder": [f"output:={bag.resolve()}"]}
+                 "recorder": [f"output:={bag.resolve()}"],
+                 "foxglove": [f"host:={args.host}", f"port:={args.port}"]}
     end_s = args.duration if args.duration > 0 else float(params.end_time_s)
     how = " (reserved)" if reservation is not None else ""
     print(f"esail launch: {Path(params_file).name} on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}"
@@ -284,7 +289,8 @@ def _launch(args: argparse.Namespace, params_file: str, params,
     failed: list[str] = []
     try:
         for name in NODES:
-            if name == "recorder" and args.no_record:
+            if (name == "recorder" and args.no_record) or (name == "foxglove"
+                                                            and not args.foxglove):
                 continue
             logs[name] = (log_dir / f"{name}.log").open("w")
             procs[name] = subprocess.Popen(

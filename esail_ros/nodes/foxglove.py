@@ -1,0 +1,240 @@
+"""`esail-foxglove`: the Foxglove bridge node `esail_foxglove` (docs/foxglove.md).
+
+A Foxglove WebSocket server (the ``foxglove-sdk`` package, subprotocol
+``foxglove.sdk.v1``) that shows the running service to the Foxglove app:
+
+* every topic of the service (`msgs_util.names.TOPIC_TYPES`) is a channel with the
+  ros2msg schema rosbag2 would write (`msgs_util.schemas`) and ``cdr`` encoding; the
+  node subscribes to it *serialized* and forwards the CDR bytes unchanged, with the
+  header stamp (else the latest /clock) as the message's log time;
+* ``/tf`` (``tf2_msgs/msg/TFMessage``) is synthesised from each odometry
+  (`msgs_util.tf`): ``heliocentric`` -> ``esail_hub_inertial`` -> ``esail_body``;
+* /clock is broadcast as the server time, so the app's timeline is simulation time;
+* Foxglove services ``/esail_simulator/pause`` (std_srvs/SetBool), ``.../step`` and
+  ``.../reset`` (std_srvs/Trigger) call the simulator's services; a client may
+  publish ``/esail/fault/jam`` (std_msgs/UInt8, ``cdr`` or ``json`` ``{"data": J}``).
+
+It never slows the lockstep: it is a subscriber only (best effort, so no publisher
+waits for its acknowledgements; /esail/fault/status reliable transient-local to get
+the latched state), off the command path, and the SDK keeps a bounded queue per
+client (``message_backlog_size``) that drops the oldest data message when a client
+does not read. The server binds ``host`` (127.0.0.1 unless told otherwise).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+from collections.abc import Sequence
+
+from msgs_util import names, qos, schemas, tf
+
+from . import declare_node_parameters, run_node
+from .recorder import cdr_stamp_ns
+
+NODE_NAME = "esail_foxglove"
+NODE_PARAMETERS: dict[str, object] = {
+    "host": "127.0.0.1",
+    "port": 8765,
+    "message_backlog_size": 1024,
+    "service_timeout_s": 5.0,
+    "executor": "events",
+}
+#: Depth of the bridge's best-effort subscriptions: it forwards, it does not queue.
+SUBSCRIPTION_DEPTH = 10
+#: Simulator services offered to Foxglove clients: (name, std_srvs type).
+SIMULATOR_SERVICES = (("pause", "SetBool"), ("step", "Trigger"), ("reset", "Trigger"))
+
+
+def service_schema_texts(srv_type: str) -> tuple[str, str]:
+    """(request, response) ros2msg texts of ``std_srvs/srv/<srv_type>`` from its .srv file."""
+    for d in schemas.share_directories():
+        path = d / "std_srvs" / "srv" / f"{srv_type}.srv"
+        if path.is_file():
+            request, _, response = path.read_text().partition("\n---\n")
+            return request + "\n", response
+    raise schemas.SchemaError(f"service type std_srvs/srv/{srv_type}: no {srv_type}.srv "
+                              "under share/std_srvs/srv")
+
+
+def subscription_qos(topic: str):
+    """The bridge's QoS on ``topic``: best effort (latched status: reliable transient-local)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    if topic == names.FAULT_STATUS:
+        return qos.FAULT_STATUS
+    return QoSProfile(depth=SUBSCRIPTION_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def make_node(argv: Sequence[str]):
+    """Build the bridge node (rclpy must be initialised); it starts the WebSocket server."""
+    import foxglove
+    from foxglove import (
+        Channel,
+        MessageSchema,
+        Schema,
+        Service,
+        ServiceSchema,
+    )
+    from foxglove.websocket import Capability
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from rclpy.serialization import deserialize_message, serialize_message
+    from std_msgs.msg import UInt8
+    from std_srvs import srv as std_srvs
+
+    from msgs_util import conversions as conv
+
+    class FoxgloveBridge(Node):
+        def __init__(self) -> None:
+            super().__init__(NODE_NAME)
+            v = declare_node_parameters(self, NODE_PARAMETERS)
+            port = int(v["port"])
+            if not 0 <= port <= 65535:
+                raise ValueError(f"parameter 'port' = {port} of {NODE_NAME}: must be 0..65535")
+            if int(v["message_backlog_size"]) < 1:
+                raise ValueError(f"parameter 'message_backlog_size' = "
+                                 f"{v['message_backlog_size']} of {NODE_NAME}: must be >= 1")
+            self.service_timeout_s = float(v["service_timeout_s"])
+            self.fox_context = foxglove.Context()
+            self.channels: dict[str, Channel] = {}
+            for topic, type_name in names.TOPIC_TYPES.items():
+                encoding, text = schemas.schema_definition(type_name)
+                self.channels[topic] = Channel(
+                    topic, schema=Schema(name=schemas.schema_name(type_name), encoding=encoding,
+                                         data=text.encode()),
+                    message_encoding=schemas.MESSAGE_ENCODING, context=self.fox_context)
+            self.tf_channel = Channel(
+                tf.TF_TOPIC, schema=Schema(name=tf.TF_MESSAGE_TYPE,
+                                           encoding=schemas.SCHEMA_ENCODING,
+                                           data=tf.tf_message_schema_text().encode()),
+                message_encoding=schemas.MESSAGE_ENCODING, context=self.fox_context)
+            self.stamped = {t: schemas.header_stamp_offset(ty) is not None
+                            for t, ty in names.TOPIC_TYPES.items()}
+            #: simulation time of the latest /clock, ns (log time of unstamped messages)
+            self.sim_time_ns = 0
+            self.forwarded = 0
+            self._subs = [
+                self.create_subscription(conv.message_class(type_name), topic,
+                                         lambda data, t=topic: self._on_message(t, data),
+                                         subscription_qos(topic), raw=True)
+                for topic, type_name in names.TOPIC_TYPES.items()]
+            self.jam_publisher = self.create_publisher(UInt8, names.FAULT_JAM, qos.FAULT_JAM)
+            self.sim_services = {}
+            services = []
+            for short, srv_type in SIMULATOR_SERVICES:
+                ros_name = f"/{names.SIMULATOR_NODE}/{short}"
+                cls = getattr(std_srvs, srv_type)
+                self.sim_services[ros_name] = (self.create_client(cls, ros_name), cls)
+                req_text, resp_text = service_schema_texts(srv_type)
+                schema = ServiceSchema(
+                    name=f"std_srvs/srv/{srv_type}",
+                    request=MessageSchema(encoding=schemas.MESSAGE_ENCODING, schema=Schema(
+                        name=f"std_srvs/srv/{srv_type}_Request",
+                        encoding=schemas.SCHEMA_ENCODING, data=req_text.encode())),
+                    response=MessageSchema(encoding=schemas.MESSAGE_ENCODING, schema=Schema(
+                        name=f"std_srvs/srv/{srv_type}_Response",
+                        encoding=schemas.SCHEMA_ENCODING, data=resp_text.encode())))
+                services.append(Service(ros_name, schema=schema, handler=self._call_service))
+            #: (client id, client channel id) -> topic the client advertised
+            self.client_channels: dict[tuple[int, int], tuple[str, str]] = {}
+            self.server = foxglove.start_server(
+                name="esail_ros", host=str(v["host"]), port=port, context=self.fox_context,
+                capabilities=[Capability.Time, Capability.Services, Capability.ClientPublish],
+                supported_encodings=[schemas.MESSAGE_ENCODING, "json"], services=services,
+                server_listener=self, message_backlog_size=int(v["message_backlog_size"]))
+            self.url = f"ws://{v['host']}:{self.server.port}"
+            # the test and the user read this line for the port actually bound (port 0)
+            self.get_logger().info(f"Foxglove WebSocket server listening on {self.url}")
+
+        # ---------------------------------------------------------- ROS -> Foxglove
+        def _on_message(self, topic: str, data: bytes) -> None:
+            if topic == names.CLOCK:
+                clock_ns = cdr_stamp_ns(data)
+                if clock_ns is not None:
+                    self.sim_time_ns = clock_ns
+                    self.server.broadcast_time(clock_ns)
+            stamp = cdr_stamp_ns(data) if self.stamped[topic] else None
+            log_ns = stamp if stamp is not None else self.sim_time_ns
+            channel = self.channels[topic]
+            if channel.has_sinks():
+                channel.log(bytes(data), log_time=log_ns)
+                self.forwarded += 1
+            if topic == names.HUB_ODOM and self.tf_channel.has_sinks():
+                odom = deserialize_message(data, Odometry)
+                p, q = odom.pose.pose.position, odom.pose.pose.orientation
+                self.tf_channel.log(tf.encode_tf_message(tf.odometry_transforms(
+                    log_ns, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w))), log_time=log_ns)
+                self.forwarded += 1
+
+        # ---------------------------------------------------------- Foxglove -> ROS
+        def _call_service(self, request) -> bytes:
+            """A Foxglove service call: the simulator's service, answered within the
+            timeout (called on the SDK's thread; the executor completes the future)."""
+            client, cls = self.sim_services[request.service_name]
+            if request.encoding != schemas.MESSAGE_ENCODING:
+                raise ValueError(f"{request.service_name}: request encoding "
+                                 f"{request.encoding!r}, expected 'cdr'")
+            if not client.service_is_ready():
+                raise RuntimeError(f"{request.service_name}: the simulator's service is not "
+                                   "available")
+            ros_request = deserialize_message(request.payload, cls.Request)
+            done = threading.Event()
+            future = client.call_async(ros_request)
+            future.add_done_callback(lambda _f: done.set())
+            if not done.wait(self.service_timeout_s):
+                client.remove_pending_request(future)
+                raise TimeoutError(f"{request.service_name}: no answer within "
+                                   f"{self.service_timeout_s} s")
+            return serialize_message(future.result())
+
+        # ServerListener protocol of foxglove.websocket (called on the SDK's threads)
+        def on_subscribe(self, client, channel) -> None:
+            self.get_logger().info(f"client {client.id} subscribed to {channel.topic}")
+
+        def on_unsubscribe(self, client, channel) -> None:
+            self.get_logger().info(f"client {client.id} unsubscribed from {channel.topic}")
+
+        def on_client_advertise(self, client, channel) -> None:
+            self.client_channels[(client.id, channel.id)] = (channel.topic, channel.encoding)
+
+        def on_client_unadvertise(self, client, client_channel_id: int) -> None:
+            self.client_channels.pop((client.id, client_channel_id), None)
+
+        def on_message_data(self, client, client_channel_id: int, data: bytes) -> None:
+            topic, encoding = self.client_channels.get((client.id, client_channel_id),
+                                                        ("", ""))
+            if topic != names.FAULT_JAM:
+                self.get_logger().warning(
+                    f"client {client.id} published on {topic or 'an unknown channel'}: only "
+                    f"{names.FAULT_JAM} is accepted, message dropped")
+                return
+            if encoding == "json":
+                try:
+                    tether = int(json.loads(data)["data"])
+                except (ValueError, KeyError, TypeError):
+                    self.get_logger().warning(f"{names.FAULT_JAM}: JSON message {data!r} is "
+                                              "not {\"data\": J}, dropped")
+                    return
+                if not 0 <= tether <= 255:
+                    self.get_logger().warning(f"{names.FAULT_JAM}: {tether} is not a uint8")
+                    return
+                self.jam_publisher.publish(UInt8(data=tether))
+            else:
+                self.jam_publisher.publish(bytes(data))  # CDR, as on the ROS graph
+
+        def close(self) -> None:
+            self.server.stop()
+
+    return FoxgloveBridge()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of `esail-foxglove` (exit 2 if it cannot start, e.g. the port is taken)."""
+    return run_node("esail-foxglove", argv, make_node, (ValueError, RuntimeError, OSError),
+                    on_exit=lambda node: node.close())
+
+
+if __name__ == "__main__":
+    sys.exit(main())
