@@ -1,0 +1,171 @@
+"""Benchmark: the Foxglove bridge's cost to the lockstep service, and what it forwards.
+
+    python bench/bench_foxglove.py [--duration 100] [--case E] [--repeat 1]
+                                   [--keep-recording PATH]
+
+Runs ``esail launch CASE --duration D`` (simulator, controller, recorder) without the
+bridge, then with ``--foxglove`` and one client (written here with ``websockets``)
+subscribed to every channel and reading all it is sent, ``--repeat`` times
+alternately. Prints, per run, the simulator's own wall time of the run (first tick to
+stop, from its log) and, for the bridge runs, the message frames and bytes the client
+received and their rate per wall second; then the wall-time ratio with / without the
+bridge (target <= 1.1). ``--keep-recording`` keeps the last bridge run's recording
+(the README's picture is rendered from such a file).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import re
+import shutil
+import socket
+import statistics
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+SUBPROTOCOL = "foxglove.sdk.v1"
+#: The simulator's last log line of a run: sim time, reason, its own wall time.
+STOP_RE = re.compile(r"stopped at t = ([0-9.eE+-]+) s: (\w+) after ([0-9.]+) s wall")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Client(threading.Thread):
+    """A Foxglove client in a thread: subscribes to every channel, counts what it reads."""
+
+    def __init__(self, port: int) -> None:
+        super().__init__(daemon=True)
+        self.port = port
+        self.frames = self.bytes = 0
+        self.topics: set[str] = set()
+        self.first_s = self.last_s = None
+        self.stop = False
+        self.error: str | None = None
+
+    def run(self) -> None:
+        try:
+            asyncio.run(self._session())
+        except Exception as exc:  # noqa: BLE001 - reported with the figures
+            self.error = repr(exc)
+
+    async def _session(self) -> None:
+        from websockets.asyncio.client import connect
+
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                ws = await connect(f"ws://127.0.0.1:{self.port}", subprotocols=[SUBPROTOCOL],
+                                   max_size=None)
+                break
+            except OSError:
+                if self.stop or time.monotonic() > deadline:
+                    return
+                await asyncio.sleep(0.1)
+        subscribed = set()
+        async with ws:
+            while not self.stop:
+                try:
+                    frame = await asyncio.wait_for(ws.recv(), 0.5)
+                except asyncio.TimeoutError:
+                    continue
+                if isinstance(frame, str):
+                    m = json.loads(frame)
+                    if m["op"] == "advertise":
+                        new = [c for c in m["channels"] if c["id"] not in subscribed]
+                        subscribed.update(c["id"] for c in new)
+                        self.topics.update(c["topic"] for c in new)
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                            {"id": c["id"], "channelId": c["id"]} for c in new]}))
+                elif frame[0] == 1:  # message data
+                    struct.unpack_from("<IQ", frame, 1)
+                    self.frames += 1
+                    self.bytes += len(frame) - 13
+                    now = time.monotonic()
+                    self.first_s = self.first_s or now
+                    self.last_s = now
+
+
+def run_launch(case: str, duration_s: float, workdir: Path, foxglove: bool) -> dict:
+    """One `esail launch`; returns the simulator's wall time and the client's counts."""
+    label = "bridge" if foxglove else "plain"
+    bag = workdir / f"{label}.mcap"
+    cmd = [sys.executable, "-m", "esail_ros.cli", "launch", case, "--duration",
+           str(duration_s), "--out", str(bag), "--quiet"]
+    client = None
+    if foxglove:
+        port = _free_port()
+        cmd += ["--foxglove", "--port", str(port)]
+        client = Client(port)
+        client.start()
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True)
+    total = time.monotonic() - t0
+    if client is not None:
+        client.stop = True
+        client.join(timeout=10)
+    log = (workdir / f"{label}_logs" / "simulator.log").read_text()
+    m = STOP_RE.search(log)
+    if proc.returncode != 0 or m is None:
+        raise SystemExit(f"{label} run failed (exit {proc.returncode}):\n{proc.stdout}"
+                         f"{proc.stderr}\n{log[-2000:]}")
+    out = {"label": label, "wall_s": float(m.group(3)), "sim_s": float(m.group(1)),
+           "stop": m.group(2), "launch_s": total, "bag": bag}
+    if client is not None:
+        out.update(frames=client.frames, bytes=client.bytes, topics=len(client.topics),
+                   client_error=client.error,
+                   client_span_s=(client.last_s - client.first_s) if client.first_s else 0.0)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--case", default="E")
+    ap.add_argument("--duration", type=float, default=100.0, help="simulated time, s")
+    ap.add_argument("--repeat", type=int, default=1, help="pairs of runs (alternated)")
+    ap.add_argument("--keep-recording", default="", help="copy the bridge run's MCAP here")
+    args = ap.parse_args()
+    plain, bridge = [], []
+    with tempfile.TemporaryDirectory(prefix="bench_foxglove_") as tmp:
+        for k in range(args.repeat):
+            for foxglove, runs in ((False, plain), (True, bridge)):
+                work = Path(tmp) / f"{k}"
+                work.mkdir(exist_ok=True)
+                r = run_launch(args.case, args.duration, work, foxglove)
+                runs.append(r)
+                line = (f"{r['label']:<7} run {k + 1}: simulator {r['wall_s']:7.2f} s wall for "
+                        f"{r['sim_s']:.2f} s simulated ({r['stop']}), launch {r['launch_s']:.1f} s")
+                if foxglove:
+                    rate = r["frames"] / r["wall_s"]
+                    line += (f"; client: {r['frames']} frames, {r['bytes'] / 1e6:.1f} MB on "
+                             f"{r['topics']} channels, {rate:.0f} frames/s "
+                             f"({r['bytes'] / 1e6 / r['wall_s']:.2f} MB/s) over the run")
+                    if r["client_error"]:
+                        line += f" [client error: {r['client_error']}]"
+                print(line, flush=True)
+        if args.keep_recording:
+            Path(args.keep_recording).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(bridge[-1]["bag"], args.keep_recording)
+            print(f"recording of the last bridge run: {args.keep_recording}")
+    ratio = statistics.median(b["wall_s"] for b in bridge) / statistics.median(
+        p["wall_s"] for p in plain)
+    print(f"Case {args.case}, {args.duration:g} s: wall time with the bridge and one client / "
+          f"without = {ratio:.3f} (target <= 1.1; median of {args.repeat})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
