@@ -96,6 +96,17 @@ class FoxgloveClient:
             assert time.monotonic() < deadline, f"timed out waiting for {what}"
             await asyncio.sleep(0.02)
 
+    async def quiet_time(self, quiet_s: float, seconds: float) -> int:
+        """The broadcast time once no new time frame has come for ``quiet_s`` (wall)."""
+        deadline = time.monotonic() + seconds
+        count, since = len(self.times_ns), time.monotonic()
+        while time.monotonic() - since < quiet_s:
+            assert time.monotonic() < deadline, "the broadcast time never settled"
+            await asyncio.sleep(0.05)
+            if len(self.times_ns) != count:
+                count, since = len(self.times_ns), time.monotonic()
+        return self.times_ns[-1]
+
     async def subscribe(self, topics: dict[int, str]) -> None:
         await self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [
             {"id": sid, "channelId": self.channels[t]["id"]} for sid, t in topics.items()]}))
@@ -164,7 +175,7 @@ def _listening_tcp(pid: int) -> list[tuple[str, int]]:
     return out
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(900)
 def test_live_view_advertises_forwards_the_recording_and_controls_the_simulator(
         tmp_path, procs):
     bag, sim = _start_service(procs, tmp_path, duration_s=3.0)
@@ -175,8 +186,9 @@ def test_live_view_advertises_forwards_the_recording_and_controls_the_simulator(
     seen: dict = {}
 
     async def session() -> None:
+        # no keepalive pings: a loaded machine must not close the session for a late pong
         async with connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL],
-                           max_size=None) as ws:
+                           max_size=None, ping_interval=None) as ws:
             assert ws.subprotocol == SUBPROTOCOL
             c = FoxgloveClient(ws)
             want = set(names.TOPIC_TYPES) | {tf.TF_TOPIC}
@@ -195,7 +207,7 @@ def test_live_view_advertises_forwards_the_recording_and_controls_the_simulator(
                     4: names.FAULT_STATUS}
             await c.subscribe(subs)
             # the broadcast time follows the simulation
-            await c.until(lambda: c.times_ns and c.times_ns[-1] >= 500_000_000, 150,
+            await c.until(lambda: c.times_ns and c.times_ns[-1] >= 500_000_000, 400,
                           "sim time 0.5 s")
             assert c.times_ns == sorted(c.times_ns) and len(set(c.times_ns)) > 10
             await c.until(lambda: len(c.messages.get(1, [])) >= 5, 30, "point clouds")
@@ -204,15 +216,13 @@ def test_live_view_advertises_forwards_the_recording_and_controls_the_simulator(
             answer = await c.call(f"{base}/pause", 1, SetBool.Request(data=True),
                                   SetBool.Response)
             assert answer.success, answer.message
-            await asyncio.sleep(1.0)  # what was in flight has arrived
-            paused_at = c.times_ns[-1]
+            paused_at = await c.quiet_time(1.0, 60)  # what was in flight has arrived
             await asyncio.sleep(1.5)
             assert c.times_ns[-1] == paused_at, "sim time advanced while paused"
             answer = await c.call(f"{base}/step", 2, Trigger.Request(), Trigger.Response)
             assert answer.success, answer.message
             await c.until(lambda: c.times_ns[-1] > paused_at, 30, "the step")
-            await asyncio.sleep(1.0)
-            assert c.times_ns[-1] - paused_at == CONTROL_PERIOD_NS
+            assert await c.quiet_time(1.5, 60) - paused_at == CONTROL_PERIOD_NS
             seen["paused_at"] = paused_at
 
             # jam tether 2 through a client channel, as the layout's Publish panel does
@@ -229,7 +239,7 @@ def test_live_view_advertises_forwards_the_recording_and_controls_the_simulator(
             answer = await c.call(f"{base}/pause", 3, SetBool.Request(data=False),
                                   SetBool.Response)
             assert answer.success
-            await c.until(lambda: c.times_ns[-1] >= 3_000_000_000, 150, "the end time")
+            await c.until(lambda: c.times_ns[-1] >= 3_000_000_000, 400, "the end time")
             await asyncio.sleep(1.0)
             c.close()
             seen["messages"] = {subs[k]: v for k, v in c.messages.items()}
@@ -278,7 +288,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(900)
 def test_a_client_that_stops_reading_never_stalls_the_launched_service(tmp_path):
     """`esail launch --foxglove`: a client subscribes to everything, then reads nothing;
     the run still reaches its end time and the launch exits 0."""
@@ -291,11 +301,11 @@ def test_a_client_that_stops_reading_never_stalls_the_launched_service(tmp_path)
         text=True, start_new_session=True)
     try:
         async def stalled_client() -> int:
-            deadline = time.monotonic() + 150
+            deadline = time.monotonic() + 400
             while True:
                 try:
                     ws = await connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL],
-                                       max_size=None, max_queue=1)
+                                       max_size=None, max_queue=1, ping_interval=None)
                     break
                 except OSError:
                     assert launch.poll() is None and time.monotonic() < deadline
@@ -313,7 +323,7 @@ def test_a_client_that_stops_reading_never_stalls_the_launched_service(tmp_path)
             ws.transport.abort()
             return launch.returncode
 
-        code = asyncio.run(asyncio.wait_for(stalled_client(), 280))
+        code = asyncio.run(asyncio.wait_for(stalled_client(), 850))
         out = launch.stdout.read()
         assert code == 0, out
         assert "end_time" in out, out

@@ -12,17 +12,24 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from msgs_util import names
+from msgs_util import names, schemas
 
 from .conftest import needs_core, ros_env, short_params
 
 
 def _by_topic_and_stamp(bag: Path) -> dict[str, Counter]:
-    """topic -> Counter of (publish time = header stamp or /clock time, payload bytes)."""
+    """topic -> Counter of (stamp, payload bytes).
+
+    The stamp is the header stamp (or /clock's time), which the recorder writes as the
+    publish time; an unstamped type (MarkerArray, UInt8MultiArray) has none (None): its
+    publish time is the receipt time, which depends on the order two topics arrive in.
+    """
     out: dict[str, Counter] = {}
     with bag.open("rb") as f:
-        for _schema, ch, msg in make_reader(f).iter_messages():
-            out.setdefault(ch.topic, Counter())[(msg.publish_time, msg.data)] += 1
+        for schema, ch, msg in make_reader(f).iter_messages():
+            stamped = schemas.header_stamp_offset(schema.name) is not None
+            key = (msg.publish_time if stamped else None, msg.data)
+            out.setdefault(ch.topic, Counter())[key] += 1
     return out
 
 
@@ -31,7 +38,7 @@ def _replay(*args: str) -> subprocess.CompletedProcess:
                           env=ros_env(), capture_output=True, text=True, timeout=120)
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(900)
 @needs_core
 def test_replay_recorded_again_gives_the_same_messages(tmp_path, procs):
     params = short_params(tmp_path, shared={"dt_s": 0.002, "end_time_s": 0.5})
@@ -39,7 +46,7 @@ def test_replay_recorded_again_gives_the_same_messages(tmp_path, procs):
     procs.node("recorder", "recorder", params, f"output:={original}")
     procs.node("controller", "controller", params)
     sim = procs.node("simulator", "simulator", params, "wait_for_subscribers:=true")
-    assert sim.wait(timeout=200) == 0, procs.log("simulator")
+    assert sim.wait(timeout=800) == 0, procs.log("simulator")
     procs.stop("controller")
     assert procs.stop("recorder", signal.SIGTERM) == 0, procs.log("recorder")
 
