@@ -24,6 +24,7 @@ does not read. The server binds ``host`` (127.0.0.1 unless told otherwise).
 from __future__ import annotations
 
 import json
+import os
 import sys
 import threading
 from collections.abc import Sequence
@@ -43,6 +44,8 @@ NODE_PARAMETERS: dict[str, object] = {
 }
 #: Depth of the bridge's best-effort subscriptions: it forwards, it does not queue.
 SUBSCRIPTION_DEPTH = 10
+#: Longest wait for the WebSocket server to stop at exit, s.
+SERVER_STOP_TIMEOUT_S = 2.0
 #: Simulator services offered to Foxglove clients: (name, std_srvs type).
 SIMULATOR_SERVICES = (("pause", "SetBool"), ("step", "Trigger"), ("reset", "Trigger"))
 
@@ -224,16 +227,36 @@ def make_node(argv: Sequence[str]):
             else:
                 self.jam_publisher.publish(bytes(data))  # CDR, as on the ROS graph
 
-        def close(self) -> None:
-            self.server.stop()
+        def close(self) -> bool:
+            """Stop the server; False if it did not stop within `SERVER_STOP_TIMEOUT_S`.
+
+            The SDK's ``stop()`` waits for every client's socket to close, which a
+            client that stopped reading never does: it is given a bounded time.
+            """
+            stopper = threading.Thread(target=self.server.stop, daemon=True)
+            stopper.start()
+            stopper.join(SERVER_STOP_TIMEOUT_S)
+            if stopper.is_alive():
+                self.get_logger().warning(
+                    f"the WebSocket server did not stop within {SERVER_STOP_TIMEOUT_S} s "
+                    "(a client that does not read): leaving without it")
+                return False
+            return True
 
     return FoxgloveBridge()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `esail-foxglove` (exit 2 if it cannot start, e.g. the port is taken)."""
-    return run_node("esail-foxglove", argv, make_node, (ValueError, RuntimeError, OSError),
-                    on_exit=lambda node: node.close())
+    stopped: list[bool] = []
+    code = run_node("esail-foxglove", argv, make_node, (ValueError, RuntimeError, OSError),
+                    on_exit=lambda node: stopped.append(node.close()))
+    if stopped and not stopped[0]:
+        # the SDK's exit hook would wait for the same stalled client: leave at once
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 if __name__ == "__main__":

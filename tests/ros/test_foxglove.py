@@ -291,12 +291,15 @@ def _free_port() -> int:
 @pytest.mark.timeout(900)
 def test_a_client_that_stops_reading_never_stalls_the_launched_service(tmp_path):
     """`esail launch --foxglove`: a client subscribes to everything, then reads nothing;
-    the run still reaches its end time and the launch exits 0."""
-    params = short_params(tmp_path, shared={"dt_s": 0.002, "end_time_s": 4.0})
+    the run still reaches its end time and the launch exits 0. 20 s of simulated time
+    at 100 Hz publishing is ~10 MB, more than the socket buffers hold, so the server's
+    per-client queue fills and drops."""
+    params = short_params(tmp_path, shared={"dt_s": 0.002, "end_time_s": 20.0})
     port = _free_port()
     launch = subprocess.Popen(
         [sys.executable, "-m", "esail_ros.cli", "launch", str(params), "--foxglove",
-         "--port", str(port), "--out", str(tmp_path / "slow.mcap"), "--quiet"],
+         "--port", str(port), "--rate", "100", "--out", str(tmp_path / "slow.mcap"),
+         "--quiet"],
         env=ros_env(), cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True, start_new_session=True)
     try:
