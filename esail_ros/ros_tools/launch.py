@@ -218,6 +218,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--port", type=int, default=8765, help="Foxglove bridge port (0: any)")
     ap.add_argument("--host", default="127.0.0.1", help="Foxglove bridge bind address")
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
+    if not 0 <= args.port <= 65535:
+        print(f"esail launch: --port {args.port}: must be 0..65535", file=sys.stderr)
+        return 2
 
     from esail_ros.model.parameters import (
         ParameterError,
@@ -279,6 +282,9 @@ def _launch(args: argparse.Namespace, params_file: str, params,
     how = " (reserved)" if reservation is not None else ""
     print(f"esail launch: {Path(params_file).name} on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}"
           f"{how}, logs in {log_dir}", flush=True)
+    if args.foxglove:
+        print(f"esail launch: Foxglove on ws://{args.host}:{args.port} "
+              "(layout foxglove/esail.json)", flush=True)
 
     interrupted: list[int] = []
     old = {s: signal.signal(s, lambda signum, _f: interrupted.append(signum))

@@ -350,3 +350,8 @@ def test_bridge_binds_another_address_only_when_asked(tmp_path, procs):
     bad = procs.node("bad", "foxglove", params, "port:=70000")
     assert bad.wait(timeout=60) == 2
     assert "parameter 'port' = 70000" in procs.log("bad")
+    launch = subprocess.run([sys.executable, "-m", "esail_ros.cli", "launch", "E",
+                             "--foxglove", "--port", "70000"], env=ros_env(), cwd=tmp_path,
+                            capture_output=True, text=True, timeout=60)
+    assert launch.returncode == 2
+    assert launch.stderr.strip() == "esail launch: --port 70000: must be 0..65535"
