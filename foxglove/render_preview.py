@@ -38,6 +38,8 @@ def render(recording: Path, out: Path) -> Path:
     rows = snaps.row_snapshot == last
     pos, tension = snaps.position_body_m[rows], snaps.tension_n[rows]
     tether, node = snaps.tether[rows], snaps.node[rows]
+    # from 0 N: a min-max scale would colour rounding-level differences (Case E's
+    # tethers are uniformly tensioned to ~1e-11 N at an instant)
     norm = colors.Normalize(vmin=0.0, vmax=max(float(np.nanmax(tension)), 1e-12))
     cmap = matplotlib.colormaps["turbo"]
 
