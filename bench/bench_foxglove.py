@@ -64,6 +64,7 @@ class Client(threading.Thread):
 
     async def _session(self) -> None:
         from websockets.asyncio.client import connect
+        from websockets.exceptions import ConnectionClosed
 
         deadline = time.monotonic() + 120
         while True:
@@ -82,6 +83,8 @@ class Client(threading.Thread):
                     frame = await asyncio.wait_for(ws.recv(), 0.5)
                 except asyncio.TimeoutError:
                     continue
+                except ConnectionClosed:
+                    return  # the bridge stopped at the end of the run
                 if isinstance(frame, str):
                     m = json.loads(frame)
                     if m["op"] == "advertise":

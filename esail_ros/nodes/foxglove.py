@@ -18,7 +18,9 @@ It never slows the lockstep: it is a subscriber only (best effort, so no publish
 waits for its acknowledgements; /esail/fault/status reliable transient-local to get
 the latched state), off the command path, and the SDK keeps a bounded queue per
 client (``message_backlog_size``) that drops the oldest data message when a client
-does not read. The server binds ``host`` (127.0.0.1 unless told otherwise).
+does not read; it runs at a lower CPU priority (``nice_increment``, 10), so
+on a busy machine the lockstep nodes get the CPU first. The server binds ``host``
+(127.0.0.1 unless told otherwise).
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ NODE_PARAMETERS: dict[str, object] = {
     "port": 8765,
     "message_backlog_size": 1024,
     "service_timeout_s": 5.0,
+    "nice_increment": 10,
     "executor": "events",
 }
 #: Depth of the bridge's best-effort subscriptions: it forwards, it does not queue.
@@ -100,6 +103,10 @@ def make_node(argv: Sequence[str]):
                 raise ValueError(f"parameter 'message_backlog_size' = "
                                  f"{v['message_backlog_size']} of {NODE_NAME}: must be >= 1")
             self.service_timeout_s = float(v["service_timeout_s"])
+            if int(v["nice_increment"]) > 0:
+                # on a busy machine the lockstep nodes get the CPU first; the bridge
+                # is best effort and drops what it cannot forward
+                os.nice(int(v["nice_increment"]))
             self.fox_context = foxglove.Context()
             self.channels: dict[str, Channel] = {}
             for topic, type_name in names.TOPIC_TYPES.items():
