@@ -33,6 +33,8 @@ from msgs_util import names, schemas, tf
 from .conftest import needs_core, ros_env, short_params
 
 pytestmark = needs_core
+# foxglove-sdk has wheels for Python >= 3.11 only (pyproject.toml)
+pytest.importorskip("foxglove", reason="foxglove-sdk needs Python >= 3.11")
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 OP_MESSAGE_DATA, OP_TIME, OP_SERVICE_RESPONSE = 1, 2, 3
