@@ -32,8 +32,8 @@ from msgs_util import names
 from . import loopback_env
 from .domain import MAX_DOMAIN_ID, DomainReservation, DomainsExhaustedError, reserve_domain_id
 
-NODES = ("recorder", "controller", "simulator")
-STOP_ORDER = ("simulator", "controller", "recorder")
+NODES = ("recorder", "foxglove", "controller", "simulator")
+STOP_ORDER = ("simulator", "controller", "foxglove", "recorder")
 #: Grace time per node after SIGINT before SIGTERM, then SIGKILL, s.
 STOP_GRACE_S = 10.0
 #: Stop reasons of a completed run (both are results); any other is a failure.
@@ -254,6 +254,8 @@ def check_options(args: argparse.Namespace) -> str | None:
         text = os.environ["ROS_DOMAIN_ID"].strip()
         if not (text.isdigit() and 0 <= int(text) <= MAX_DOMAIN_ID):
             return f"ROS_DOMAIN_ID={text}: must be an integer 0..{MAX_DOMAIN_ID}"
+    if not 0 <= args.port <= 65535:
+        return f"--port {args.port}: must be 0..65535"
     return None
 
 
@@ -304,6 +306,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--quiet", action="store_true", help="no progress display")
     ap.add_argument("--network", action="store_true",
                     help="DDS on every interface (default: loopback only, docs/network.md)")
+    ap.add_argument("--foxglove", action="store_true",
+                    help="also run the Foxglove WebSocket bridge (docs/foxglove.md)")
+    ap.add_argument("--port", type=int, default=8765, help="Foxglove bridge port (0: any)")
+    ap.add_argument("--host", default="127.0.0.1", help="Foxglove bridge bind address")
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
     bad = check_options(args)
     if bad is not None:
@@ -364,11 +370,15 @@ def _launch(args: argparse.Namespace, params_file: str, params,
     if args.rate > 0:
         sim_over.append(f"publish_rate_hz:={args.rate}")
     overrides = {"simulator": sim_over, "controller": [],
-                 "recorder": [f"output:={bag.resolve()}"]}
+                 "recorder": [f"output:={bag.resolve()}"],
+                 "foxglove": [f"host:={args.host}", f"port:={args.port}"]}
     end_s = args.duration if args.duration > 0 else float(params.end_time_s)
     how = " (reserved)" if reservation is not None else ""
     print(f"esail launch: {Path(params_file).name} on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}"
           f"{how}, logs in {log_dir}", flush=True)
+    if args.foxglove:
+        print(f"esail launch: Foxglove on ws://{args.host}:{args.port} "
+              "(layout foxglove/esail.json)", flush=True)
 
     interrupted: list[int] = []
     old = {s: signal.signal(s, lambda signum, _f: interrupted.append(signum))
@@ -379,7 +389,8 @@ def _launch(args: argparse.Namespace, params_file: str, params,
     failed: list[str] = []
     try:
         for name in NODES:
-            if name == "recorder" and args.no_record:
+            if (name == "recorder" and args.no_record) or (name == "foxglove"
+                                                            and not args.foxglove):
                 continue
             logs[name] = (log_dir / f"{name}.log").open("w")
             procs[name] = subprocess.Popen(
