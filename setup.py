@@ -18,7 +18,8 @@ from setuptools import setup
 from setuptools.dist import Distribution
 
 PACKAGE = "esail_ros"
-EXECUTABLES = ("esail", "esail-simulator", "esail-controller", "esail-recorder")
+EXECUTABLES = ("esail", "esail-simulator", "esail-controller", "esail-recorder",
+               "esail-foxglove")
 
 
 
