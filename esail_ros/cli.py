@@ -6,6 +6,7 @@
     esail jam J
     esail analyze INPUT... [--out DIR]
     esail study [CASES] [--out DIR]
+    esail sweep CASE_OR_YAML [--set NAME=V1,V2] [--sample N --range NAME=LO:HI] [--out DIR]
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ COMMANDS = {
     "jam": ("esail_ros.ros_tools.jam", "main"),
     "analyze": ("esail_ros.analysis", "analyze_main"),
     "study": ("esail_ros.analysis", "study_main"),
+    "sweep": ("esail_ros.sweep.cli", "sweep_main"),
 }
 
 

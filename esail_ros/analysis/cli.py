@@ -53,10 +53,21 @@ def build_analyze_parser(prog: str = "esail analyze") -> argparse.ArgumentParser
             "result files (NPZ) of `esail run`. Several inputs are overlaid."
         ),
     )
-    ap.add_argument("inputs", nargs="+", metavar="INPUT", help="recording (.mcap) or result (.npz)")
     ap.add_argument(
-        "--out", default="results/analysis", metavar="DIR",
-        help="output directory for the PNG figures and summary.md/.csv (default: %(default)s)",
+        "inputs", nargs="+", metavar="INPUT",
+        help="recording (.mcap), result (.npz), or one sweep directory (esail sweep --out)",
+    )  # fmt: skip
+    ap.add_argument(
+        "--out", default=None, metavar="DIR",
+        help="output directory for the PNG figures and summary.md/.csv (default: "
+        "results/analysis; for a sweep directory: the map goes into it)",
+    )  # fmt: skip
+    ap.add_argument("--x", default=None, help="sweep map: x parameter (default: first swept)")
+    ap.add_argument("--y", default=None, help="sweep map: y parameter (default: second swept)")
+    ap.add_argument(
+        "--metric", default="length",
+        help="sweep map: length (deployed length at the stop), libration (max in-plane), "
+        "or a numeric column of the table (default: %(default)s)",
     )  # fmt: skip
     ap.add_argument(
         "--lengths", type=_lengths, default=None, metavar="L1,L2,...",
@@ -101,6 +112,10 @@ def analyze_main(argv: Sequence[str] | None = None) -> int:
 
     ap = build_analyze_parser()
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
+    from esail_ros.analysis.sweep_map import is_sweep_dir
+
+    if len(args.inputs) == 1 and is_sweep_dir(args.inputs[0]):
+        return _sweep_map_main(args)
     names = None
     if args.figures:
         names = [n.strip() for n in args.figures.split(",") if n.strip()]
@@ -119,12 +134,30 @@ def analyze_main(argv: Sequence[str] | None = None) -> int:
             print(f"esail analyze: error: {exc}", file=sys.stderr)
             return 2
     _print_warnings(caught, sys.stderr)
-    out = Path(args.out)
+    out = Path(args.out or "results/analysis")
     written = plots.plot_all(runs, out, names=names, snapshot_count=args.snapshots)
     md, csv_path = write_summary(runs, out, lengths)
     print(summary_markdown(runs, lengths))
     for path in list(written.values()) + [md, csv_path]:
         print(f"wrote {path}")
+    return 0
+
+
+def _sweep_map_main(args: argparse.Namespace) -> int:
+    """The heat map of a sweep directory (``esail analyze SWEEP_DIR``)."""
+    from esail_ros.analysis.sweep_map import plot_sweep_map
+
+    out = None
+    if args.out:
+        out = Path(args.out) / f"map_{args.metric}.png"
+    try:
+        data = plot_sweep_map(args.inputs[0], out, x=args.x, y=args.y, metric=args.metric)
+    except ValueError as exc:
+        print(f"esail analyze: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"map of {data.metric} over {data.x} x {data.y}: {data.values.shape[1]} x "
+          f"{data.values.shape[0]} cells, {int(data.failed.sum())} with a failed run")
+    print(f"wrote {data.path}")
     return 0
 
 
