@@ -1,0 +1,72 @@
+"""Benchmark of the sweep engine (issue 12): throughput of an N-run sweep of Case D with
+1 and with 2 LocalCluster workers, and the engine's overhead per run against run_case.
+
+    python bench/bench_sweep.py [--runs 16] [--duration 200] [--dt 0.01]
+
+Case D's 2,000 s would take too long per run today: the default is 200 s of simulated
+time per run at dt 0.01 s. Prints its figures. The machine is shared: the 2-worker ratio
+is bounded by the cores other processes leave free (compare within one run).
+
+Overhead per run = (sweep wall time x workers / runs − direct run_case wall time) /
+direct wall time, the sweep's wall time including the cluster's start-up; the figure
+"in-task" compares the runs' own wall_time_s instead (what Dask adds around the call
+excluded).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+
+from esail_ros.batch import run_case
+from esail_ros.sweep.engine import run_sweep
+from esail_ros.sweep.spec import build_runs, parse_until
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--runs", type=int, default=16)
+    ap.add_argument("--duration", type=float, default=200.0, help="sim time per run, s")
+    ap.add_argument("--dt", type=float, default=0.01)
+    ap.add_argument("--workers", default="1,2", help="worker counts to compare")
+    args = ap.parse_args()
+    # distinct thrusts so every run has its own id (and nothing is skipped)
+    points = [{"thrust_n": 0.005 + 1e-5 * k} for k in range(args.runs)]
+    runs = build_runs("D", points, parse_until(f"time={args.duration:g}"), dt_s=args.dt)
+
+    run_case("D", duration_s=1.0, dt_s=args.dt, progress=False)  # compile / load cache
+    direct, direct_loop = [], []
+    for k in range(2):
+        t0 = time.perf_counter()
+        res = run_case("D", duration_s=args.duration, dt_s=args.dt, progress=False,
+                 out_path=os.path.join(tempfile.mkdtemp(), f"d{k}.npz"), **points[k])
+        direct.append(time.perf_counter() - t0)
+        direct_loop.append(res.summary["wall_time_s"])
+    direct_s = statistics.mean(direct)
+    loop_s = statistics.mean(direct_loop)
+    print(f"cores {os.cpu_count()}, load {os.getloadavg()[0]:.1f}; Case D, "
+          f"{args.duration:g} s at dt {args.dt:g} s per run, {args.runs} runs")
+    print(f"direct run_case (with NPZ/JSON): {direct_s:.2f} s per run ({direct})")
+    throughput = {}
+    for n in (int(w) for w in args.workers.split(",")):
+        with tempfile.TemporaryDirectory() as out:
+            t0 = time.perf_counter()
+            result = run_sweep(runs, out, {"case": "D"}, n_workers=n, progress=False)
+            wall = time.perf_counter() - t0
+        assert result.ran == args.runs and not result.failed, result.failed
+        in_task = statistics.mean(r["wall_time_s"] for r in result.rows)
+        throughput[n] = args.runs / wall
+        print(f"{n} worker(s): {wall:.1f} s, {throughput[n] * 3600:.0f} runs/h, "
+              f"overhead per run {100 * (wall * n / args.runs - direct_s) / direct_s:+.1f} % "
+              f"(stepping loop in the task {in_task:.2f} s vs {loop_s:.2f} s direct: "
+              f"{100 * (in_task - loop_s) / loop_s:+.1f} %)")
+    if 1 in throughput and 2 in throughput:
+        print(f"2 workers / 1 worker throughput: {throughput[2] / throughput[1]:.2f}x "
+              "(target >= 1.8x)")
+
+
+if __name__ == "__main__":
+    main()
