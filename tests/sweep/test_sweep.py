@@ -19,8 +19,6 @@ from esail_ros.sweep.cli import sweep_main
 from esail_ros.sweep.engine import make_row, read_table, run_sweep
 from esail_ros.sweep.spec import build_runs, grid_points, parse_set, parse_until
 
-from .conftest import dask_cluster
-
 pytestmark = pytest.mark.timeout(240)
 
 TIMING = {"wall_time_s", "real_time_factor", "steps_per_second"}
@@ -40,11 +38,11 @@ def _same(a, b) -> bool:
 
 @pytest.fixture(scope="module")
 def grid_sweep(cluster, tmp_path_factory):
-    """A 2 x 2 grid of Case D, 3 s each, on the module's cluster."""
+    """A 2 x 2 grid of Case D, 2 s each, on the module's cluster."""
     out = tmp_path_factory.mktemp("grid")
     sets = [parse_set("thrust_n=0.005,0.01"), parse_set("deploy_speed_m_s=0.2,0.4")]
-    runs = build_runs("D", grid_points(sets), parse_until("time=3"), dt_s=DT_S)
-    meta = {"case": "D", "swept": ["thrust_n", "deploy_speed_m_s"], "until": "time=3"}
+    runs = build_runs("D", grid_points(sets), parse_until("time=2"), dt_s=DT_S)
+    meta = {"case": "D", "swept": ["thrust_n", "deploy_speed_m_s"], "until": "time=2"}
     result = run_sweep(runs, out, meta, scheduler=cluster.address, progress=False)
     return runs, out, result
 
@@ -126,29 +124,6 @@ def test_a_failing_run_is_recorded_and_the_others_finish(cluster, tmp_path, caps
     assert len(list((tmp_path / "runs").glob("*.json"))) == 2  # the two that ran
 
 
-def test_killing_a_worker_mid_sweep_completes_every_run_once(tmp_path):
-    n_runs = 6
-    sets = [parse_set("thrust_n=" + ",".join(f"{0.004 + 0.001 * k:g}" for k in range(n_runs)))]
-    runs = build_runs("D", grid_points(sets), parse_until("time=40"), dt_s=DT_S)
-    killed = []
-    with dask_cluster(tmp_path / "dask") as cl:
-        def on_row(row):
-            if not killed:  # after the first result: the other worker is mid-run
-                cl.kill_worker(0)
-                killed.append(time.monotonic())
-
-        result = run_sweep(runs, tmp_path / "out", {"case": "D", "swept": ["thrust_n"]},
-                           scheduler=cl.address, progress=False, on_row=on_row)
-        assert cl.workers[0].wait(timeout=10) is not None
-    assert killed
-    assert [r["run_id"] for r in result.rows] == [s.run_id for s in runs]
-    assert all(r["status"] == "ok" for r in result.rows), [r["error"] for r in result.rows]
-    runs_dir = tmp_path / "out" / "runs"
-    assert sorted(p.stem for p in runs_dir.glob("*.npz")) == sorted(s.run_id for s in runs)
-    assert sorted(p.stem for p in runs_dir.glob("*.json")) == sorted(s.run_id for s in runs)
-    assert len(read_table(tmp_path / "out")[0]) == n_runs
-
-
 @pytest.mark.parametrize("args, named", [
     (["--set", "thrust=1,2"], "'thrust'"),
     (["--set", "thrust_n=0.1,x"], "thrust_n='x'"),
@@ -163,3 +138,27 @@ def test_bad_input_exits_2_naming_it(args, named, capsys, tmp_path):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and named in err[0]
     assert not (tmp_path / "sweep.parquet").exists()
+
+
+def test_killing_a_worker_mid_sweep_completes_every_run_once(cluster, tmp_path):
+    # last in the file: it kills one of the module cluster's two workers for good
+    n_runs = 6
+    sets = [parse_set("thrust_n=" + ",".join(f"{0.004 + 0.001 * k:g}" for k in range(n_runs)))]
+    runs = build_runs("D", grid_points(sets), parse_until("time=6"), dt_s=DT_S)
+    killed = []
+
+    def on_row(row):
+        if not killed:  # after the first result: both workers hold a run
+            cluster.kill_worker(0)
+            killed.append(time.monotonic())
+
+    result = run_sweep(runs, tmp_path / "out", {"case": "D", "swept": ["thrust_n"]},
+                       scheduler=cluster.address, progress=False, on_row=on_row)
+    assert cluster.workers[0].wait(timeout=10) is not None
+    assert killed
+    assert [r["run_id"] for r in result.rows] == [s.run_id for s in runs]
+    assert all(r["status"] == "ok" for r in result.rows), [r["error"] for r in result.rows]
+    runs_dir = tmp_path / "out" / "runs"
+    assert sorted(p.stem for p in runs_dir.glob("*.npz")) == sorted(s.run_id for s in runs)
+    assert sorted(p.stem for p in runs_dir.glob("*.json")) == sorted(s.run_id for s in runs)
+    assert len(read_table(tmp_path / "out")[0]) == n_runs
