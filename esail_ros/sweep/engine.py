@@ -190,7 +190,8 @@ def _client(scheduler: str | None, n_workers: int | None):
 def run_sweep(runs: list[RunSpec], out_dir: str | Path, meta: dict | None = None,
               scheduler: str | None = None, n_workers: int | None = None,
               progress: bool = True,
-              on_row: Callable[[dict[str, Any]], None] | None = None) -> SweepResult:
+              on_row: Callable[[dict[str, Any]], None] | None = None,
+              client: Any = None) -> SweepResult:
     """Run every RunSpec not done yet on a Dask cluster; write the table.
 
     Parameters
@@ -202,6 +203,8 @@ def run_sweep(runs: list[RunSpec], out_dir: str | Path, meta: dict | None = None
         127.0.0.1 with ``n_workers`` (default: the core count) single-threaded processes.
     progress : a tqdm bar over the runs, with the estimated time left.
     on_row : called in the client with each row as its run finishes.
+    client : an open ``distributed.Client`` to use (and leave open) instead of
+        ``scheduler``/``n_workers``.
 
     Returns
     -------
@@ -227,7 +230,9 @@ def run_sweep(runs: list[RunSpec], out_dir: str | Path, meta: dict | None = None
     skipped = len(runs) - len(pending)
     interrupted = False
     if pending:
-        client, cluster = _client(scheduler, n_workers)
+        own = client is None
+        if own:
+            client, cluster = _client(scheduler, n_workers)
         bar = None
         try:
             if progress:
@@ -256,9 +261,10 @@ def run_sweep(runs: list[RunSpec], out_dir: str | Path, meta: dict | None = None
         finally:
             if bar is not None:
                 bar.close()
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            if own:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
     ordered = [rows[s.run_id] for s in runs if s.run_id in rows]
     table, csv = write_table(ordered, out, meta)
     return SweepResult(ordered, table, csv, ran=len(ordered) - skipped, skipped=skipped,

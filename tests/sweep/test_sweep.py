@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 
 import numpy as np
 import pytest
@@ -147,15 +146,20 @@ def test_killing_a_worker_mid_sweep_completes_every_run_once(cluster, tmp_path):
     runs = build_runs("D", grid_points(sets), parse_until("time=6"), dt_s=DT_S)
     killed = []
 
+    from distributed import Client
+
     def on_row(row):
         if not killed:  # after the first result: both workers hold a run
+            workers = client.scheduler_info()["workers"]
+            w0 = next(a for a, info in workers.items() if info["name"] == "w0")
+            killed.append(len(client.processing()[w0]))  # runs it held when killed
             cluster.kill_worker(0)
-            killed.append(time.monotonic())
 
-    result = run_sweep(runs, tmp_path / "out", {"case": "D", "swept": ["thrust_n"]},
-                       scheduler=cluster.address, progress=False, on_row=on_row)
+    with Client(cluster.address, timeout="30s") as client:
+        result = run_sweep(runs, tmp_path / "out", {"case": "D", "swept": ["thrust_n"]},
+                           client=client, progress=False, on_row=on_row)
     assert cluster.workers[0].wait(timeout=10) is not None
-    assert killed
+    assert killed and killed[0] >= 1, "the kill must land while worker w0 holds a run"
     assert [r["run_id"] for r in result.rows] == [s.run_id for s in runs]
     assert all(r["status"] == "ok" for r in result.rows), [r["error"] for r in result.rows]
     runs_dir = tmp_path / "out" / "runs"
