@@ -7,6 +7,7 @@
     esail replay FILE.mcap [--rate R] [--loop] [--start-paused]   a recording, live again
     esail analyze INPUT... [--out DIR]
     esail study [CASES] [--out DIR]
+    esail sweep CASE_OR_YAML [--set NAME=V1,V2] [--sample N --range NAME=LO:HI] [--out DIR]
 
 Exit codes, the same for every command: 0 completed (end time or wrap), 1 the run
 failed (step_failed, a node died), 2 bad input, 130/143 interrupted (SIGINT/SIGTERM).
@@ -79,6 +80,7 @@ COMMANDS = {
     "replay": ("esail_ros.ros_tools.replay", "main"),
     "analyze": ("esail_ros.analysis", "analyze_main"),
     "study": ("esail_ros.analysis", "study_main"),
+    "sweep": ("esail_ros.sweep.cli", "sweep_main"),
 }
 
 
