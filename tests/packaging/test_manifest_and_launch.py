@@ -23,6 +23,8 @@ ROSDEP_KEYS = {
     "numpy": "python3-numpy", "scipy": "python3-scipy", "numba": "python3-numba",
     "pyyaml": "python3-yaml", "tqdm": "python3-tqdm", "matplotlib": "python3-matplotlib",
     "mcap": "mcap-ros2-support", "mcap-ros2-support": "mcap-ros2-support",
+    # esail sweep; Debian's package names (not checked against rosdistro)
+    "dask": "python3-dask", "distributed": "python3-distributed", "pyarrow": "python3-pyarrow",
 }
 #: ROS packages that are imported but are neither *_msgs nor *_srvs.
 ROS_PYTHON_PACKAGES = {"rclpy", "rcl_interfaces", "builtin_interfaces", "launch", "launch_ros"}
