@@ -22,7 +22,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--wait", type=float, default=5.0, help="wait for the simulator, s")
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
     if not 1 <= args.tether <= 255:  # 1-based, sent as std_msgs/UInt8
-        print(f"esail jam: tether {args.tether}: must be 1..255 (tethers are numbered from 1)",
+        print(f"esail jam: tether {args.tether}: must be 1..255 (1-based, sent as std_msgs/UInt8)",
               file=sys.stderr)
         return 2
     if not math.isfinite(args.wait) or args.wait <= 0:

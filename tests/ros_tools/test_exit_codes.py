@@ -78,6 +78,38 @@ def test_topic_hz_interrupted_while_waiting_exits_cleanly(tmp_path, sig):
     assert "Traceback" not in stderr
 
 
+@pytest.mark.timeout(150)
+def test_topic_hz_interrupted_while_measuring_exits_130(tmp_path):
+    from std_msgs.msg import UInt8
+
+    from ..ros.conftest import RosPeer
+
+    peer = RosPeer()
+    out = tmp_path / "stdout.txt"
+    err = tmp_path / "stderr.txt"
+    try:
+        pub = peer.node.create_publisher(UInt8, "/esail/probe", 10)
+        peer.node.create_timer(0.05, lambda: pub.publish(UInt8(data=1)))
+        with out.open("w") as o, err.open("w") as e:
+            proc = subprocess.Popen([sys.executable, "-m", "esail_ros.cli", "topic", "hz",
+                                     "/esail/probe", "--wait", "60"], cwd=tmp_path,
+                                    env=cli_env(), stdout=o, stderr=e,
+                                    pass_fds=(ROS_DOMAIN.fd,))
+        try:
+            # spin the publisher until the tool has printed a rate: it is measuring
+            assert peer.spin(90, lambda: "average rate" in out.read_text()), err.read_text()
+            proc.send_signal(signal.SIGINT)
+            peer.spin(30, lambda: proc.poll() is not None)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    finally:
+        peer.close()
+    assert proc.returncode == 130, err.read_text()
+    assert "Traceback" not in err.read_text()
+
+
 def _launch(tmp_path: Path, params: Path, bag: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "esail_ros.cli", "launch", str(params), "--out", str(bag),
