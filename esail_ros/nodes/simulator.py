@@ -502,7 +502,10 @@ def make_node(argv: Sequence[str]):
         def _refused(self, kind: str, refusal: Refusal) -> None:
             topic = names.CMD_TORQUE if kind == "torque" else names.CMD_THRUST
             if self.gate.first_of_kind(refusal):
-                self._event(names.DIAG_COMMANDS, WARN,
+                # a late copy of an answer to a re-sent state is stamped in the past too:
+                # expected after a re-send or a hold, so not a warning
+                level = OK if refusal.kind == "stamp_past" else WARN
+                self._event(names.DIAG_COMMANDS, level,
                             f"{topic} refused ({refusal.kind}): {refusal.reason}; further "
                             f"{refusal.kind} refusals are counted on {names.DIAGNOSTICS}",
                             refusal=refusal.kind, topic=topic, t_s=self.sim.t_s)

@@ -271,12 +271,12 @@ def test_killed_controller_is_reported_then_restart_resumes(tmp_path, procs, pee
     watch.wait_t(0.2)
     procs.stop("controller", signal.SIGKILL)
 
-    def timed_out() -> bool:
-        return any(s["level"] == "1" for s in watch.diag_status(names.DIAG_COMMANDS))
+    def timeouts() -> list[dict]:
+        # other warnings may come first (a controller discovered late at the start)
+        return [s for s in watch.diag_status(names.DIAG_COMMANDS)
+                if s["level"] == "1" and s["message"].startswith("no commands for")]
 
-    assert peer.spin(20, timed_out), "no timeout reported on /diagnostics"
-    warn = [s for s in watch.diag_status(names.DIAG_COMMANDS) if s["level"] == "1"][0]
-    assert "no commands" in warn["message"]
+    assert peer.spin(20, lambda: bool(timeouts())), "no timeout reported on /diagnostics"
     peer.spin(1.0)
     t0 = watch.t_s
     peer.spin(1.5)
