@@ -15,9 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Default limit on the torque command's magnitude, N m: 10x the largest sampled-PD
-#: torque measured over the ten cases (bench/measure_pd_torque.py).
-DEFAULT_MAX_TORQUE_NM = 1.0e4
+#: Default limit on the torque command's magnitude, N m. The sampled-PD torque measured
+#: (bench/measure_pd_torque.py --dt 0.01, whole runs) peaks at 4.1e-3 N m (cases A-E;
+#: F-J to 20 s: <= 1.5e-3 N m): 1 N m leaves more than the 10x margin.
+DEFAULT_MAX_TORQUE_NM = 1.0
 #: Default limit on each tether's thrust command, N (the cases use 5e-3 N).
 DEFAULT_MAX_THRUST_N = 1.0
 
