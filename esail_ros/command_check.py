@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Default limit on the torque command's magnitude, N m. The sampled-PD torque measured
-#: (bench/measure_pd_torque.py --dt 0.01, whole runs) peaks at 4.1e-3 N m (cases A-E;
-#: F-J to 20 s: <= 1.5e-3 N m): 1 N m leaves more than the 10x margin.
-DEFAULT_MAX_TORQUE_NM = 1.0
+#: Default limit on the torque command's magnitude, N m: about 10x the largest sampled-PD
+#: torque of the ten cases, 178 N m (case I just before it wraps; measured with
+#: bench/measure_pd_torque.py --dt 0.01, whole runs; A-F, H stay below 0.15 N m).
+DEFAULT_MAX_TORQUE_NM = 2.0e3
 #: Default limit on each tether's thrust command, N (the cases use 5e-3 N).
 DEFAULT_MAX_THRUST_N = 1.0
 
