@@ -30,12 +30,21 @@ class Door:
         self.peer = peer
         n = peer.node
         self.odom: list = []
+        self.closed = False
         self.diag: list[dict] = []
         self.pub_torque = n.create_publisher(WrenchStamped, names.CMD_TORQUE, qos.COMMAND)
         self.pub_thrust = n.create_publisher(JointState, names.CMD_THRUST, qos.COMMAND)
         n.create_subscription(Odometry, names.HUB_ODOM, self.odom.append, qos.STATE)
         n.create_subscription(DiagnosticArray, names.DIAGNOSTICS,
                               lambda m: self.diag.append(conv.diagnostic_values(m)), qos.STATE)
+
+    def close(self) -> None:
+        """Withdraw the command publishers from the graph before the test's node goes, so
+        that a later test on this domain does not see them."""
+        self.closed = True
+        for pub in (self.pub_torque, self.pub_thrust):
+            self.peer.node.destroy_publisher(pub)
+        self.peer.spin(0.5)
 
     @property
     def t_ns(self) -> int:
@@ -47,6 +56,8 @@ class Door:
         return found[-1] if found else {}
 
     def torque(self, stamp_ns: int, value, frame: str = names.FRAME_BODY) -> None:
+        if self.closed:
+            return
         msg = conv.torque_command(0.0, np.asarray(value, dtype=float), frame_id=frame)
         msg.header.stamp = conv.time_msg(stamp_ns * 1e-9)
         self.pub_torque.publish(msg)
@@ -54,6 +65,8 @@ class Door:
     def thrust(self, stamp_ns: int, joint_names, value) -> None:
         from sensor_msgs.msg import JointState
 
+        if self.closed:
+            return
         msg = JointState()
         msg.header.stamp = conv.time_msg(stamp_ns * 1e-9)
         msg.name = list(joint_names)
@@ -61,17 +74,26 @@ class Door:
         self.pub_thrust.publish(msg)
 
 
+@pytest.fixture
+def door(peer):
+    d = Door(peer)
+    try:
+        yield d
+    finally:
+        d.close()
+
+
 def _params(tmp_path):
     return short_params(tmp_path, shared={"dt_s": 0.005, "end_time_s": 500.0})
 
 
 @pytest.mark.timeout(180)
-def test_each_refused_kind_is_counted_and_never_reaches_the_physics(tmp_path, procs, peer):
+def test_each_refused_kind_is_counted_and_never_reaches_the_physics(tmp_path, procs, peer,
+                                                                    door):
     from esail_ros.model.parameters import load_parameter_file
     from esail_ros.simulation import Simulation
 
     params_file = _params(tmp_path)
-    door = Door(peer)
     procs.node("controller", "controller", params_file)
     procs.node("simulator", "simulator", params_file)
     assert peer.spin(120, lambda: door.t_ns >= conv.ns_from_s(0.1)), procs.log("simulator")
@@ -118,7 +140,9 @@ def test_each_refused_kind_is_counted_and_never_reaches_the_physics(tmp_path, pr
         ref_sim.advance()
         ref[conv.ns_from_s(ref_sim.t_s)] = ref_sim.snapshot()
     seen = {conv.stamp_ns(m.header.stamp): m for m in door.odom}
-    assert len(seen) > 30
+    # the states after the bad commands are among those compared (the first ones may
+    # go by before this node's subscription is matched)
+    assert len(seen) >= 20 and max(seen) >= t_after + conv.ns_from_s(0.2)
     for stamp, msg in seen.items():
         w = msg.twist.twist.angular
         got = np.array([w.x, w.y, w.z])
@@ -128,10 +152,9 @@ def test_each_refused_kind_is_counted_and_never_reaches_the_physics(tmp_path, pr
 
 
 @pytest.mark.timeout(180)
-def test_a_stall_on_future_stamps_is_reported_naming_them(tmp_path, procs, peer):
+def test_a_stall_on_future_stamps_is_reported_naming_them(tmp_path, procs, peer, door):
     """A 'controller' whose clock runs 1 s ahead: the run cannot advance, and says why."""
     params_file = _params(tmp_path)
-    door = Door(peer)
     tethers = [names.tether_joint_name(j) for j in range(4)]
 
     def answer_ahead(msg) -> None:
