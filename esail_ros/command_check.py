@@ -17,7 +17,7 @@ import numpy as np
 
 #: Default limit on the torque command's magnitude, N m: about 10x the largest sampled-PD
 #: torque of the ten cases, 178 N m (case I just before it wraps; measured with
-#: bench/measure_pd_torque.py --dt 0.01, whole runs; A-F, H stay below 0.15 N m).
+#: bench/measure_pd_torque.py --dt 0.01, whole runs; G 91, J 1.3, the others < 0.15).
 DEFAULT_MAX_TORQUE_NM = 2.0e3
 #: Default limit on each tether's thrust command, N (the cases use 5e-3 N).
 DEFAULT_MAX_THRUST_N = 1.0

@@ -19,6 +19,11 @@ are dropped by content, so a switch loses and repeats nothing. The channel's
 reports them when the first message of the topic arrives (the service's profile
 if no publisher is known).
 
+**Start handshake.** ``~/ready`` (std_srvs/SetBool; data: a controller belongs to the
+run) answers success once every publisher of the service's topics in the graph is
+matched, the simulator's and the controller's among them (`RecorderNode.unmatched`); the
+simulator with ``wait_for_subscribers`` starts only then.
+
 **File layout** (rosbag2 of Jazzy, ``rosbag2_storage_mcap``): profile ``ros2``;
 one schema per type, ``ros2msg`` text built as rosbag2 builds it
 (`msgs_util.schemas`), ``ros2idl`` if a .msg file is missing; ``cdr`` messages;
