@@ -28,6 +28,15 @@
     <participant profile_name="esail_loopback" is_default_profile="true">
       <rtps>
         <builtin>
+          <discovery_config>
+            <!-- a participant learns of another from that one's announcements: with
+                 unicast discovery a newcomer waits for the next periodic one (default
+                 every 3 s); 0.5 s on loopback costs nothing and finds peers in < 1 s -->
+            <leaseAnnouncement>
+              <sec>0</sec>
+              <nanosec>500000000</nanosec>
+            </leaseAnnouncement>
+          </discovery_config>
           <!-- an explicit unicast metatraffic locator and no multicast one: no socket
                joins the discovery multicast group -->
           <metatrafficUnicastLocatorList>
