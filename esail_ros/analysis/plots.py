@@ -443,7 +443,7 @@ def plot_tether_shape(runs: Sequence[RunSeries], path: Path, count: int = SNAPSH
     """(e) Tether bending: offset from the straight line anchor-remote unit.
 
     In the spin plane, each node's distance from the chord AB (the virtual
-    straight tether of the libration angles, spec/model.md section 11) is drawn
+    straight tether of the libration angles, docs/model.md §11) is drawn
     against the distance along it, at a scale that shows the flexural modes of
     a many-element tether, invisible at equal axes. Positive: towards the spin.
     """

@@ -55,7 +55,7 @@ __all__ = [
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 ZIP_MAGIC = b"PK\x03\x04"
 
-#: Topics of the service read from a recording (spec/service.md).
+#: Topics of the service read from a recording (README.md, "The ROS 2 service").
 TOPICS = {
     "clock": "/clock",
     "odom": "/esail/hub/odom",
@@ -227,7 +227,7 @@ class RunSeries:
     reel_rate_mps : ndarray, shape (N, m)
         Reel-out rate, m/s.
     libration_in_plane_rad, libration_out_of_plane_rad : ndarray, shape (N, m)
-        Libration angles of each tether (spec/model.md section 11), rad.
+        Libration angles of each tether (docs/model.md §11), rad.
     remote_unit_spin_rate_radps : ndarray, shape (N, m)
         Spin velocity of each remote unit about Z_b, rad/s.
     tension_hub_n, tension_remote_unit_n : ndarray, shape (N, m)
@@ -590,8 +590,8 @@ def _jam_events(t_s: np.ndarray, jammed: np.ndarray) -> list[JamEvent]:
 def euler_zyx_from_quaternion(q_xyzw: np.ndarray) -> np.ndarray:
     """Z-Y-X Euler angles of unit quaternions (body to heliocentric).
 
-    The attitude matrix is T_b2g = Rz(psi) Ry(theta) Rx(phi) (spec/model.md
-    section 2).
+    The attitude matrix is T_b2g = Rz(psi) Ry(theta) Rx(phi) (docs/model.md
+    §2).
 
     Parameters
     ----------

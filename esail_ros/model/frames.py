@@ -1,5 +1,5 @@
 """Attitude kinematics: Z-Y-X Euler angles Θ = (φ, θ, ψ), the body-to-global matrix
-T_b2g(Θ) (spec Eq. 15), the kinematic matrix J(Θ) with Θ̇ = J(Θ) ω, and quaternions.
+T_b2g(Θ) (docs/model.md §2), the kinematic matrix J(Θ) with Θ̇ = J(Θ) ω, and quaternions.
 
 Every function is written for scalars and small arrays and compiled with numba, so the
 same code serves the integrator kernels and plain-numpy callers. They also accept complex
@@ -14,7 +14,7 @@ from numba import njit
 
 @njit(cache=True)
 def rotation_b2g(euler):
-    """T_b2g(Θ), shape (3, 3): maps body-frame vectors to the global frame (spec Eq. 15)."""
+    """T_b2g(Θ), shape (3, 3): maps body-frame vectors to the global frame (docs/model.md §2)."""
     phi, theta, psi = euler[0], euler[1], euler[2]
     cf, sf = np.cos(phi), np.sin(phi)
     ct, st = np.cos(theta), np.sin(theta)

@@ -18,7 +18,7 @@ with a border for the hub unknowns, coupled to each tether only through its firs
 node and, by the frame acceleration b = K_Vs − g(X_s), weakly to every node; it is
 solved by block Thomas elimination per tether and a Schur complement for the hub.
 
-Notation inside kernels follows spec/model.md (X, p, L_p, eps, T); units are SI.
+Notation inside kernels follows docs/model.md (X, p, L_p, eps, T); units are SI.
 """
 
 from __future__ import annotations
@@ -138,7 +138,7 @@ def gravity_gradient_torque_body(euler, Xs, H, mu):
 
 
 # ----------------------------------------------------------------------------
-# PD attitude law (spec Eq. 35), written so that it accepts complex Θ, ω
+# PD attitude law (docs/model.md §8), written so that it accepts complex Θ, ω
 # ----------------------------------------------------------------------------
 @njit(cache=True)
 def desired_attitude(t, Rd0, omega_d):

@@ -1,4 +1,4 @@
-"""Derived outputs of a state (spec §11) and the invariants of spec §16: energy, linear
+"""Derived outputs of a state (docs/model.md §11) and the invariants of §16: energy, linear
 and angular momentum, mass. Plain numpy, evaluated at output times only."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Physical and numerical parameters of the model (spec/model.md §1), their defaults,
+"""Physical and numerical parameters of the model (docs/model.md §1), their defaults,
 validation, and loading from a ROS 2 parameter file (`/**: ros__parameters:`).
 
 Validation happens once, here, at the edge: the core then trusts its inputs. Every error
@@ -41,7 +41,7 @@ class ParameterError(ValueError):
 class ModelParameters:
     """Every physical and numerical parameter of the model, SI units.
 
-    The defaults are the paper's (Li, Zhu & Du 2021, Table 1-3) and spec/model.md §1.
+    The defaults are the paper's (Li, Zhu & Du 2021, Table 1-3) and docs/model.md §1.
     """
 
     case: str = "E"

@@ -1,7 +1,7 @@
-"""The state of the hub and the tethers, its initial value (spec §12), and element
-division (spec §6).
+"""The state of the hub and the tethers, its initial value (docs/model.md §12), and element
+division (docs/model.md §6).
 
-Precision at 1 AU (spec §15): the hub's heliocentric position X_s is the only
+Precision at 1 AU (docs/model.md §15): the hub's heliocentric position X_s is the only
 heliocentric coordinate. Tether nodes are stored relative to the hub's centre of mass
 (global axes), so strains never come from differences of 1.5e11 m numbers; the Sun acts
 on them through the hub's acceleration and the tidal tensor.
@@ -69,7 +69,7 @@ class SystemState:
 
 
 def anchor_frames(params: ModelParameters) -> np.ndarray:
-    """Rows X', Y', Z' of each anchor frame in body axes, shape (m, 3, 3) (spec §2)."""
+    """Rows X', Y', Z' of each anchor frame in body axes, shape (m, 3, 3) (docs/model.md §2)."""
     frames = []
     for r in params.anchor_positions_body_m:
         xh = r / np.linalg.norm(r)
@@ -209,7 +209,7 @@ def radial_equilibrium(params: ModelParameters, p: np.ndarray, omega_spin_rad_s:
 
 
 def initial_state(params: ModelParameters) -> SystemState:
-    """The state at t = 0 (spec §12): hub on its circular orbit, tethers straight along
+    """The state at t = 0 (docs/model.md §12): hub on its circular orbit, tethers straight along
     their anchors' radial directions, co-rotating, pre-strained to the centrifugal
     equilibrium, and (when deploying) in steady reel-out at the deployment speed."""
     m = params.tether_count
@@ -260,7 +260,7 @@ def initial_state(params: ModelParameters) -> SystemState:
 
 
 def divide_first_element(state: SystemState, j: int, standard_length_m: float) -> SystemState:
-    """Insert a node at p_new = p₂ − L_s in tether j's variable-length element (spec §6).
+    """Insert a node at p_new = p₂ − L_s in tether j's variable-length element (docs/model.md §6).
 
     The new node is a material node, so it receives the material position and
     velocity of the point p_new: position N₁X₁ + N₂X₂ and velocity N₁Ẋ₁ + N₂Ẋ₂ −

@@ -5,7 +5,7 @@
 topics, using the real ROS message classes and ``mcap_ros2.writer`` with
 ``ros2msg`` schemas assembled from the installed ``.msg`` files, as the
 recorder does. It stands in for the recorder until the live service exists,
-and is independent of the reader: quaternions come from the spec's T_b2g
+and is independent of the reader: quaternions come from the T_b2g of docs/model.md §2
 matrix, not from the reader's conversion.
 """
 
@@ -76,7 +76,7 @@ def msgdef_text(type_name: str) -> str:
 
 
 def rotation_b2g(euler: np.ndarray) -> np.ndarray:
-    """T_b2g of spec/model.md Eq. 15 for one (phi, theta, psi)."""
+    """T_b2g of docs/model.md §2 for one (phi, theta, psi)."""
     f, t, s = euler
     cf, sf, ct, st, cp, sp = np.cos(f), np.sin(f), np.cos(t), np.sin(t), np.cos(s), np.sin(s)
     return np.array(

@@ -1,4 +1,4 @@
-"""Invariants of spec/model.md §16: energy, momentum, mass, node insertion."""
+"""Invariants of docs/model.md §16: energy, momentum, mass, node insertion."""
 
 import numpy as np
 import pytest
