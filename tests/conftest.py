@@ -14,3 +14,21 @@ os.environ["ROS_DOMAIN_ID"] = str(ROS_DOMAIN.domain_id)
 # profile shipped with the package, docs/network.md); children inherit it.
 loopback_env(os.environ)
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def pytest_sessionstart(session) -> None:
+    """Compile the numba kernels (or load them from the on-disk cache) once, before any
+    test runs: a cold compile takes minutes on a loaded 2-core machine and would count
+    against the first test's timeout (it did: 120 s fixture timeouts). Every mode's
+    entry point is called once, a few control periods of Case A."""
+    import numpy as np
+
+    from esail_ros.batch import run_case
+    from esail_ros.model.parameters import load_parameter_file
+    from esail_ros.simulation import Simulation
+
+    for control in ("sampled", "continuous"):
+        run_case("A", duration_s=0.03, dt_s=0.01, control=control, progress=False)
+    sim = Simulation(load_parameter_file("A"), control="external")
+    sim.advance(np.zeros(3), np.zeros(sim.params.tether_count))
+    sim.snapshot()
