@@ -1,4 +1,4 @@
-"""numpy <-> ROS message conversion for the esail_ros topics (README.md, "The ROS 2 service").
+"""numpy <-> ROS message conversion for the esail_ros topics (docs/service.md).
 
 Every builder takes plain arrays in SI units (radians, metres, newtons, seconds)
 and returns a ready-to-publish message; the readers do the reverse. Tether and

@@ -1,4 +1,4 @@
-"""Topic, service, node and frame names of the esail_ros service (README.md, "The ROS 2 service").
+"""Topic, service, node and frame names of the esail_ros service (docs/service.md).
 
 These are the public interface: tests, tools and users rely on them.
 """

@@ -127,9 +127,9 @@ def test_model_doc_names_only_tests_that_exist():
     ("outputs (spec §11) and the invariants of spec §16:",
      "outputs (docs/model.md §11) and the invariants of §16:"),
     ("names of the service (spec/service.md).",
-     'names of the service (README.md, "The ROS 2 service").'),
+     'names of the service (docs/service.md).'),
     ("the state topics of spec/service.md. Lockstep",
-     'the state topics of README.md ("The ROS 2 service"). Lockstep'),
+     'the state topics of docs/service.md. Lockstep'),
     ("tether (spec: no damping) this", "tether (docs/model.md §1: no damping) this"),
     ("a spec: str argument and respect of the specification", None),
 ])

@@ -1,12 +1,12 @@
 """Rewrite citations of the original, out-of-repository specification to the project's docs.
 
 The physical spec's sections live on as docs/model.md §1–§16 (same numbers, same
-topics) and the service spec's content is described in the README ("The ROS 2 service"),
+topics) and the service spec's content is described in docs/service.md,
 so every citation can be rewritten mechanically:
 
     spec §N, spec/model.md §N, spec/model.md section N   ->  docs/model.md §N
     spec Eq. N, spec/model.md Eq. N                      ->  docs/model.md §S (it names Eq. N)
-    spec/service.md                                      ->  README.md ("The ROS 2 service")
+    spec/service.md                                      ->  docs/service.md
     ../shared/spec/…, shared/spec/…                      ->  as spec/…, then the above
 
 Idempotent: its output contains none of the patterns it rewrites. Run from anywhere:
@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 CODE_DIRS = ("esail_ros", "msgs_util", "bench", "tests", "tools")
 #: Documentation rewritten too: (path, rewrite service citations). The README's
 #: "Changed from spec/service.md" is a remark about the original design, not a citation
-#: to follow, and the README is where the service citations point.
+#: to follow, and docs/service.md is where the service citations point.
 MARKDOWN_FILES = (("README.md", False), ("docs/ARCHITECTURE.md", True),
                   ("docs/analysis.md", True))
 #: This file names the patterns it rewrites; the model doc is the target itself.
@@ -36,7 +36,7 @@ SKIP = ("tools/rewrite_citations.py", "docs/model.md", "tests/test_docs.py")
 
 MAX_LINE = 100  # ruff's line length (pyproject.toml)
 
-SERVICE_TARGET = 'README.md ("The ROS 2 service")'
+SERVICE_TARGET = 'docs/service.md'
 
 #: Section of docs/model.md that restates each equation of the paper.
 EQUATION_SECTION = {
@@ -70,7 +70,7 @@ MODEL_RULES: list[tuple[re.Pattern, str | Callable[[re.Match], str]]] = [
 #: A second citation of docs/model.md on the same line keeps only its section.
 _REPEATED_ON_LINE = re.compile(r"(docs/model\.md §\d+[^\n]*?)docs/model\.md (§\d+)")
 SERVICE_RULES: list[tuple[re.Pattern, str | Callable[[re.Match], str]]] = [
-    (re.compile(r"\(spec/service\.md\)"), '(README.md, "The ROS 2 service")'),
+    (re.compile(r"\(spec/service\.md\)"), '(docs/service.md)'),
     (re.compile(r"spec/service\.md"), SERVICE_TARGET),
 ]
 

@@ -55,7 +55,7 @@ __all__ = [
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 ZIP_MAGIC = b"PK\x03\x04"
 
-#: Topics of the service read from a recording (README.md, "The ROS 2 service").
+#: Topics of the service read from a recording (docs/service.md).
 TOPICS = {
     "clock": "/clock",
     "odom": "/esail/hub/odom",

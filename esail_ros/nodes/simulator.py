@@ -1,7 +1,7 @@
 """`esail-simulator`: the simulator node `esail_simulator`.
 
 Owns time (publishes /clock), steps the shared `Simulation` one control period at
-a time and publishes the state topics of README.md ("The ROS 2 service"). Lockstep (default): at
+a time and publishes the state topics of docs/service.md. Lockstep (default): at
 each control tick t_k it publishes /clock and /esail/hub/odom, waits for the torque
 and thrust commands stamped t_k, then advances one period holding them. Free run
 (``lockstep:=false``): it advances on a wall-clock timer (paced by

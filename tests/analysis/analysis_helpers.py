@@ -165,7 +165,7 @@ def write_recording_from_result(
     Parameters
     ----------
     npz_path : Path
-        Batch result (arrays named as in the README's result-file section).
+        Batch result (arrays named as in docs/results.md).
     mcap_path : Path
         Output recording.
     stride : int

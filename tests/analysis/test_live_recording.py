@@ -3,7 +3,7 @@
 The simulator, controller and recorder run as separate processes on their
 own ROS domain, discovery limited to this machine, and are always killed at
 the end. In lockstep with the sampled PD law a ROS run is the batch run with
-``control="sampled"`` (README.md, "The ROS 2 service"), so the reader must return the same
+``control="sampled"`` (docs/service.md), so the reader must return the same
 series from the recording as from the batch result.
 """
 
