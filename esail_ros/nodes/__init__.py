@@ -156,6 +156,11 @@ def shutdown(node=None, executor=None) -> None:
             node.destroy_node()
     except Exception:  # noqa: BLE001
         pass
+    try:  # an EventsExecutor keeps the node's entities in the graph until shut down
+        if executor is not None:
+            executor.shutdown()
+    except Exception:  # noqa: BLE001
+        pass
     rclpy.try_shutdown()
 
 

@@ -93,7 +93,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         from esail_ros.nodes import shutdown
 
-        shutdown(node)
+        shutdown(node, executor)
 
 
 if __name__ == "__main__":

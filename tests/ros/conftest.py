@@ -130,6 +130,10 @@ class RosPeer:
 
         self.executor.remove_node(self.node)
         self.node.destroy_node()
+        # The EventsExecutor holds the node's entities (and so the DDS participant) until
+        # it is shut down: without this, the test's publishers and subscriptions stay in
+        # the graph of the process's domain and later tests' nodes match them.
+        self.executor.shutdown()
         rclpy.try_shutdown()
 
 
