@@ -34,12 +34,19 @@ from esail_ros.analysis.reader import (
     read_batch_result,
     read_recording,
 )
+from esail_ros.ros_tools import loopback_env
 from tests.conftest import ROS_DOMAIN
 
 ROOT = Path(__file__).resolve().parents[2]
 NODES = ("simulator", "controller", "recorder")
 LIVE_DURATION_S = 1.0
 LIVE_TIMEOUT_S = 60.0
+#: Longest wait for the simulator to be up (its first log line): building the simulation
+#: JIT-compiles the kernels when numba's cache is cold (a changed model): measured 234 s
+#: on a loaded machine, past the 60 s the whole run had; LIVE_TIMEOUT_S counts from then.
+LIVE_STARTUP_TIMEOUT_S = 360.0
+#: The simulator's first log line, once its simulation is built.
+SIMULATOR_UP = "control period"
 
 # Lockstep ROS and batch runs share the stepping loop and the sampled control
 # law: they agree to rounding, the same tolerances as recording vs result file.
@@ -73,7 +80,7 @@ def _short_params_file(tmp_path: Path, bag: Path) -> Path:
 
 def _env() -> dict[str, str]:
     env = dict(os.environ)  # ROS_DOMAIN_ID: this process's, reserved by tests/conftest.py
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    loopback_env(env)  # DDS on loopback, as `esail launch` runs the service (tests/conftest.py)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
     env["PYTHONUNBUFFERED"] = "1"
     return env
@@ -105,8 +112,13 @@ def record_live_run(tmp_path: Path) -> tuple[Path, Path, dict[str, str]]:
                 env=env, cwd=tmp_path, stdout=logs[name], stderr=subprocess.STDOUT,
                 start_new_session=True, pass_fds=(ROS_DOMAIN.fd,),  # the domain stays reserved
             )  # fmt: skip
-        deadline = time.monotonic() + LIVE_TIMEOUT_S
+        sim_log = tmp_path / "simulator.log"
+        deadline = time.monotonic() + LIVE_STARTUP_TIMEOUT_S
+        up = False
         while time.monotonic() < deadline:
+            if not up and SIMULATOR_UP in sim_log.read_text():
+                up = True  # built (compiled): the run itself has LIVE_TIMEOUT_S
+                deadline = time.monotonic() + LIVE_TIMEOUT_S
             if procs["simulator"].poll() is not None:
                 break  # stopped at end_time (or failed: the asserts tell)
             if any(p.poll() is not None for p in procs.values()):
@@ -123,7 +135,7 @@ def record_live_run(tmp_path: Path) -> tuple[Path, Path, dict[str, str]]:
     return bag, params, text
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(LIVE_STARTUP_TIMEOUT_S + LIVE_TIMEOUT_S + 180)
 def test_live_recording_equals_batch(tmp_path):
     from esail_ros.batch import run_case
 
