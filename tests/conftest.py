@@ -1,4 +1,5 @@
 import os
+from pathlib import Path
 
 from esail_ros.ros_tools import loopback_env
 from esail_ros.ros_tools.domain import reserve_domain_id
@@ -14,6 +15,17 @@ os.environ["ROS_DOMAIN_ID"] = str(ROS_DOMAIN.domain_id)
 # profile shipped with the package, docs/network.md); children inherit it.
 loopback_env(os.environ)
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def child_env() -> dict[str, str]:
+    """This process's environment for a child process (a node, a tool, `esail`): this
+    checkout first on PYTHONPATH, unbuffered output."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
 
 
 def pytest_sessionstart(session) -> None:

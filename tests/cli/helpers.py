@@ -2,20 +2,16 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
 
+from ..conftest import child_env
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def cli_env() -> dict[str, str]:
-    """This process's environment with the worktree first on PYTHONPATH."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
+cli_env = child_env
 
 
 def esail(*args: str, cwd: Path | None = None, timeout_s: float = 240.0,

@@ -17,7 +17,7 @@ import yaml
 
 from esail_ros.ros_tools import loopback_env
 
-from ..conftest import ROS_DOMAIN
+from ..conftest import ROS_DOMAIN, child_env
 
 # Before any rclpy.init in this process or its children. ROS_DOMAIN_ID is this test
 # process's reserved domain (tests/conftest.py); DDS binds loopback only (the profile of
@@ -27,11 +27,7 @@ loopback_env(os.environ)
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def ros_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
+ros_env = child_env
 
 
 def short_params(tmp_path: Path, name: str = "case_E_short", shared: dict | None = None,
