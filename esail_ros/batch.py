@@ -148,8 +148,8 @@ def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
     last_bar_t = 0.0
     interrupted = False
     while k < n_periods and not sim.finished and not interrupted:
-        sim.advance()
-        k += 1
+        # compiled periods up to the next output sample (the same as advance() each)
+        k += sim.advance_periods(min(out_every - k % out_every, n_periods - k))
         if k % out_every == 0 or sim.finished or k == n_periods:
             interrupted = (stop is not None and not sim.finished and k < n_periods
                            and bool(stop()))
@@ -170,8 +170,8 @@ def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
         bar.close()
     stop_reason = sim.stop_reason or ("interrupted" if interrupted else "end_time")
     arrays = rec.arrays(params)
-    stats = sim.stats
-    steps = int(stats[0])
+    stats = sim.stats[0]
+    steps = int(stats["steps"])
     lib = libration_at_lengths(arrays["deployed_length"][:, 0],
                                arrays["libration_in_plane"][:, 0])
     summary = {
@@ -185,10 +185,10 @@ def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
         "stages": params.stages,
         "steps": steps,
         "steps_per_second": steps / wall if wall > 0 else None,
-        "newton_iterations_mean": float(stats[1] / steps) if steps else 0.0,
-        "newton_iterations_max": int(stats[2]),
-        "jacobian_evaluations": int(stats[4]),
-        "residual_max": float(stats[3]),
+        "newton_iterations_mean": float(stats["newton_iterations"] / steps) if steps else 0.0,
+        "newton_iterations_max": int(stats["newton_iterations_max"]),
+        "jacobian_evaluations": int(stats["jacobian_evaluations"]),
+        "residual_max": float(stats["residual_max"]),
         "step_halvings": sim.halvings,
         "divisions": sim.divisions,
         "final_deployed_length_m": arrays["deployed_length"][-1].tolist(),

@@ -17,10 +17,24 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .control.laws import SampledPD, continuous_pd, jam_schedule, thrust_command_n
-from .integrator.gauss import STAT_COUNT, STAT_ITER_MAX, STAT_RES_MAX, advance
+from .integrator.gauss import (
+    CONTROL_HELD,
+    CONTROL_SAMPLED,
+    STATUS_END,
+    PeriodPlan,
+    add_stats,
+    advance_periods,
+    advance_steps,
+    allocate_memory,
+    allocate_step_work,
+    copy_memory,
+    kernel_state,
+    new_stats,
+)
 from .integrator.tableaux import gauss_legendre
 from .model import kernels
 from .model.frames import rotation_b2g
+from .model.kernels import Controls, KernelSetup, ModelConstants, NewtonSettings, StageTableau
 from .model.outputs import (
     hub_inertia_kg_m2,
     hub_mass_kg,
@@ -94,22 +108,36 @@ class Simulation:
         self.dt_s = params.control_period_s / self.steps_per_period
         self._continuous_law = continuous_pd(params)
         self._sampled_law = SampledPD(params)
-        A = self.tableau.A
-        self._A, self._Ab = A, A @ A
-        self._b, self._c, self._bA = self.tableau.b, self.tableau.c, self.tableau.b @ A
-        self._prm = np.zeros(kernels.P_COUNT)
-        self._prm[kernels.P_RHOA] = params.rho_a_kg_m
-        self._prm[kernels.P_EA] = params.ea_n
-        self._prm[kernels.P_MRU] = params.remote_unit_mass_kg
-        self._prm[kernels.P_MU] = params.sun_mu_m3_s2 if params.sun_gravity else 0.0
-        self._prm[kernels.P_MS0] = params.hub_mass_kg
-        self._prm[kernels.P_WRAP] = math.radians(params.wrap_angle_deg)
-        self._anchor = params.anchor_positions_body_m
         self._frames = anchor_frames(params)
-        self._yprime = self._frames[:, 1, :].copy()
-        self._Lmax = params.division_lengths_m.copy()
+        self._anchor = params.anchor_positions_body_m
+        A = self.tableau.A
+        #: the kernels' record of everything that no step changes (see model/kernels.py)
+        self.setup = KernelSetup(
+            tableau=StageTableau(A=A, A2=A @ A, b=self.tableau.b, c=self.tableau.c,
+                                 bA=self.tableau.b @ A),
+            model=ModelConstants(
+                rho_a_kg_m=float(params.rho_a_kg_m), ea_n=float(params.ea_n),
+                remote_unit_mass_kg=float(params.remote_unit_mass_kg),
+                sun_mu_m3_s2=float(params.sun_mu_m3_s2 if params.sun_gravity else 0.0),
+                hub_mass0_kg=float(params.hub_mass_kg),
+                hub_inertia0_kg_m2=np.ascontiguousarray(params.hub_inertia_kg_m2, dtype=float),
+                anchor_body_m=np.ascontiguousarray(self._anchor, dtype=float),
+                thrust_axis_body=self._frames[:, 1, :].copy(),
+                anchor_frames=np.ascontiguousarray(self._frames),
+                division_length_m=np.asarray(params.division_lengths_m, dtype=float).copy(),
+                wrap_rad=math.radians(params.wrap_angle_deg)),
+            law=self._continuous_law,
+            continuous_control=control == "continuous",
+            newton=NewtonSettings(tolerance=float(params.newton_tolerance),
+                                  max_iterations=int(params.newton_max_iterations),
+                                  jacobian_reuse_steps=int(params.jacobian_reuse_steps)),
+        )
+        self._plan = PeriodPlan(
+            control_mode=CONTROL_SAMPLED if control == "sampled" else CONTROL_HELD,
+            sampled_law=self._sampled_law, steps_per_period=self.steps_per_period,
+            dt_s=self.dt_s, control_period_s=self.control_period_s,
+            end_time_s=float(params.end_time_s))
         self._Ls = params.standard_lengths_m
-        self._H0 = params.hub_inertia_kg_m2
         #: called (no arguments) right before each compiled integrator call, or None
         self.before_kernel: Callable[[], None] | None = None
         self.reset()
@@ -124,23 +152,33 @@ class Simulation:
         self.divisions = 0
         self.last_torque_body_nm = np.zeros(3)
         self.last_thrust_n = thrust_command_n(self.params, self.jammed)
-        self.stats = np.zeros(STAT_COUNT)
-        self._period_stats = np.zeros(STAT_COUNT)
+        #: Newton statistics of the run and of the last control period (STEP_STATS)
+        self.stats = new_stats()
+        self._period_stats = new_stats()
         self._period_index = 0
         self.halvings = 0
+        self._new_layout()
+
+    def _new_layout(self) -> None:
+        """Memory and scratch for the current node layout (at reset and on division):
+        the next step evaluates a fresh Jacobian and predicts without extrapolation."""
+        s, nodes = self.params.stages, self.state.x.shape[0]
+        self._memory = allocate_memory(s, nodes, self.params.tether_count,
+                                       self.params.jacobian_reuse_steps)
+        self._work = allocate_step_work(s, nodes, self.params.tether_count)
 
     #: The attributes that advance(), jam() and reset() change: fork() copies them,
     #: adopt() takes them over; everything else is set up once and only read.
     EVOLVING = ("state", "jammed", "_pending_jams", "stop_reason", "divisions",
                 "last_torque_body_nm", "last_thrust_n", "stats", "_period_stats",
-                "_period_index", "halvings")
+                "_period_index", "halvings", "_memory")
 
     def fork(self) -> Simulation:
         """An independent copy of the evolving state that shares the immutable setup.
 
-        Advancing the fork leaves this simulation untouched (and costs no set-up):
-        the lockstep simulator integrates a period ahead on a fork while it waits
-        for the commands, then `adopt`s it or throws it away.
+        Advancing the fork leaves this simulation untouched (it has its own scratch
+        arrays): the lockstep simulator integrates a period ahead on a fork while it
+        waits for the commands, then `adopt`s it or throws it away.
         """
         other = copy.copy(self)
         other.before_kernel = None
@@ -150,7 +188,11 @@ class Simulation:
                 value = value.copy()
             elif isinstance(value, list):
                 value = list(value)  # of immutable tuples
+            elif name == "_memory":
+                value = copy_memory(value)
             setattr(other, name, value)
+        other._work = allocate_step_work(self.params.stages, self.state.x.shape[0],
+                                         self.params.tether_count)
         return other
 
     def adopt(self, other: Simulation) -> None:
@@ -159,6 +201,7 @@ class Simulation:
             raise ValueError("adopt() takes a fork of this simulation")
         for name in self.EVOLVING:
             setattr(self, name, getattr(other, name))
+        self._work = other._work
 
     @property
     def t_s(self) -> float:
@@ -175,6 +218,8 @@ class Simulation:
             raise ValueError(f"tether index {tether_index} out of range 0..{m - 1}")
         self.jammed[int(tether_index)] = True
         self.state.pdot[int(tether_index)] = 0.0
+        # the transport terms changed: a fresh Jacobian for the next step
+        self._memory.jacobian_age[0] = self.params.jacobian_reuse_steps
 
     # ------------------------------------------------------------------ stepping
     def advance(self, torque_body_nm: np.ndarray | None = None,
@@ -203,10 +248,62 @@ class Simulation:
         thrust = np.where(self.jammed, 0.0, np.asarray(thrust_n, dtype=float))
         self.last_torque_body_nm = np.asarray(torque_body_nm, dtype=float).copy()
         self.last_thrust_n = thrust
-        self._period_stats[:] = 0.0
+        self._period_stats[:] = 0
         self._period_index += 1
+        self._finish_period(self.steps_per_period)
+
+    def advance_periods(self, n_periods: int) -> int:
+        """Integrate up to n_periods control periods with the case's own commands, in
+        compiled code: the same result, bit for bit, as n_periods calls of advance()
+        without arguments (continuous, sampled and off control; external control and
+        jam times fall back to advance()). Returns the periods integrated (fewer at a
+        stop)."""
+        done_total = 0
+        while done_total < n_periods and not self.finished:
+            periods = n_periods - done_total
+            if self.control == "external" or self._pending_jams:
+                if self._pending_jams:
+                    t_jam = self._pending_jams[0][1]
+                    periods = min(periods, int((t_jam - self.state.t_s)
+                                               // self.control_period_s))
+                if self.control == "external" or periods <= 0:
+                    self.advance()  # the period with the jam, or external commands
+                    done_total += 1
+                    continue
+            done_total += self._compiled_periods(periods)
+        return done_total
+
+    def _compiled_periods(self, n_periods: int) -> int:
+        thrust = np.where(self.jammed, 0.0, thrust_command_n(self.params, self.jammed))
+        st = self.state
+        if self.before_kernel is not None:
+            self.before_kernel()
+        status, periods, steps_in, t, torque = advance_periods(
+            self.setup, self._plan, kernel_state(st), thrust, st.t_s, self._period_index,
+            n_periods, self._memory, self._work, self.stats, self._period_stats)
+        st.t_s = t
+        self.last_thrust_n = thrust
+        self.last_torque_body_nm = torque.copy() if self.control == "sampled" else np.zeros(3)
+        if status == STATUS_END:
+            self._period_index += periods
+            self.stop_reason = "end_time"
+            return periods
+        if status == kernels.STATUS_OK:
+            self._period_index += periods
+            return periods
+        # an event inside period periods + 1: handle it and finish that period here
+        self._period_index += periods + 1
+        self._handle(status, self.dt_s, thrust, self.last_torque_body_nm)
+        if not self.finished:
+            self._finish_period(self.steps_per_period - steps_in - (
+                1 if status == kernels.STATUS_FAILED else 0))
+        return periods + 1
+
+    def _finish_period(self, steps_left: int) -> None:
+        """Run the remaining steps of the current period (jams inside it included) and
+        land on its end."""
+        thrust = self.last_thrust_n
         t_end_period = self._period_index * self.control_period_s
-        steps_left = self.steps_per_period
         while steps_left > 0 and not self.finished:
             n = steps_left
             jam_now = None
@@ -238,16 +335,23 @@ class Simulation:
         while done_total < n_steps and not self.finished:
             status, done = self._kernel(n_steps - done_total, dt, thrust, torque)
             done_total += done
-            if status == kernels.STATUS_DIVIDE:
-                self._divide_ready_tethers()
-            elif status == kernels.STATUS_WRAP:
-                self.stop_reason = "wrap"
-            elif status == kernels.STATUS_FAILED:
-                if not self._retry_halved(dt, thrust, torque, self.params.max_step_halvings):
-                    self.stop_reason = "step_failed"
-                else:
-                    done_total += 1
+            if self._handle(status, dt, thrust, torque):
+                done_total += 1
         return done_total
+
+    def _handle(self, status: int, dt: float, thrust: np.ndarray,
+                torque: np.ndarray) -> bool:
+        """React to a kernel status; True if a failed step was redone by halving."""
+        if status == kernels.STATUS_DIVIDE:
+            self._divide_ready_tethers()
+        elif status == kernels.STATUS_WRAP:
+            self.stop_reason = "wrap"
+        elif status == kernels.STATUS_FAILED:
+            if not self._retry_halved(dt, thrust, torque, self.params.max_step_halvings):
+                self.stop_reason = "step_failed"
+                return False
+            return True
+        return False
 
     def _retry_halved(self, dt: float, thrust: np.ndarray, torque: np.ndarray,
                       levels: int) -> bool:
@@ -269,38 +373,27 @@ class Simulation:
 
     def _divide_ready_tethers(self) -> None:
         """Insert a node in every tether whose variable-length element reached L_max."""
+        divided = False
         for j in range(self.state.tether_count):
             n1 = self.state.node_start[j]
-            if self.state.p[n1 + 1] - self.state.p[n1] >= self._Lmax[j]:
+            if self.state.p[n1 + 1] - self.state.p[n1] >= self.setup.model.division_length_m[j]:
                 self.state = divide_first_element(self.state, j, self._Ls[j])
                 self.divisions += 1
+                divided = True
+        if divided:
+            self._new_layout()
 
     def _kernel(self, n_steps: int, dt: float, thrust: np.ndarray, torque: np.ndarray):
         st = self.state
-        p = self.params
-        ctrl = kernels.CONTROL_CONTINUOUS if self.control == "continuous" else kernels.CONTROL_HELD
-        law = self._continuous_law
-        t_box = st.t_s
-        stats = np.zeros(STAT_COUNT)
         if self.before_kernel is not None:
             self.before_kernel()  # e.g. a thread handshake: the kernel releases the GIL
-        status, done = advance(
-            n_steps, t_box, dt, self._A, self._Ab, self._b, self._c, self._bA,
-            st.hub, st.x, st.v, st.p, st.pdot, st.node_start, st.node_count,
-            self._anchor, self._yprime, thrust, st.p1_initial,
-            self._prm, self._H0, ctrl, torque, law.kp, law.kd, law.inertia_kg_m2,
-            law.initial_rotation, law.desired_omega_rad_s,
-            p.newton_tolerance, p.newton_max_iterations, p.jacobian_reuse_steps, self._Lmax,
-            self._frames,            self._prm[kernels.P_WRAP], st.Ua, st.Uh, stats)
-        st.t_s = t_box + done * dt
-        self.stats[:STAT_ITER_MAX] += stats[:STAT_ITER_MAX]
-        self.stats[STAT_ITER_MAX] = max(self.stats[STAT_ITER_MAX], stats[STAT_ITER_MAX])
-        self.stats[STAT_RES_MAX] = max(self.stats[STAT_RES_MAX], stats[STAT_RES_MAX])
-        self.stats[STAT_RES_MAX + 1:] += stats[STAT_RES_MAX + 1:]
-        ps = self._period_stats
-        ps[:STAT_ITER_MAX] += stats[:STAT_ITER_MAX]
-        ps[STAT_ITER_MAX] = max(ps[STAT_ITER_MAX], stats[STAT_ITER_MAX])
-        ps[STAT_RES_MAX] = max(ps[STAT_RES_MAX], stats[STAT_RES_MAX])
+        stats = new_stats()
+        status, done = advance_steps(
+            self.setup, kernel_state(st), Controls(thrust, torque), st.t_s, dt, n_steps,
+            self._memory, self._work, stats)
+        st.t_s = st.t_s + done * dt
+        add_stats(self.stats, stats)
+        add_stats(self._period_stats, stats)
         return status, done
 
     # ------------------------------------------------------------------ outputs
@@ -360,8 +453,8 @@ class Simulation:
             remote_unit_spin_rate_radps=out.remote_unit_spin_rate_rad_s,
             element_count=out.element_count,
             jammed=self.jammed.copy(),
-            newton_iterations=int(ps[STAT_ITER_MAX]),
-            residual=float(ps[STAT_RES_MAX]),
+            newton_iterations=int(ps[0]["newton_iterations_max"]),
+            residual=float(ps[0]["residual_max"]),
             constraint_violation_m=self.constraint_violation_m(),
             control_torque_body_nm=self.control_torque_now(),
             thrust_n=self.last_thrust_n.copy(),

@@ -9,41 +9,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..model.frames import euler_from_quaternion_xyzw, rotation_b2g
-from ..model.kernels import desired_attitude, gravity_gradient_torque_body, pd_net_torque
 from ..model.parameters import ModelParameters
-
-
-@dataclass(frozen=True)
-class PDLaw:
-    """PD attitude law of Eq. 35 with diagonal gains (N m/rad, N m s/rad).
-
-    The law uses the nominal hub inertia H_s (the controller's model of the hub) and
-    cancels the gravity-gradient torque it predicts from the hub's position.
-    """
-
-    kp: np.ndarray
-    kd: np.ndarray
-    inertia_kg_m2: np.ndarray
-    desired_omega_rad_s: np.ndarray
-    initial_rotation: np.ndarray
-    sun_mu_m3_s2: float
-
-    def torque_body_nm(self, t_s: float, euler_rad: np.ndarray, omega_body_rad_s: np.ndarray,
-                       hub_position_m: np.ndarray) -> np.ndarray:
-        """Control torque M_s,c (body frame, N m) for the state at time t_s."""
-        th_d, thd_d, thdd_d = desired_attitude(float(t_s), self.initial_rotation,
-                                               self.desired_omega_rad_s)
-        euler = np.asarray(euler_rad, dtype=float)
-        net = pd_net_torque(euler.copy(), np.asarray(omega_body_rad_s, dtype=float),
-                            th_d, thd_d, thdd_d, self.kp, self.kd, self.inertia_kg_m2)
-        gravity = gravity_gradient_torque_body(euler, np.asarray(hub_position_m, dtype=float),
-                                               self.inertia_kg_m2, self.sun_mu_m3_s2)
-        return net - gravity
+from .pd import PDLaw
 
 
 def _law(params: ModelParameters, kp: np.ndarray, kd: np.ndarray) -> PDLaw:

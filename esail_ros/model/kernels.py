@@ -1,5 +1,5 @@
-"""Compiled kernels of the tether–hub model: stage residuals of the Gauss–Legendre
-collocation equations, their exact Jacobian, and the structured linear solve.
+"""Compiled kernels of the tether–hub model: the stage residuals of the Gauss–Legendre
+collocation equations and their exact Jacobian (docs/model.md §7).
 
 Unknowns of one step (s stages): for every free tether node the stage accelerations
 a_{n,i} (3 each, relative to the hub's centre of mass, global axes) and for the hub
@@ -14,39 +14,30 @@ an unknown: its position, velocity and acceleration follow from the hub (constra
 eliminated), and its equation row gives the anchor reaction λ (force of the hub on the
 tether), which acts back on the hub together with the momentum flux of the reeled-out
 material. The Jacobian is block tridiagonal per tether (block = one node, all stages)
-with a border for the hub unknowns, coupled to each tether only through its first free
-node and, by the frame acceleration b = K_Vs − g(X_s), weakly to every node; it is
-solved by block Thomas elimination per tether and a Schur complement for the hub.
+with a border for the hub unknowns; `integrator/block_solve.py` factors it.
+
+Kernel inputs are records (named tuples, built once per run or per call):
+`KernelSetup` (tableau, model constants, control law, Newton settings: never change
+during a run), `KernelState` (the arrays of `tether.SystemState`), `Controls` (thrust
+and held torque of the current period) and `Workspace` (preallocated arrays the kernels
+fill). `assemble(setup, state, controls, t0, dt, want_jac, work)` is the residual and
+Jacobian; it is split into the stage state, the tether rows, the anchor reaction, the
+hub rows and the stage coupling below.
 
 Notation inside kernels follows docs/model.md (X, p, L_p, eps, T); units are SI.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
-from .frames import (
-    axis_angle_rotation,
-    euler_from_rotation,
-    kinematic_matrix,
-    kinematic_matrix_inverse,
-    kinematic_matrix_inverse_rate,
-    rotation_b2g,
-    rotation_b2g_derivatives,
-)
-
-# Indices into the float parameter vector `prm` handed to the kernels.
-P_RHOA = 0  # tether mass per length ρA, kg/m
-P_EA = 1  # axial stiffness EA, N
-P_MRU = 2  # remote unit mass, kg
-P_MU = 3  # Sun's gravitational parameter (0 without the Sun), m³/s²
-P_MS0 = 4  # hub mass at t = 0, kg
-P_WRAP = 5  # wrap threshold of the libration angles, rad
-P_COUNT = 6
-
-CONTROL_HELD = 0  # torque given, held over the step (sampled / external / off)
-CONTROL_CONTINUOUS = 1  # paper's PD law evaluated at every stage time
+from ..control.pd import PDLaw, desired_attitude, pd_net_torque, pd_net_torque_jacobian
+from .dense import add3, cross3, mm, mmt, mtv3, mv3, skew3, sub3
+from .frames import kinematic_matrix, rotation_b2g, rotation_b2g_derivatives
+from .gravity import gravity_gradient_torque_body, sun_gravity, tidal_tensor_into
 
 STATUS_OK = 0
 STATUS_DIVIDE = 1  # a tether's variable-length element reached L_max
@@ -55,157 +46,549 @@ STATUS_FAILED = 3  # Newton did not converge
 
 
 # ----------------------------------------------------------------------------
-# small vector helpers (scalar code: no temporaries in the hot loops)
+# records
+# ----------------------------------------------------------------------------
+class StageTableau(NamedTuple):
+    """The Gauss–Legendre tableau in the forms the kernels use: A, A² (position weights),
+    b, c and bᵀA (position update)."""
+
+    A: np.ndarray
+    A2: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    bA: np.ndarray
+
+
+class ModelConstants(NamedTuple):
+    """Physical constants of a run (SI). Anchors, thrust axes and anchor frames are in
+    body axes, one row per tether."""
+
+    rho_a_kg_m: float
+    ea_n: float
+    remote_unit_mass_kg: float
+    sun_mu_m3_s2: float  # 0 without the Sun
+    hub_mass0_kg: float  # hub mass at t = 0, stored tether included
+    hub_inertia0_kg_m2: np.ndarray  # (3, 3) at t = 0
+    anchor_body_m: np.ndarray  # (m, 3)
+    thrust_axis_body: np.ndarray  # (m, 3) Y' of each anchor frame
+    anchor_frames: np.ndarray  # (m, 3, 3) rows X', Y', Z'
+    division_length_m: np.ndarray  # (m,) L_max of the variable-length element
+    wrap_rad: float
+
+
+class NewtonSettings(NamedTuple):
+    """Stopping and reuse rules of the simplified Newton iteration (docs/model.md §7)."""
+
+    tolerance: float  # e_max on the RMS stage residual
+    max_iterations: int  # q_max
+    jacobian_reuse_steps: int  # age limit of a factorization, in steps
+
+
+class KernelSetup(NamedTuple):
+    """Everything the kernels read and no step changes: built once per run."""
+
+    tableau: StageTableau
+    model: ModelConstants
+    law: PDLaw  # the continuous PD law (used when continuous_control)
+    continuous_control: bool
+    newton: NewtonSettings
+
+
+class KernelState(NamedTuple):
+    """The evolving arrays of `tether.SystemState`, updated in place by a step."""
+
+    hub: np.ndarray  # (12,) X_s, V_s, Θ, ω
+    x: np.ndarray  # (Nn, 3)
+    v: np.ndarray  # (Nn, 3)
+    p: np.ndarray  # (Nn,)
+    pdot: np.ndarray  # (m,)
+    node_start: np.ndarray  # (m,) int64
+    node_count: np.ndarray  # (m,) int64
+    p1_initial: np.ndarray  # (m,)
+    Ua: np.ndarray  # (s, Nn, 3) stage accelerations (predictor of the next step)
+    Uh: np.ndarray  # (s, 9) hub stage unknowns
+
+
+class Controls(NamedTuple):
+    """Commands held over a control period."""
+
+    thrust_n: np.ndarray  # (m,) tangential thrust per remote unit
+    torque_body_nm: np.ndarray  # (3,) control torque (held modes; ignored if continuous)
+
+
+class BlockJacobian(NamedTuple):
+    """The stage Jacobian in blocks (integrator/block_solve.py factors it): Dg, Up
+    (Nn, 3s, 3s) diagonal and upper node blocks, Bm (Nn, 3s, 9s) hub columns, Cm
+    (m, 9s, 3s) hub rows against each tether's first free node, Hh (9s, 9s)."""
+
+    Dg: np.ndarray
+    Up: np.ndarray
+    Bm: np.ndarray
+    Cm: np.ndarray
+    Hh: np.ndarray
+
+
+class StageWork(NamedTuple):
+    """Per-stage arrays of the residual: stage positions, velocities, the mass-weighted
+    acceleration term of every row, the hub translation row, the tidal tensor, and the
+    desired attitude cached by stage time."""
+
+    xs: np.ndarray  # (Nn, 3) stage positions
+    vs: np.ndarray  # (Nn, 3) stage velocities
+    acc: np.ndarray  # (Nn, 3) a + b − G x: the mass-weighted term of every row
+    r_Vs: np.ndarray  # (3,) hub translation row of the current stage
+    Gs: np.ndarray  # (s, 3, 3) tidal tensor per stage
+    desired: np.ndarray  # (s, 9) Θ_d, Θ̇_d, Θ̈_d at the stage times desired_t_s
+    desired_t_s: np.ndarray  # (s,) stage times of `desired` (NaN: none yet)
+    dR_unused: np.ndarray  # (3, 3, 3) placeholder for ∂T_b2g/∂Θ when no Jacobian is built
+
+
+class LocalDerivatives(NamedTuple):
+    """Per-stage local derivatives of the rows, combined by `_couple_stages`."""
+
+    Kd: np.ndarray  # (s, Nn, 3, 3) ∂row n/∂x_n
+    Ko: np.ndarray  # (s, Nn, 3, 3) ∂row n/∂x_{n+1} = ∂row n+1/∂x_n
+    Md: np.ndarray  # (s, Nn) ∂row n/∂a_n coefficient
+    Mo: np.ndarray  # (s, Nn) ∂row n/∂a_{n+1} coefficient
+    Cv2: np.ndarray  # (s, Nn) ∂row n/∂v_n coefficient (transport, node 2 only)
+    msum: np.ndarray  # (s, Nn) ∂row n/∂b coefficient
+    dRow_dTh: np.ndarray  # (s, Nn, 3, 3) node rows against Θ, ω, K_ω (via node 1, thrust)
+    dRow_dOm: np.ndarray
+    dRow_dKom: np.ndarray
+    dHub_dx2: np.ndarray  # (s, m, 9, 3) hub rows against node 2's x, v, a
+    dHub_dv2: np.ndarray
+    dHub_da2: np.ndarray
+    dHub_dTh: np.ndarray  # (s, 9, 3) hub rows against Θ, ω, K_ω, b, K_Θ
+    dHub_dOm: np.ndarray
+    dHub_dKom: np.ndarray
+    dHub_db: np.ndarray
+    dHub_dKth: np.ndarray
+
+
+class Workspace(NamedTuple):
+    """Arrays `assemble` fills: the residual res_a (s, Nn, 3) in N and res_h (s, 9)
+    (N, rad/s, N m), the Jacobian blocks, and their working arrays. (Small records on
+    purpose: numba counts a reference for every array of a record it binds.)"""
+
+    res_a: np.ndarray
+    res_h: np.ndarray
+    jacobian: BlockJacobian
+    stage: StageWork
+    local: LocalDerivatives
+
+
+def allocate_workspace(stages: int, node_total: int, tether_count: int) -> Workspace:
+    """A Workspace for s stages, Nn nodes and m tethers."""
+    s, Nn, m = stages, node_total, tether_count
+    z = np.zeros
+    return Workspace(
+        res_a=z((s, Nn, 3)), res_h=z((s, 9)),
+        jacobian=BlockJacobian(Dg=z((Nn, 3 * s, 3 * s)), Up=z((Nn, 3 * s, 3 * s)),
+                               Bm=z((Nn, 3 * s, 9 * s)), Cm=z((m, 9 * s, 3 * s)),
+                               Hh=z((9 * s, 9 * s))),
+        stage=StageWork(xs=z((Nn, 3)), vs=z((Nn, 3)), acc=z((Nn, 3)), r_Vs=z(3),
+                        Gs=z((s, 3, 3)), desired=z((s, 9)), desired_t_s=np.full(s, np.nan),
+                        dR_unused=z((3, 3, 3))),
+        local=LocalDerivatives(
+            Kd=z((s, Nn, 3, 3)), Ko=z((s, Nn, 3, 3)), Md=z((s, Nn)), Mo=z((s, Nn)),
+            Cv2=z((s, Nn)), msum=z((s, Nn)), dRow_dTh=z((s, Nn, 3, 3)),
+            dRow_dOm=z((s, Nn, 3, 3)), dRow_dKom=z((s, Nn, 3, 3)),
+            dHub_dx2=z((s, m, 9, 3)), dHub_dv2=z((s, m, 9, 3)), dHub_da2=z((s, m, 9, 3)),
+            dHub_dTh=z((s, 9, 3)), dHub_dOm=z((s, 9, 3)), dHub_dKom=z((s, 9, 3)),
+            dHub_db=z((s, 9, 3)), dHub_dKth=z((s, 9, 3))),
+    )
+
+
+# ----------------------------------------------------------------------------
+# physics written once: hub mass and inertia, element tension
 # ----------------------------------------------------------------------------
 @njit(cache=True, inline="always")
-def _matvec(M, v):
-    return np.array([
-        M[0, 0] * v[0] + M[0, 1] * v[1] + M[0, 2] * v[2],
-        M[1, 0] * v[0] + M[1, 1] * v[1] + M[1, 2] * v[2],
-        M[2, 0] * v[0] + M[2, 1] * v[1] + M[2, 2] * v[2],
-    ])
+def hub_mass_and_inertia(model, p1, p1_initial):
+    """m_s and H (body, kg m²) when tether j's moving node is at p1[j]: the reeled-out
+    material leaves from the anchors, H = H₀ − ρA Σ_j ΔL_j (|r_j|² I − r_j r_jᵀ)
+    (**Decision**, docs/model.md §3)."""
+    ms = model.hub_mass0_kg
+    H = model.hub_inertia0_kg_m2.copy()
+    rhoA = model.rho_a_kg_m
+    anchor = model.anchor_body_m
+    for jt in range(p1.shape[0]):
+        dL = p1_initial[jt] - p1[jt]
+        ms -= rhoA * dL
+        rr = anchor[jt, 0] ** 2 + anchor[jt, 1] ** 2 + anchor[jt, 2] ** 2
+        for a_ in range(3):
+            for c_ in range(3):
+                H[a_, c_] += rhoA * dL * anchor[jt, a_] * anchor[jt, c_]
+            H[a_, a_] -= rhoA * dL * rr
+    return ms, H
 
 
 @njit(cache=True, inline="always")
-def _matTvec(M, v):
-    return np.array([
-        M[0, 0] * v[0] + M[1, 0] * v[1] + M[2, 0] * v[2],
-        M[0, 1] * v[0] + M[1, 1] * v[1] + M[2, 1] * v[2],
-        M[0, 2] * v[0] + M[1, 2] * v[1] + M[2, 2] * v[2],
-    ])
+def element_strain(xA0, xA1, xA2, xB0, xB1, xB2, Lp):
+    """(ε, L_e, unit vector A→B) of an element of unstretched length L_p (m)."""
+    D0 = xB0 - xA0
+    D1 = xB1 - xA1
+    D2 = xB2 - xA2
+    Le = np.sqrt(D0 * D0 + D1 * D1 + D2 * D2)
+    return (Le - Lp) / Lp, Le, D0 / Le, D1 / Le, D2 / Le
 
 
 @njit(cache=True, inline="always")
-def _cross(a, b):
-    return np.array([
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ])
-
-
-@njit(cache=True)
-def _skew(a):
-    S = np.zeros((3, 3))
-    S[0, 1] = -a[2]
-    S[0, 2] = a[1]
-    S[1, 0] = a[2]
-    S[1, 2] = -a[0]
-    S[2, 0] = -a[1]
-    S[2, 1] = a[0]
-    return S
+def tension_from_strain(ea, eps):
+    """T = EA max(ε, 0) (N): no compression (docs/model.md §4)."""
+    return ea * eps if eps > 0.0 else 0.0
 
 
 # ----------------------------------------------------------------------------
-# gravity
+# assemble: residual and Jacobian of the stage equations
 # ----------------------------------------------------------------------------
 @njit(cache=True)
-def sun_gravity(X, mu):
-    """g(X) = −μ X / |X|³ (m/s²), heliocentric position X (m)."""
-    r2 = X[0] * X[0] + X[1] * X[1] + X[2] * X[2]
-    if mu == 0.0 or r2 == 0.0:
-        return np.zeros(3)
-    k = -mu / (r2 * np.sqrt(r2))
-    return np.array([k * X[0], k * X[1], k * X[2]])
+def _zero_workspace(work, want_jac):
+    work.res_a[:] = 0.0
+    work.res_h[:] = 0.0
+    if want_jac:
+        jac = work.jacobian
+        jac.Dg[:] = 0.0
+        jac.Up[:] = 0.0
+        jac.Bm[:] = 0.0
+        jac.Cm[:] = 0.0
+        jac.Hh[:] = 0.0
+        lo = work.local
+        lo.Kd[:] = 0.0
+        lo.Ko[:] = 0.0
+        lo.Md[:] = 0.0
+        lo.Mo[:] = 0.0
+        lo.Cv2[:] = 0.0
+        lo.msum[:] = 0.0
+        lo.dRow_dTh[:] = 0.0
+        lo.dRow_dOm[:] = 0.0
+        lo.dRow_dKom[:] = 0.0
+        lo.dHub_dx2[:] = 0.0
+        lo.dHub_dv2[:] = 0.0
+        lo.dHub_da2[:] = 0.0
+        lo.dHub_dTh[:] = 0.0
+        lo.dHub_dOm[:] = 0.0
+        lo.dHub_dKom[:] = 0.0
+        lo.dHub_db[:] = 0.0
+        lo.dHub_dKth[:] = 0.0
 
 
-@njit(cache=True)
-def tidal_tensor(X, mu):
-    """∂g/∂X = −(μ/|X|³)(I − 3 X̂X̂ᵀ) (1/s²): the Sun's gravity relative to the hub is G x."""
-    G = np.zeros((3, 3))
-    r2 = X[0] * X[0] + X[1] * X[1] + X[2] * X[2]
-    if mu == 0.0 or r2 == 0.0:
-        return G
-    r = np.sqrt(r2)
-    k = -mu / (r2 * r)
-    for a in range(3):
-        for c in range(3):
-            G[a, c] = -3.0 * k * X[a] * X[c] / r2
-        G[a, a] += k
-    return G
+@njit(cache=True, inline="always")
+def _stage_nodes(A, A2, ci, Ua, x0, v0, i, dt, xs, vs):
+    """Stage positions and velocities of every node from the unknowns (collocation)."""
+    s = A.shape[0]
+    for n in range(x0.shape[0]):
+        for k in range(3):
+            xv = x0[n, k] + ci * dt * v0[n, k]
+            vv = v0[n, k]
+            for j in range(s):
+                xv += dt * dt * A2[i, j] * Ua[j, n, k]
+                vv += dt * A[i, j] * Ua[j, n, k]
+            xs[n, k] = xv
+            vs[n, k] = vv
 
 
-@njit(cache=True)
-def gravity_gradient_torque_body(euler, Xs, H, mu):
-    """Gravity-gradient torque on the hub, body frame (N m): 3μ/R³ ĉ × (H ĉ)."""
-    if mu == 0.0:
-        return np.zeros(3)
-    R = rotation_b2g(euler)
-    r2 = Xs[0] * Xs[0] + Xs[1] * Xs[1] + Xs[2] * Xs[2]
-    r = np.sqrt(r2)
-    c = _matTvec(R, np.array([Xs[0] / r, Xs[1] / r, Xs[2] / r]))
-    return 3.0 * mu / (r2 * r) * _cross(c, _matvec(H, c))
+@njit(cache=True, inline="always")
+def _tether_rows(model, state, thrust_n, i, b, G, R, dR, om, Kom, ci_dt, r_Vs, want_jac,
+                 res_a, stage, local):
+    """Rows of every tether's free nodes at stage i (docs/model.md §4, §9), the anchor
+    reactions on the hub (added to r_Vs; their torque Σ r × T_b2gᵀ F_a returned) and,
+    with want_jac, the local derivatives.
 
-
-# ----------------------------------------------------------------------------
-# PD attitude law (docs/model.md §8), written so that it accepts complex Θ, ω
-# ----------------------------------------------------------------------------
-@njit(cache=True)
-def desired_attitude(t, Rd0, omega_d):
-    """Θ_d(t), Θ̇_d(t), Θ̈_d(t) for a constant desired body rate ω_d from R_d(0) = Rd0."""
-    wn = np.sqrt(omega_d[0] ** 2 + omega_d[1] ** 2 + omega_d[2] ** 2)
-    if wn > 0.0:
-        axis = omega_d / wn
-        Rd = Rd0 @ axis_angle_rotation(axis, wn * t)
-    else:
-        Rd = Rd0.copy()
-    th_d = euler_from_rotation(Rd)
-    J = kinematic_matrix(th_d)
-    thd_d = J @ omega_d
-    J1dot = kinematic_matrix_inverse_rate(th_d, thd_d)
-    Jdot = -(J @ J1dot @ J)
-    thdd_d = Jdot @ omega_d
-    return th_d, thd_d, thdd_d
-
-
-@njit(cache=True)
-def pd_net_torque(euler, omega, th_d, thd_d, thdd_d, kp, kd, H):
-    """τ_c + M_g of the PD law (Eq. 35): the torque the law makes the hub feel, body frame.
-
-    euler, omega may be complex (complex-step Jacobian); errors are wrapped to (−π, π]
-    on their real part, so ψ may grow without bound.
+    Every element adds consistent-mass, tension and (first element only) mass-transport
+    forces to its two end rows; the moving node's row is not an unknown and becomes λ;
+    the remote unit adds its lumped mass and the tangential thrust along T_b2g Y'.
+    One function for all tethers: each array is bound once per stage (numba counts a
+    reference per binding, which costs more than the arithmetic here).
     """
-    J = kinematic_matrix(euler)
-    J1 = kinematic_matrix_inverse(euler)
-    thd = _matvec(J, omega)
-    J1dot = kinematic_matrix_inverse_rate(euler, thd)
-    e = euler - th_d
-    for k in range(3):
-        turns = np.floor((e[k].real + np.pi) / (2.0 * np.pi))
-        e[k] = e[k] - 2.0 * np.pi * turns
-    ed = thd - thd_d
-    v = -kd * ed - kp * e
-    term1 = _matTvec(J, v)
-    Hw_d = _matvec(H, _matvec(J1, thd_d))
-    term2 = _matvec(H, _matvec(J1, thdd_d) + _matvec(J1dot, thd_d))
-    out = term1 + term2
-    out[0] += omega[1] * Hw_d[2] - omega[2] * Hw_d[1]
-    out[1] += omega[2] * Hw_d[0] - omega[0] * Hw_d[2]
-    out[2] += omega[0] * Hw_d[1] - omega[1] * Hw_d[0]
-    return out
+    rhoA = model.rho_a_kg_m
+    EA = model.ea_n
+    mRU = model.remote_unit_mass_kg
+    anchor, thrust_axis = model.anchor_body_m, model.thrust_axis_body
+    node_start, node_count, p0, pdot, Ua = (state.node_start, state.node_count, state.p,
+                                            state.pdot, state.Ua)
+    xs, vs, acc = stage.xs, stage.vs, stage.acc
+    Kd, Ko, Md, Mo, msum = local.Kd, local.Ko, local.Md, local.Mo, local.msum
+    dRow_dTh, dHub_dTh = local.dRow_dTh, local.dHub_dTh
+    torque_sum = (0.0, 0.0, 0.0)
+    for jt in range(node_start.shape[0]):
+        n1 = node_start[jt]
+        ne = node_count[jt] - 1
+        pd1 = pdot[jt]
+        r = (anchor[jt, 0], anchor[jt, 1], anchor[jt, 2])
+        wr = cross3(om, r)
+        # moving node kinematics (C1 eliminated)
+        x1 = mv3(R, r)
+        v1 = mv3(R, wr)
+        a1b = add3(cross3(Kom, r), cross3(om, wr))
+        a1 = mv3(R, a1b)
+        for k in range(3):
+            xs[n1, k] = x1[k]
+            vs[n1, k] = v1[k]
+        for n in range(n1, n1 + ne + 1):
+            X0, X1, X2 = xs[n, 0], xs[n, 1], xs[n, 2]
+            for k in range(3):
+                base = a1[k] if n == n1 else Ua[i, n, k]
+                acc[n, k] = base + b[k] - (G[k, 0] * X0 + G[k, 1] * X1 + G[k, 2] * X2)
+        lam0 = 0.0
+        lam1 = 0.0
+        lam2 = 0.0
+        for e in range(ne):
+            nA = n1 + e
+            nB = nA + 1
+            pA = p0[nA] + (pd1 * ci_dt if e == 0 else 0.0)
+            Lp = p0[nB] - pA
+            eps, Le, e0, e1, e2 = element_strain(xs[nA, 0], xs[nA, 1], xs[nA, 2],
+                                                 xs[nB, 0], xs[nB, 1], xs[nB, 2], Lp)
+            T = tension_from_strain(EA, eps)
+            me = rhoA * Lp
+            Maa = me / 3.0
+            Mab = me / 6.0
+            fA0 = Maa * acc[nA, 0] + Mab * acc[nB, 0] - T * e0
+            fA1 = Maa * acc[nA, 1] + Mab * acc[nB, 1] - T * e1
+            fA2 = Maa * acc[nA, 2] + Mab * acc[nB, 2] - T * e2
+            fB0 = Mab * acc[nA, 0] + Maa * acc[nB, 0] + T * e0
+            fB1 = Mab * acc[nA, 1] + Maa * acc[nB, 1] + T * e1
+            fB2 = Mab * acc[nA, 2] + Maa * acc[nB, 2] + T * e2
+            cxA = 0.0
+            cxB = 0.0
+            cvA = 0.0
+            cvB = 0.0
+            if e == 0 and pd1 != 0.0:
+                # mass transport F_p (only the variable-length element has ṗ ≠ 0)
+                cvA = 2.0 * rhoA * (pd1 / 3.0)
+                cvB = 2.0 * rhoA * (pd1 / 6.0)
+                cxA = cvA * (-pd1) / Lp
+                cxB = cvB * (-pd1) / Lp
+                D0 = xs[nB, 0] - xs[nA, 0]
+                D1 = xs[nB, 1] - xs[nA, 1]
+                D2 = xs[nB, 2] - xs[nA, 2]
+                Dd0 = vs[nB, 0] - vs[nA, 0]
+                Dd1 = vs[nB, 1] - vs[nA, 1]
+                Dd2 = vs[nB, 2] - vs[nA, 2]
+                fA0 += cvA * (-Dd0) + cxA * D0
+                fA1 += cvA * (-Dd1) + cxA * D1
+                fA2 += cvA * (-Dd2) + cxA * D2
+                fB0 += cvB * (-Dd0) + cxB * D0
+                fB1 += cvB * (-Dd1) + cxB * D1
+                fB2 += cvB * (-Dd2) + cxB * D2
+            if e == 0:
+                lam0 += fA0
+                lam1 += fA1
+                lam2 += fA2
+            else:
+                res_a[i, nA, 0] += fA0
+                res_a[i, nA, 1] += fA1
+                res_a[i, nA, 2] += fA2
+            res_a[i, nB, 0] += fB0
+            res_a[i, nB, 1] += fB1
+            res_a[i, nB, 2] += fB2
+            if not want_jac:
+                continue
+            # element stiffness k = EA/L_p eeᵀ + T/L_e (I − eeᵀ) (zero when slack)
+            ka = EA / Lp if eps > 0.0 else 0.0
+            kb = T / Le if eps > 0.0 else 0.0
+            if e == 0:
+                _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka,
+                                           kb, (e0, e1, e2), Maa, Mab, cxA, cxB, cvA, cvB,
+                                           Lp, local)
+            else:
+                ev = (e0, e1, e2)
+                for a_ in range(3):
+                    for c_ in range(3):
+                        kac = (ka - kb) * ev[a_] * ev[c_] + (kb if a_ == c_ else 0.0)
+                        Kd[i, nA, a_, c_] += kac - Maa * G[a_, c_]
+                        Kd[i, nB, a_, c_] += kac - Maa * G[a_, c_]
+                        Ko[i, nA, a_, c_] += -kac - Mab * G[a_, c_]
+                Md[i, nA] += Maa
+                Md[i, nB] += Maa
+                Mo[i, nA] += Mab
+                msum[i, nA] += Maa + Mab
+                msum[i, nB] += Maa + Mab
+        # ---- the remote unit at the tip: lumped mass, tangential thrust along T_b2g Y'
+        nt = n1 + ne
+        Fthr = thrust_n[jt]
+        yp = (thrust_axis[jt, 0], thrust_axis[jt, 1], thrust_axis[jt, 2])
+        thr = mv3(R, yp)
+        for k in range(3):
+            res_a[i, nt, k] += mRU * acc[nt, k] - Fthr * thr[k]
+        if want_jac:
+            Md[i, nt] += mRU
+            for a_ in range(3):
+                for c_ in range(3):
+                    Kd[i, nt, a_, c_] -= mRU * G[a_, c_]
+            msum[i, nt] += mRU
+            for q in range(3):
+                col = mv3(dR[q], yp)
+                for a_ in range(3):
+                    dRow_dTh[i, nt, a_, q] -= Fthr * col[a_]
+        # ---- anchor reaction on the hub: F_a = −λ − ρA ṗ² D/L_p, plus the momentum flux
+        # ρA ṗ v₁ in r_Vs; torque r × T_b2gᵀ F_a
+        Lp0 = p0[n1 + 1] - (p0[n1] + pd1 * ci_dt)
+        qf = rhoA * pd1 * pd1
+        Fa = (-lam0 - qf * (xs[n1 + 1, 0] - xs[n1, 0]) / Lp0,
+              -lam1 - qf * (xs[n1 + 1, 1] - xs[n1, 1]) / Lp0,
+              -lam2 - qf * (xs[n1 + 1, 2] - xs[n1, 2]) / Lp0)
+        for k in range(3):
+            r_Vs[k] -= Fa[k] + rhoA * pd1 * v1[k]
+        if want_jac:
+            # dRᵀ/dΘ_q part of the torque derivative
+            for q in range(3):
+                colq = cross3(r, mtv3(dR[q], Fa))
+                for a_ in range(3):
+                    dHub_dTh[i, 6 + a_, q] -= colq[a_]
+        torque_sum = add3(torque_sum, cross3(r, mtv3(R, Fa)))
+    return torque_sum
 
 
 @njit(cache=True)
-def pd_net_torque_jacobian(euler, omega, th_d, thd_d, thdd_d, kp, kd, H):
-    """∂(τ_c + M_g)/∂Θ and ∂/∂ω (3×3 each) by complex step: exact to rounding."""
-    h = 1e-30
-    dTh = np.zeros((3, 3))
-    dOm = np.zeros((3, 3))
-    ec = euler.astype(np.complex128)
-    oc = omega.astype(np.complex128)
-    thc = th_d.astype(np.complex128)
+def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, kb, ev,
+                               Maa, Mab, cxA, cxB, cvA, cvB, Lp, local):
+    """Derivatives of λ and of node 2's row through the moving node, whose position,
+    velocity and acceleration depend on the hub's Θ, ω and K_ω; and of the anchor force
+    on the hub F_a = −λ − ρA ṗ² D/L_p, F_h = F_a + ρA ṗ v₁ (once per tether and stage)."""
+    rhoA = model.rho_a_kg_m
+    n1 = state.node_start[jt]
+    nB = n1 + 1
+    pd1 = state.pdot[jt]
+    r = model.anchor_body_m[jt]
+    k = np.empty((3, 3))
+    for a_ in range(3):
+        for c_ in range(3):
+            k[a_, c_] = (ka - kb) * ev[a_] * ev[c_]
+        k[a_, a_] += kb
+    dlam_dx1 = k - Maa * G
+    dlam_dx2 = -k - Mab * G
+    dB_dx1 = -k - Mab * G
+    for a_ in range(3):
+        dlam_dx1[a_, a_] -= cxA
+        dlam_dx2[a_, a_] += cxA
+        dB_dx1[a_, a_] -= cxB
+    Kd = local.Kd
+    for a_ in range(3):
+        for c_ in range(3):
+            Kd[i, nB, a_, c_] += k[a_, c_] - Maa * G[a_, c_]
+        Kd[i, nB, a_, a_] += cxB
+    local.Md[i, nB] += Maa
+    local.Cv2[i, nB] = -cvB
+    local.msum[i, nB] += Maa + Mab
+    # kinematic derivatives of the moving node
+    dx1_dTh = np.empty((3, 3))
+    dv1_dTh = np.empty((3, 3))
+    da1_dTh = np.empty((3, 3))
+    for q in range(3):
+        col = mv3(dR[q], r)
+        colv = mv3(dR[q], wr)
+        cola = mv3(dR[q], a1b)
+        for a_ in range(3):
+            dx1_dTh[a_, q] = col[a_]
+            dv1_dTh[a_, q] = colv[a_]
+            da1_dTh[a_, q] = cola[a_]
+    Sr = skew3(r)
+    dv1_dOm = -mm(R, Sr)
+    # ∂[ω×(ω×r)]/∂ω = ω rᵀ + (ω·r) I − 2 r ωᵀ
+    Wm = np.zeros((3, 3))
+    wdr = om[0] * r[0] + om[1] * r[1] + om[2] * r[2]
+    for a_ in range(3):
+        for c_ in range(3):
+            Wm[a_, c_] = om[a_] * r[c_] - 2.0 * r[a_] * om[c_]
+        Wm[a_, a_] += wdr
+    da1_dOm = mm(R, Wm)
+    da1_dKom = dv1_dOm
+    # row B (node 2) against the hub through the moving node
+    local.dRow_dTh[i, nB] += mm(dB_dx1, dx1_dTh) + cvB * dv1_dTh + Mab * da1_dTh
+    local.dRow_dOm[i, nB] += cvB * dv1_dOm + Mab * da1_dOm
+    local.dRow_dKom[i, nB] += Mab * da1_dKom
+    q_ = rhoA * pd1 * pd1 / Lp
+    dFa_dx2 = -dlam_dx2
+    dFa_dx1 = -dlam_dx1
+    for a_ in range(3):
+        dFa_dx2[a_, a_] -= q_
+        dFa_dx1[a_, a_] += q_
+    dFa_dv2 = cvA  # × I
+    dFa_dv1 = -cvA  # × I
+    dFa_da2 = -Mab
+    dFa_da1 = -Maa
+    dFa_db = -(Maa + Mab)
+    dFa_dTh = mm(dFa_dx1, dx1_dTh) + dFa_dv1 * dv1_dTh + dFa_da1 * da1_dTh
+    dFa_dOm = dFa_dv1 * dv1_dOm + dFa_da1 * da1_dOm
+    dFa_dKom = dFa_da1 * da1_dKom
+    dFh_dTh = dFa_dTh + rhoA * pd1 * dv1_dTh
+    dFh_dOm = dFa_dOm + rhoA * pd1 * dv1_dOm
+    SrRt = mmt(Sr, R)
+    # r_Vs = m_s b − Σ F_h ; r_ω = … − Σ S(r) Rᵀ F_a
+    dHub_dx2, dHub_dv2, dHub_da2, dHub_db = (local.dHub_dx2, local.dHub_dv2, local.dHub_da2,
+                                             local.dHub_db)
+    for a_ in range(3):
+        for c_ in range(3):
+            dHub_dx2[i, jt, a_, c_] -= dFa_dx2[a_, c_]
+        dHub_dv2[i, jt, a_, a_] -= dFa_dv2
+        dHub_da2[i, jt, a_, a_] -= dFa_da2
+        dHub_db[i, a_, a_] -= dFa_db
+    tq_x2 = mm(SrRt, dFa_dx2)
+    for a_ in range(3):
+        for c_ in range(3):
+            dHub_dx2[i, jt, 6 + a_, c_] -= tq_x2[a_, c_]
+            dHub_dv2[i, jt, 6 + a_, c_] -= SrRt[a_, c_] * dFa_dv2
+            dHub_da2[i, jt, 6 + a_, c_] -= SrRt[a_, c_] * dFa_da2
+            dHub_db[i, 6 + a_, c_] -= SrRt[a_, c_] * dFa_db
+    local.dHub_dTh[i, 0:3] -= dFh_dTh
+    local.dHub_dOm[i, 0:3] -= dFh_dOm
+    local.dHub_dKom[i, 0:3] -= dFa_dKom
+    # torque S(r) Rᵀ F_a; its dRᵀ/dΘ part is added once λ is complete
+    local.dHub_dTh[i, 6:9] -= mm(SrRt, dFa_dTh)
+    local.dHub_dOm[i, 6:9] -= mm(SrRt, dFa_dOm)
+    local.dHub_dKom[i, 6:9] -= mm(SrRt, dFa_dKom)
+
+
+@njit(cache=True, inline="always")
+def _hub_rows(law, continuous_control, mu, i, ti, th, om, Xs, Kth, Kom, ms, H, torque_sum,
+              r_Vs, held_torque, want_jac, res_h, stage, local):
+    """Hub rows of stage i: r_Vs (already holding m_s b − Σ F_h), r_Θ = K_Θ − J(Θ) ω and
+    r_ω = H K_ω + ω × Hω − τ_c − M_g − Σ r × T_b2gᵀ F_a."""
+    Hom = mv3(H, om)
+    r_om = sub3(add3(mv3(H, Kom), cross3(om, Hom)), torque_sum)
+    if continuous_control:
+        th_d, thd_d, thdd_d = _desired_at_stage(law, i, ti, stage.desired, stage.desired_t_s)
+        r_om = sub3(r_om, pd_net_torque(th, om, th_d, thd_d, thdd_d, law.kp, law.kd,
+                                        law.inertia_kg_m2))
+        if want_jac:
+            dTc, dOc = pd_net_torque_jacobian(th, om, th_d, thd_d, thdd_d, law.kp, law.kd,
+                                              law.inertia_kg_m2)
+            local.dHub_dTh[i, 6:9] -= dTc
+            local.dHub_dOm[i, 6:9] -= dOc
+    else:
+        r_om = sub3(sub3(r_om, held_torque), gravity_gradient_torque_body(th, Xs, H, mu))
+    Jk = kinematic_matrix(th)
+    r_th = sub3(Kth, mv3(Jk, om))
     for k in range(3):
-        e1 = ec.copy()
-        e1[k] += 1j * h
-        f = pd_net_torque(e1, oc, thc, thd_d, thdd_d, kp, kd, H)
-        for r in range(3):
-            dTh[r, k] = f[r].imag / h
-        o1 = oc.copy()
-        o1[k] += 1j * h
-        f = pd_net_torque(ec, o1, thc, thd_d, thdd_d, kp, kd, H)
-        for r in range(3):
-            dOm[r, k] = f[r].imag / h
-    return dTh, dOm
+        res_h[i, k] = r_Vs[k]
+        res_h[i, 3 + k] = r_th[k]
+        res_h[i, 6 + k] = r_om[k]
+    if want_jac:
+        for a_ in range(3):
+            local.dHub_db[i, a_, a_] += ms
+        local.dHub_dKom[i, 6:9] += H
+        # gyroscopic ∂(ω × Hω)/∂ω = S(ω) H − S(Hω)
+        local.dHub_dOm[i, 6:9] += mm(skew3(om), H) - skew3(np.array([Hom[0], Hom[1], Hom[2]]))
+        local.dHub_dTh[i, 3:6] -= _kinematic_rate_jacobian(th, om)
+        local.dHub_dOm[i, 3:6] -= Jk
+        for a_ in range(3):
+            local.dHub_dKth[i, 3 + a_, a_] = 1.0
+
+
+@njit(cache=True, inline="always")
+def _desired_at_stage(law, i, ti, desired, desired_t_s):
+    """Θ_d, Θ̇_d, Θ̈_d at stage time ti (s), cached per stage: every Newton iteration of a
+    step asks for the same stage times."""
+    d = desired[i]
+    if desired_t_s[i] != ti:
+        th_d, thd_d, thdd_d = desired_attitude(ti, law.initial_rotation,
+                                               law.desired_omega_rad_s)
+        d[0:3] = th_d
+        d[3:6] = thd_d
+        d[6:9] = thdd_d
+        desired_t_s[i] = ti
+    return d[0:3], d[3:6], d[6:9]
 
 
 @njit(cache=True)
@@ -217,402 +600,65 @@ def _kinematic_rate_jacobian(euler, omega):
     for k in range(3):
         e1 = euler.astype(np.complex128)
         e1[k] += 1j * h
-        f = kinematic_matrix(e1) @ oc
+        f = mv3(kinematic_matrix(e1), oc)
         for r in range(3):
             D[r, k] = f[r].imag / h
     return D
 
 
-# ----------------------------------------------------------------------------
-# residual and Jacobian of the stage equations
-# ----------------------------------------------------------------------------
 @njit(cache=True)
-def allocate_system(s, Nn, m):
-    """Arrays that `assemble` fills: res_a, res_h, Dg, Up, Bm, Cm, Hh (see assemble)."""
-    return (np.zeros((s, Nn, 3)), np.zeros((s, 9)), np.zeros((Nn, 3 * s, 3 * s)),
-            np.zeros((Nn, 3 * s, 3 * s)), np.zeros((Nn, 3 * s, 9 * s)),
-            np.zeros((m, 9 * s, 3 * s)), np.zeros((9 * s, 9 * s)))
-
-
-@njit(cache=True)
-def assemble(Ua, Uh, t0, dt, A, Ab, c,
-             hub0, x0, v0, p0, pdot,
-             node_start, node_count, anchor, yprime, thrust, p1_init,
-             prm, H0, ctrl_mode, torque_held, kp, kd, Hctrl, Rd0, omega_d,
-             want_jac, res_a, res_h, Dg, Up, Bm, Cm, Hh):
-    """Residuals of the s-stage collocation equations at the unknowns (Ua, Uh).
-
-    Parameters
-    ----------
-    Ua : (s, Nn, 3) stage accelerations of every node (moving-node slots unused), m/s².
-    Uh : (s, 9) hub unknowns per stage: K_Vs (m/s²), K_Θ (rad/s), K_ω (rad/s²).
-    hub0 : (12,) X_s (m, heliocentric), V_s (m/s), Θ (rad), ω (rad/s, body) at tⁿ.
-    x0, v0 : (Nn, 3) node positions/velocities relative to the hub CoM (global axes).
-    p0 : (Nn,) material coordinates at tⁿ (m); pdot : (m,) reel rate ṗ₁ per tether (m/s).
-    Outputs res_a (s, Nn, 3) in N and res_h (s, 9) (N, rad/s, N m); with want_jac the
-    Jacobian blocks Dg, Up (Nn, 3s, 3s), Bm (Nn, 3s, 9s), Cm (m, 9s, 3s), Hh (9s, 9s).
-    """
-    s = A.shape[0]
-    m = node_start.shape[0]
-    rhoA = prm[P_RHOA]
-    EA = prm[P_EA]
-    mRU = prm[P_MRU]
-    mu = prm[P_MU]
-    ms0 = prm[P_MS0]
-
-    res_a[:] = 0.0
-    res_h[:] = 0.0
-    if want_jac:
-        Dg[:] = 0.0
-        Up[:] = 0.0
-        Bm[:] = 0.0
-        Cm[:] = 0.0
-        Hh[:] = 0.0
-
-    Nn = x0.shape[0]
-    xs = np.empty((Nn, 3))
-    vs = np.empty((Nn, 3))
-    acc = np.empty((Nn, 3))  # a + b − G x: the mass-weighted term of every row
-    Kd = np.zeros((s, Nn, 3, 3))  # ∂row n/∂x_n, stage i
-    Ko = np.zeros((s, Nn, 3, 3))  # ∂row n/∂x_{n+1} = ∂row n+1/∂x_n
-    Md = np.zeros((s, Nn))
-    Mo = np.zeros((s, Nn))
-    Cv2 = np.zeros((s, Nn))  # ∂row n/∂v_n coefficient (transport, node 2 only)
-    # per-stage hub-side local derivatives
-    dRow_dTh = np.zeros((s, Nn, 3, 3))
-    dRow_dOm = np.zeros((s, Nn, 3, 3))
-    dRow_dKom = np.zeros((s, Nn, 3, 3))
-    msum = np.zeros((s, Nn))  # ∂row n/∂b (times I)
-    Gs = np.zeros((s, 3, 3))
-    # hub rows wrt node 2 of each tether: (x, v, a) blocks for r_Vs (0:3) and r_ω (6:9)
-    dHub_dx2 = np.zeros((s, m, 9, 3))
-    dHub_dv2 = np.zeros((s, m, 9, 3))
-    dHub_da2 = np.zeros((s, m, 9, 3))
-    dHub_dTh = np.zeros((s, 9, 3))
-    dHub_dOm = np.zeros((s, 9, 3))
-    dHub_dKom = np.zeros((s, 9, 3))
-    dHub_db = np.zeros((s, 9, 3))
-    dHub_dKth = np.zeros((s, 9, 3))
-
+def _couple_stages(tab, state, dt, jac, local, Gs):
+    """Combine the per-stage local derivatives into the stage-coupled Jacobian blocks
+    (chain rule through x_i = … + Δt² Σ A²_ij a_j, v_i = … + Δt Σ A_ij a_j)."""
+    s = tab.A.shape[0]
+    m = state.node_start.shape[0]
+    Dg, Up, Bm, Cm, Hh = jac.Dg, jac.Up, jac.Bm, jac.Cm, jac.Hh
+    lo = local
+    Kd, Ko, Md, Mo, Cv2, msum = lo.Kd, lo.Ko, lo.Md, lo.Mo, lo.Cv2, lo.msum
+    dRow_dTh, dRow_dOm, dRow_dKom = lo.dRow_dTh, lo.dRow_dOm, lo.dRow_dKom
+    dHub_dx2, dHub_dv2, dHub_da2 = lo.dHub_dx2, lo.dHub_dv2, lo.dHub_da2
+    dHub_dTh, dHub_dOm, dHub_dKom = lo.dHub_dTh, lo.dHub_dOm, lo.dHub_dKom
+    dHub_db, dHub_dKth = lo.dHub_db, lo.dHub_dKth
+    A, A2 = tab.A, tab.A2
+    node_start, node_count = state.node_start, state.node_count
+    dbdK = np.empty((3, 3))
     for i in range(s):
-        ti = t0 + c[i] * dt
-        # ---- hub stage state
-        Xs = hub0[0:3] + c[i] * dt * hub0[3:6]
-        th = hub0[6:9].copy()
-        om = hub0[9:12].copy()
-        for j in range(s):
-            Xs = Xs + dt * dt * Ab[i, j] * Uh[j, 0:3]
-            th = th + dt * A[i, j] * Uh[j, 3:6]
-            om = om + dt * A[i, j] * Uh[j, 6:9]
-        KVs = Uh[i, 0:3]
-        Kth = Uh[i, 3:6]
-        Kom = Uh[i, 6:9]
-        g = sun_gravity(Xs, mu)
-        G = tidal_tensor(Xs, mu)
-        Gs[i] = G
-        b = KVs - g
-        R = rotation_b2g(th)
-        dR = rotation_b2g_derivatives(th)
-        # hub mass and inertia: the reeled-out material leaves from the anchors
-        ms = ms0
-        H = H0.copy()
-        for jt in range(m):
-            n1 = node_start[jt]
-            dL = p1_init[jt] - (p0[n1] + pdot[jt] * c[i] * dt)
-            ms -= rhoA * dL
-            r = anchor[jt]
-            rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
-            for a_ in range(3):
-                for c_ in range(3):
-                    H[a_, c_] += rhoA * dL * r[a_] * r[c_]
-                H[a_, a_] -= rhoA * dL * rr
-        # ---- node stage states
-        for n in range(Nn):
-            for k in range(3):
-                xv = x0[n, k] + c[i] * dt * v0[n, k]
-                vv = v0[n, k]
-                for j in range(s):
-                    xv += dt * dt * Ab[i, j] * Ua[j, n, k]
-                    vv += dt * A[i, j] * Ua[j, n, k]
-                xs[n, k] = xv
-                vs[n, k] = vv
-        Hom = H @ om
-        r_om = H @ Kom + _cross(om, Hom)
-        r_Vs = ms * b
-        torque_sum = np.zeros(3)
-        for jt in range(m):
-            n1 = node_start[jt]
-            ne = node_count[jt] - 1  # elements
-            r = anchor[jt]
-            wr = _cross(om, r)
-            # moving node kinematics (C1 eliminated)
-            x1 = _matvec(R, r)
-            v1 = _matvec(R, wr)
-            a1b = _cross(Kom, r) + _cross(om, wr)
-            a1 = _matvec(R, a1b)
-            for k in range(3):
-                xs[n1, k] = x1[k]
-                vs[n1, k] = v1[k]
-                acc[n1, k] = a1[k] + b[k]
-            Gx = _matvec(G, x1)
-            for k in range(3):
-                acc[n1, k] -= Gx[k]
-            for n in range(n1 + 1, n1 + ne + 1):
-                Gx = _matvec(G, xs[n])
-                for k in range(3):
-                    acc[n, k] = Ua[i, n, k] + b[k] - Gx[k]
-            lam = np.zeros(3)
-            pd1 = pdot[jt]
-            for e in range(ne):
-                nA = n1 + e
-                nB = nA + 1
-                pA = p0[nA] + (pd1 * c[i] * dt if e == 0 else 0.0)
-                Lp = p0[nB] - pA
-                D0 = xs[nB, 0] - xs[nA, 0]
-                D1 = xs[nB, 1] - xs[nA, 1]
-                D2 = xs[nB, 2] - xs[nA, 2]
-                Le = np.sqrt(D0 * D0 + D1 * D1 + D2 * D2)
-                e0, e1, e2 = D0 / Le, D1 / Le, D2 / Le
-                eps = (Le - Lp) / Lp
-                T = EA * eps if eps > 0.0 else 0.0
-                me = rhoA * Lp
-                Maa = me / 3.0
-                Mab = me / 6.0
-                fA0 = Maa * acc[nA, 0] + Mab * acc[nB, 0] - T * e0
-                fA1 = Maa * acc[nA, 1] + Mab * acc[nB, 1] - T * e1
-                fA2 = Maa * acc[nA, 2] + Mab * acc[nB, 2] - T * e2
-                fB0 = Mab * acc[nA, 0] + Maa * acc[nB, 0] + T * e0
-                fB1 = Mab * acc[nA, 1] + Maa * acc[nB, 1] + T * e1
-                fB2 = Mab * acc[nA, 2] + Maa * acc[nB, 2] + T * e2
-                cxA = 0.0
-                cxB = 0.0
-                cvA = 0.0
-                cvB = 0.0
-                if e == 0 and pd1 != 0.0:
-                    # mass transport F_p (only the variable-length element has ṗ ≠ 0)
-                    wA = pd1 / 3.0
-                    wB = pd1 / 6.0
-                    Lpdot = -pd1
-                    cvA = 2.0 * rhoA * wA
-                    cvB = 2.0 * rhoA * wB
-                    cxA = cvA * Lpdot / Lp
-                    cxB = cvB * Lpdot / Lp
-                    Dd0 = vs[nB, 0] - vs[nA, 0]
-                    Dd1 = vs[nB, 1] - vs[nA, 1]
-                    Dd2 = vs[nB, 2] - vs[nA, 2]
-                    fA0 += cvA * (-Dd0) + cxA * D0
-                    fA1 += cvA * (-Dd1) + cxA * D1
-                    fA2 += cvA * (-Dd2) + cxA * D2
-                    fB0 += cvB * (-Dd0) + cxB * D0
-                    fB1 += cvB * (-Dd1) + cxB * D1
-                    fB2 += cvB * (-Dd2) + cxB * D2
-                if e == 0:
-                    lam[0] += fA0
-                    lam[1] += fA1
-                    lam[2] += fA2
-                else:
-                    res_a[i, nA, 0] += fA0
-                    res_a[i, nA, 1] += fA1
-                    res_a[i, nA, 2] += fA2
-                res_a[i, nB, 0] += fB0
-                res_a[i, nB, 1] += fB1
-                res_a[i, nB, 2] += fB2
-                if want_jac:
-                    # element stiffness k = EA/L_p eeᵀ + T/L_e (I − eeᵀ) (zero when slack)
-                    k = np.zeros((3, 3))
-                    if eps > 0.0:
-                        ev = (e0, e1, e2)
-                        ka = EA / Lp
-                        kb = T / Le
-                        for a_ in range(3):
-                            for c_ in range(3):
-                                k[a_, c_] = (ka - kb) * ev[a_] * ev[c_]
-                            k[a_, a_] += kb
-                    if e == 0:
-                        # derivatives of λ (row A) and of row B wrt moving node and node 2
-                        dlam_dx1 = k - Maa * G
-                        dlam_dx2 = -k - Mab * G
-                        dB_dx1 = -k - Mab * G
-                        for a_ in range(3):
-                            dlam_dx1[a_, a_] -= cxA
-                            dlam_dx2[a_, a_] += cxA
-                            dB_dx1[a_, a_] -= cxB
-                        Kd[i, nB] += k - Maa * G
-                        for a_ in range(3):
-                            Kd[i, nB, a_, a_] += cxB
-                        Md[i, nB] += Maa
-                        Cv2[i, nB] = -cvB
-                        msum[i, nB] += Maa + Mab
-                        # kinematic derivatives of the moving node
-                        dx1_dTh = np.empty((3, 3))
-                        dv1_dTh = np.empty((3, 3))
-                        da1_dTh = np.empty((3, 3))
-                        for q in range(3):
-                            col = _matvec(dR[q], r)
-                            colv = _matvec(dR[q], wr)
-                            cola = _matvec(dR[q], a1b)
-                            for a_ in range(3):
-                                dx1_dTh[a_, q] = col[a_]
-                                dv1_dTh[a_, q] = colv[a_]
-                                da1_dTh[a_, q] = cola[a_]
-                        Sr = _skew(r)
-                        dv1_dOm = -(R @ Sr)
-                        # ∂[ω×(ω×r)]/∂ω = ω rᵀ + (ω·r) I − 2 r ωᵀ
-                        Wm = np.zeros((3, 3))
-                        wdr = om[0] * r[0] + om[1] * r[1] + om[2] * r[2]
-                        for a_ in range(3):
-                            for c_ in range(3):
-                                Wm[a_, c_] = om[a_] * r[c_] - 2.0 * r[a_] * om[c_]
-                            Wm[a_, a_] += wdr
-                        da1_dOm = R @ Wm
-                        da1_dKom = dv1_dOm
-                        # row B (node 2) wrt hub through the moving node
-                        dRow_dTh[i, nB] += dB_dx1 @ dx1_dTh + cvB * dv1_dTh + Mab * da1_dTh
-                        dRow_dOm[i, nB] += cvB * dv1_dOm + Mab * da1_dOm
-                        dRow_dKom[i, nB] += Mab * da1_dKom
-                        # anchor force on the hub F_a = −λ − ρA ṗ² D/L_p, F_h = F_a + ρA ṗ v1
-                        q_ = rhoA * pd1 * pd1 / Lp
-                        dFa_dx2 = -dlam_dx2
-                        dFa_dx1 = -dlam_dx1
-                        for a_ in range(3):
-                            dFa_dx2[a_, a_] -= q_
-                            dFa_dx1[a_, a_] += q_
-                        dFa_dv2 = cvA  # × I
-                        dFa_dv1 = -cvA  # × I
-                        dFa_da2 = -Mab
-                        dFa_da1 = -Maa
-                        dFa_db = -(Maa + Mab)
-                        dFa_dTh = dFa_dx1 @ dx1_dTh + dFa_dv1 * dv1_dTh + dFa_da1 * da1_dTh
-                        dFa_dOm = dFa_dv1 * dv1_dOm + dFa_da1 * da1_dOm
-                        dFa_dKom = dFa_da1 * da1_dKom
-                        dFh_dTh = dFa_dTh + rhoA * pd1 * dv1_dTh
-                        dFh_dOm = dFa_dOm + rhoA * pd1 * dv1_dOm
-                        SrRt = Sr @ R.T
-                        # r_Vs = m_s b − Σ F_h ; r_ω = … − Σ S(r) Rᵀ F_a
-                        for a_ in range(3):
-                            for c_ in range(3):
-                                dHub_dx2[i, jt, a_, c_] -= dFa_dx2[a_, c_]
-                            dHub_dv2[i, jt, a_, a_] -= dFa_dv2
-                            dHub_da2[i, jt, a_, a_] -= dFa_da2
-                            dHub_db[i, a_, a_] -= dFa_db
-                        tq_x2 = SrRt @ dFa_dx2
-                        for a_ in range(3):
-                            for c_ in range(3):
-                                dHub_dx2[i, jt, 6 + a_, c_] -= tq_x2[a_, c_]
-                                dHub_dv2[i, jt, 6 + a_, c_] -= SrRt[a_, c_] * dFa_dv2
-                                dHub_da2[i, jt, 6 + a_, c_] -= SrRt[a_, c_] * dFa_da2
-                                dHub_db[i, 6 + a_, c_] -= SrRt[a_, c_] * dFa_db
-                        dHub_dTh[i, 0:3] -= dFh_dTh
-                        dHub_dOm[i, 0:3] -= dFh_dOm
-                        dHub_dKom[i, 0:3] -= dFa_dKom
-                        # torque S(r) Rᵀ F_a; its dRᵀ/dΘ part is added once λ is complete
-                        dHub_dTh[i, 6:9] -= SrRt @ dFa_dTh
-                        dHub_dOm[i, 6:9] -= SrRt @ dFa_dOm
-                        dHub_dKom[i, 6:9] -= SrRt @ dFa_dKom
-                    else:
-                        Kd[i, nA] += k - Maa * G
-                        Kd[i, nB] += k - Maa * G
-                        Ko[i, nA] += -k - Mab * G
-                        Md[i, nA] += Maa
-                        Md[i, nB] += Maa
-                        Mo[i, nA] += Mab
-                        msum[i, nA] += Maa + Mab
-                        msum[i, nB] += Maa + Mab
-            # remote unit at the tip: lumped mass and tangential thrust along R Y'
-            nt = n1 + ne
-            Fthr = thrust[jt]
-            thr = _matvec(R, yprime[jt])
-            for k in range(3):
-                res_a[i, nt, k] += mRU * acc[nt, k] - Fthr * thr[k]
-            if want_jac:
-                Md[i, nt] += mRU
-                Kd[i, nt] -= mRU * G
-                msum[i, nt] += mRU
-                for q in range(3):
-                    col = _matvec(dR[q], yprime[jt])
-                    for a_ in range(3):
-                        dRow_dTh[i, nt, a_, q] -= Fthr * col[a_]
-            # anchor reaction on the hub
-            Lp0 = p0[n1 + 1] - (p0[n1] + pd1 * c[i] * dt)
-            Fa = np.empty(3)
-            for k in range(3):
-                D0k = xs[n1 + 1, k] - xs[n1, k]
-                Fa[k] = -lam[k] - rhoA * pd1 * pd1 * D0k / Lp0
-                r_Vs[k] -= Fa[k] + rhoA * pd1 * v1[k]
-            RtFa = _matTvec(R, Fa)
-            torque_sum += _cross(r, RtFa)
-            if want_jac:
-                # dRᵀ/dΘ_q part of the torque derivative
-                Sr = _skew(r)
-                for q in range(3):
-                    colq = Sr @ _matTvec(dR[q], Fa)
-                    for a_ in range(3):
-                        dHub_dTh[i, 6 + a_, q] -= colq[a_]
-        r_om -= torque_sum
-        # control torque (and gravity gradient on the hub)
-        if ctrl_mode == CONTROL_CONTINUOUS:
-            th_d, thd_d, thdd_d = desired_attitude(ti, Rd0, omega_d)
-            r_om -= pd_net_torque(th, om, th_d, thd_d, thdd_d, kp, kd, Hctrl)
-            if want_jac:
-                dTc, dOc = pd_net_torque_jacobian(th, om, th_d, thd_d, thdd_d, kp, kd, Hctrl)
-                dHub_dTh[i, 6:9] -= dTc
-                dHub_dOm[i, 6:9] -= dOc
-        else:
-            r_om -= torque_held
-            r_om -= gravity_gradient_torque_body(th, Xs, H, mu)
-        r_th = Kth - kinematic_matrix(th) @ om
-        for k in range(3):
-            res_h[i, k] = r_Vs[k]
-            res_h[i, 3 + k] = r_th[k]
-            res_h[i, 6 + k] = r_om[k]
-        if want_jac:
-            for a_ in range(3):
-                dHub_db[i, a_, a_] += ms
-            dHub_dKom[i, 6:9] += H
-            # gyroscopic ∂(ω × Hω)/∂ω = S(ω) H − S(Hω)
-            dHub_dOm[i, 6:9] += _skew(om) @ H - _skew(Hom)
-            dHub_dTh[i, 3:6] -= _kinematic_rate_jacobian(th, om)
-            dHub_dOm[i, 3:6] -= kinematic_matrix(th)
-            for a_ in range(3):
-                dHub_dKth[i, 3 + a_, a_] = 1.0
-
-    if not want_jac:
-        return
-    # ---- combine local derivatives into the stage-coupled Jacobian
-    for i in range(s):
+        Gi = Gs[i]
         for j in range(s):
             dij = 1.0 if i == j else 0.0
-            wx = dt * dt * Ab[i, j]
+            wx = dt * dt * A2[i, j]
             wv = dt * A[i, j]
-            # ∂b_i/∂K_Vs,j = δ_ij I − Δt² Ab_ij G_i
-            dbdK = -wx * Gs[i]
+            # ∂b_i/∂K_Vs,j = δ_ij I − Δt² A²_ij G_i
             for a_ in range(3):
-                dbdK[a_, a_] += dij
+                for c_ in range(3):
+                    dbdK[a_, c_] = -wx * Gi[a_, c_] + (dij if a_ == c_ else 0.0)
             for jt in range(m):
                 n1 = node_start[jt]
-                ne = node_count[jt] - 1
-                for n in range(n1 + 1, n1 + ne + 1):
+                last = n1 + node_count[jt] - 1
+                for n in range(n1 + 1, last + 1):
+                    ms_in = msum[i, n]
                     for a_ in range(3):
                         ra = 3 * i + a_
                         for c_ in range(3):
                             ca = 3 * j + c_
                             Dg[n, ra, ca] += wx * Kd[i, n, a_, c_]
-                            if n < n1 + ne:
+                            if n < last:
                                 Up[n, ra, ca] += wx * Ko[i, n, a_, c_]
                             # hub columns: K_Vs, K_Θ, K_ω of stage j
-                            Bm[n, ra, 9 * j + c_] += msum[i, n] * dbdK[a_, c_]
+                            Bm[n, ra, 9 * j + c_] += ms_in * dbdK[a_, c_]
                             Bm[n, ra, 9 * j + 3 + c_] += wv * dRow_dTh[i, n, a_, c_]
                             Bm[n, ra, 9 * j + 6 + c_] += (wv * dRow_dOm[i, n, a_, c_]
                                                           + dij * dRow_dKom[i, n, a_, c_])
                         Dg[n, ra, 3 * j + a_] += dij * Md[i, n] + wv * Cv2[i, n]
-                        if n < n1 + ne:
+                        if n < last:
                             Up[n, ra, 3 * j + a_] += dij * Mo[i, n]
-                # hub rows wrt node 2
+                # hub rows against node 2
                 for hr in range(9):
                     for c_ in range(3):
-                        Cm[jt, 9 * i + hr, 3 * j + c_] += (dij * dHub_da2[i, jt, hr, c_]
-                                                          + wx * dHub_dx2[i, jt, hr, c_]
-                                                          + wv * dHub_dv2[i, jt, hr, c_])
+                        Cm[jt, 9 * i + hr, 3 * j + c_] += (
+                            dij * dHub_da2[i, jt, hr, c_]
+                            + wx * dHub_dx2[i, jt, hr, c_]
+                            + wv * dHub_dv2[i, jt, hr, c_])
             for hr in range(9):
                 for c_ in range(3):
                     acc_b = 0.0
@@ -625,65 +671,59 @@ def assemble(Ua, Uh, t0, dt, A, Ab, c,
                                                       + dij * dHub_dKom[i, hr, c_])
 
 
-# ----------------------------------------------------------------------------
-# structured solve: block Thomas per tether + Schur complement for the hub
-# ----------------------------------------------------------------------------
 @njit(cache=True)
-def factor(Dg, Up, Bm, Cm, Hh, node_start, node_count, Dinv, Y, Sinv):
-    """Factor the bordered block-tridiagonal Jacobian in place of Dinv, Y, Sinv.
+def assemble(setup, state, controls, t0, dt, want_jac, work):
+    """Residuals of the s-stage collocation equations at the unknowns (state.Ua, state.Uh)
+    for the step from t0 (s) of size dt (s), into work.res_a, work.res_h; with want_jac
+    also the Jacobian blocks work.jacobian (see BlockJacobian).
 
-    The block below the diagonal equals the one above (Lo[n] = Up[n], stage structure
-    included), because element stiffness, consistent mass and tidal tensor are symmetric
-    3×3 blocks and transport terms only touch the moving node, which is not an unknown.
-    Returns False if a block is singular.
+    Per stage: the hub's stage state, the stage states of the nodes, every tether's
+    rows and anchor reaction (`_tether_rows`), the hub rows (`_hub_rows`); then the
+    stage coupling of the Jacobian (`_couple_stages`).
     """
-    m = node_start.shape[0]
-    S = Hh.copy()
-    for jt in range(m):
-        n1 = node_start[jt]
-        first = n1 + 1
-        last = n1 + node_count[jt] - 1
-        # forward elimination
-        for n in range(first, last + 1):
-            Dh = Dg[n].copy()
-            Yf = Bm[n].copy()
-            if n > first:
-                W = Up[n - 1] @ Dinv[n - 1]
-                Dh -= W @ Up[n - 1]
-                Yf -= W @ Y[n - 1]
-            Dinv[n] = np.linalg.inv(Dh)
-            Y[n] = Yf  # forward-reduced right-hand side, back-substituted below
-        # back substitution
-        Y[last] = Dinv[last] @ Y[last]
-        for n in range(last - 1, first - 1, -1):
-            Y[n] = Dinv[n] @ (Y[n] - Up[n] @ Y[n + 1])
-        S -= Cm[jt] @ Y[first]
-    Sinv[:] = np.linalg.inv(S)
-    return True
-
-
-@njit(cache=True)
-def solve(res_blk, res_hub, Up, Cm, node_start, node_count, Dinv, Y, Sinv, out_blk, out_hub):
-    """Solve J u = r with the factorization of `factor` (r in block layout (Nn, 3s))."""
-    m = node_start.shape[0]
-    z = np.zeros_like(res_blk)
-    rh = res_hub.copy()
-    for jt in range(m):
-        n1 = node_start[jt]
-        first = n1 + 1
-        last = n1 + node_count[jt] - 1
-        for n in range(first, last + 1):
-            zf = res_blk[n].copy()
-            if n > first:
-                zf -= Up[n - 1] @ (Dinv[n - 1] @ z[n - 1])
-            z[n] = zf
-        z[last] = Dinv[last] @ z[last]
-        for n in range(last - 1, first - 1, -1):
-            z[n] = Dinv[n] @ (z[n] - Up[n] @ z[n + 1])
-        rh -= Cm[jt] @ z[first]
-    uh = Sinv @ rh
-    out_hub[:] = uh
-    for jt in range(m):
-        n1 = node_start[jt]
-        for n in range(n1 + 1, n1 + node_count[jt]):
-            out_blk[n] = z[n] - Y[n] @ uh
+    tab, model, law = setup.tableau, setup.model, setup.law
+    A, A2, c = tab.A, tab.A2, tab.c
+    s = A.shape[0]
+    m = state.node_start.shape[0]
+    hub0, Uh, p, pdot, node_start = state.hub, state.Uh, state.p, state.pdot, state.node_start
+    res_a, res_h, stage, local = work.res_a, work.res_h, work.stage, work.local
+    mu = model.sun_mu_m3_s2
+    _zero_workspace(work, want_jac)
+    p1 = np.empty(m)
+    Xs = np.empty(3)
+    th = np.empty(3)
+    om = np.empty(3)
+    for i in range(s):
+        ci_dt = c[i] * dt
+        ti = t0 + ci_dt
+        # ---- hub stage state
+        for k in range(3):
+            Xs[k] = hub0[k] + ci_dt * hub0[3 + k]
+            th[k] = hub0[6 + k]
+            om[k] = hub0[9 + k]
+        for j in range(s):
+            for k in range(3):
+                Xs[k] += dt * dt * A2[i, j] * Uh[j, k]
+                th[k] += dt * A[i, j] * Uh[j, 3 + k]
+                om[k] += dt * A[i, j] * Uh[j, 6 + k]
+        g = sun_gravity(Xs, mu)
+        G = stage.Gs[i]
+        tidal_tensor_into(G, Xs, mu)
+        b = (Uh[i, 0] - g[0], Uh[i, 1] - g[1], Uh[i, 2] - g[2])
+        R = rotation_b2g(th)
+        dR = rotation_b2g_derivatives(th) if want_jac else stage.dR_unused
+        for jt in range(m):
+            p1[jt] = p[node_start[jt]] + pdot[jt] * ci_dt
+        ms, H = hub_mass_and_inertia(model, p1, state.p1_initial)
+        _stage_nodes(A, A2, c[i], state.Ua, state.x, state.v, i, dt, stage.xs, stage.vs)
+        r_Vs = stage.r_Vs
+        for k in range(3):
+            r_Vs[k] = ms * b[k]
+        Kom = Uh[i, 6:9]
+        torque_sum = _tether_rows(model, state, controls.thrust_n, i, b, G, R, dR, om, Kom,
+                                  ci_dt, r_Vs, want_jac, res_a, stage, local)
+        _hub_rows(law, setup.continuous_control, mu, i, ti, th, om, Xs, Uh[i, 3:6], Kom, ms,
+                  H, torque_sum, r_Vs, controls.torque_body_nm, want_jac, res_h, stage,
+                  local)
+    if want_jac:
+        _couple_stages(tab, state, dt, work.jacobian, local, stage.Gs)

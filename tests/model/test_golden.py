@@ -7,10 +7,18 @@ The suite checks the first PREFIX_S seconds of each run against the golden sampl
 that span (every per-sample series); `ESAIL_GOLDEN_FULL=1` runs the whole 750 s and
 also compares the snapshots and the summary, as a restructuring of the core must.
 
-Agreement: for a float array, |a − g| ≤ 1e-10 · max|g| (relative to the array's own
-scale, so that a quantity crossing zero is not judged by its zeros); integer and boolean
-arrays and shapes exactly; Newton's final residual, rounding noise below the tolerance,
-to the tolerance.
+Agreement: for a float array, |a − g| ≤ 1e-8 · max|g| + 1e-12 (relative to the array's
+own scale, so that a quantity crossing zero is not judged by its zeros; the floor, in SI
+units, for arrays that are zero but for rounding, as Case A's libration); integer and
+boolean arrays and shapes exactly; Newton's final residual, rounding noise below the
+tolerance, to the tolerance.
+
+Why 1e-8 and not rounding: the compiled core (issue #9) keeps the factored Jacobian and
+the predictor across control periods, so Newton stops at other iterates than the golden
+run's, anywhere inside its tolerance e_max = 1e-10 N on the RMS stage residual. Against
+row forces of order m_RU · |a| ≈ 1e-2 N that is 1e-8 relative per step; the 20 s
+prefixes measured 5e-10 (tensions, librations of Cases B–J). A change of the physics
+moves them by far more (a 1e-6 relative change of EA moves the tensions by 1e-6).
 """
 
 from __future__ import annotations
@@ -32,8 +40,12 @@ from tests.golden.make_golden import (
 )
 
 GOLDEN_DIR = Path(__file__).resolve().parents[1] / "golden"
-RELATIVE = 1e-10
-NOISE_KEYS = {"residual": 1e-10}
+RELATIVE = 1e-8
+FLOOR = 1e-12  # SI units
+# absolute bounds: Newton's final residual is rounding noise below its tolerance; the
+# continuous PD law's gains (1e6 N m/rad) turn the attitude's Newton-level differences
+# (1e-15 rad) into 1e-9 N m of control torque
+NOISE_KEYS = {"residual": 1e-10, "control_torque": 1e-9}
 PREFIX_S = 20.0
 FULL = os.environ.get("ESAIL_GOLDEN_FULL") == "1"
 
@@ -49,7 +61,8 @@ def _agree(name: str, key: str, got, want) -> None:
         return
     scale = float(np.max(np.abs(want))) if want.size else 0.0
     err = float(np.max(np.abs(got - want))) if want.size else 0.0
-    assert err <= RELATIVE * scale, f"{name}/{key}: max |diff| {err:.3e} > 1e-10 x {scale:.3e}"
+    assert err <= RELATIVE * scale + FLOOR, (
+        f"{name}/{key}: max |diff| {err:.3e} > 1e-8 x {scale:.3e} + 1e-12")
 
 
 @pytest.mark.timeout(900)

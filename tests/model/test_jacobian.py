@@ -4,6 +4,7 @@
 import numpy as np
 import pytest
 
+from esail_ros.integrator.gauss import kernel_state
 from esail_ros.model import kernels
 from esail_ros.model.parameters import ModelParameters
 from esail_ros.model.tether import divide_first_element
@@ -12,16 +13,12 @@ from esail_ros.simulation import Simulation
 
 def _assemble(sim, st, Ua, Uh, want_jac):
     s = sim.tableau.stages
-    Nn, m = st.x.shape[0], st.tether_count
-    res_a, res_h, Dg, Up, Bm, Cm, Hh = kernels.allocate_system(s, Nn, m)
-    law = sim._continuous_law
-    kernels.assemble(
-        Ua, Uh, st.t_s, sim.dt_s * 20, sim._A, sim._Ab, sim._c, st.hub, st.x, st.v, st.p,
-        st.pdot, st.node_start, st.node_count, sim._anchor, sim._yprime,
-        np.full(m, 0.005), st.p1_initial, sim._prm, sim._H0, kernels.CONTROL_CONTINUOUS,
-        np.zeros(3), law.kp, law.kd, law.inertia_kg_m2, law.initial_rotation,
-        law.desired_omega_rad_s, want_jac, res_a, res_h, Dg, Up, Bm, Cm, Hh)
-    return res_a, res_h, (Dg, Up, Bm, Cm, Hh)
+    work = kernels.allocate_workspace(s, st.x.shape[0], st.tether_count)
+    state = kernel_state(st)._replace(Ua=Ua, Uh=Uh)
+    controls = kernels.Controls(thrust_n=np.full(st.tether_count, 0.005),
+                                torque_body_nm=np.zeros(3))
+    kernels.assemble(sim.setup, state, controls, st.t_s, sim.dt_s * 20, want_jac, work)
+    return work.res_a, work.res_h, tuple(work.jacobian)
 
 
 def _dense(st, s, blocks):

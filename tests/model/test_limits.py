@@ -65,7 +65,7 @@ def test_small_in_plane_libration_frequency(youngs_modulus_pa):
     sim = Simulation(params)
     st = sim.state
     R = rotation_b2g(st.hub[6:9])
-    yprime = sim._yprime
+    yprime = sim.setup.model.thrust_axis_body
     for j in range(st.tether_count):
         tip = st.nodes_of(j).stop - 1
         st.v[tip] += 0.02 * (R @ yprime[j])
@@ -99,8 +99,8 @@ def test_case_a_holds_spin_and_remote_units_co_rotate():
     assert snap.hub_omega_radps[2] == pytest.approx(spin, rel=1e-7)
     np.testing.assert_allclose(snap.remote_unit_spin_rate_radps, spin, rtol=1e-6)
     assert np.abs(snap.libration_in_plane_rad).max() < 1e-6
-    assert sim.stats[2] <= 18  # the paper reports at most 18 Newton iterations
-    assert sim.stats[3] <= params.newton_tolerance
+    assert sim.stats[0]["newton_iterations_max"] <= 18  # the paper: at most 18 iterations
+    assert sim.stats[0]["residual_max"] <= params.newton_tolerance
 
 
 def test_one_au_and_free_space_give_the_same_tensions():

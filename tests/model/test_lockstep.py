@@ -39,6 +39,11 @@ def same_state(a: Simulation, b: Simulation) -> bool:
         elif isinstance(x, np.ndarray):
             if x.shape != y.shape or x.tobytes() != y.tobytes():
                 return False
+        elif name == "_memory":  # Newton's memory: factorization, predictor, ages
+            leaves = lambda mem: [*mem.factorization, *mem[1:]]  # noqa: E731
+            if any(p.shape != q.shape or p.tobytes() != q.tobytes()
+                   for p, q in zip(leaves(x), leaves(y), strict=True)):
+                return False
         elif x != y:
             return False
     return True

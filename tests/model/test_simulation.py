@@ -59,7 +59,7 @@ def test_newton_statistics_meet_tolerance():
     for _ in range(100):
         sim.advance()
         assert sim.snapshot().residual <= params.newton_tolerance
-    assert 1 <= sim.stats[2] <= 18
+    assert 1 <= sim.stats[0]["newton_iterations_max"] <= 18
 
 
 def test_batch_run_writes_documented_arrays(tmp_path):
@@ -132,5 +132,5 @@ def test_halved_steps_keep_time_and_accuracy():
         ref.advance()
     assert sim.stop_reason == "end_time" and sim.t_s == 2.0
     assert sim.halvings > 0
-    assert sim.stats[0] == 200 + sim.halvings  # each halving adds one step
+    assert sim.stats[0]["steps"] == 200 + sim.halvings  # each halving adds one step
     np.testing.assert_allclose(sim.state.x, ref.state.x, rtol=0, atol=1e-6)

@@ -1,0 +1,156 @@
+"""The PD attitude law of Eq. 35 (docs/model.md §8), compiled: the one body of the law,
+called by the integrator kernels at every stage (continuous control), by the compiled
+batch loop once per control period (sampled control) and, through `PDLaw`, by the
+controller node.
+
+Θ and ω may be complex in `pd_net_torque` (the complex-step Jacobian uses that).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ..model.dense import array3, mm, mv3, sub3
+from ..model.frames import (
+    axis_angle_rotation,
+    euler_from_rotation,
+    kinematic_matrix,
+    kinematic_matrix_inverse_rate,
+)
+from ..model.gravity import gravity_gradient_torque_body
+
+
+class PDLaw(NamedTuple):
+    """The PD attitude law: diagonal gains and the controller's model of the hub (a
+    kernel record, so the compiled code takes it as it is).
+
+    kp (N m/rad) and kd (N m s/rad) are (3,); inertia_kg_m2 is the nominal hub inertia
+    H_s the law uses; the desired attitude turns at desired_omega_rad_s (body, rad/s)
+    from initial_rotation R_d(0); sun_mu_m3_s2 (0 without the Sun) sets the
+    gravity-gradient torque the sampled law cancels.
+    """
+
+    kp: np.ndarray
+    kd: np.ndarray
+    inertia_kg_m2: np.ndarray
+    desired_omega_rad_s: np.ndarray
+    initial_rotation: np.ndarray
+    sun_mu_m3_s2: float
+
+    def torque_body_nm(self, t_s: float, euler_rad: np.ndarray, omega_body_rad_s: np.ndarray,
+                       hub_position_m: np.ndarray) -> np.ndarray:
+        """Control torque M_s,c (body frame, N m) for the state at time t_s."""
+        return pd_control_torque(self, float(t_s), np.asarray(euler_rad, dtype=float),
+                                 np.asarray(omega_body_rad_s, dtype=float),
+                                 np.asarray(hub_position_m, dtype=float))
+
+
+@njit(cache=True)
+def desired_attitude(t, Rd0, omega_d):
+    """Θ_d(t), Θ̇_d(t), Θ̈_d(t) (arrays) for a constant desired body rate ω_d from
+    R_d(0) = Rd0."""
+    wn = np.sqrt(omega_d[0] ** 2 + omega_d[1] ** 2 + omega_d[2] ** 2)
+    if wn > 0.0:
+        axis = omega_d / wn
+        Rd = mm(Rd0, axis_angle_rotation(axis, wn * t))
+    else:
+        Rd = Rd0.copy()
+    th_d = euler_from_rotation(Rd)
+    J = kinematic_matrix(th_d)
+    thd_d = array3(mv3(J, omega_d))
+    J1dot = kinematic_matrix_inverse_rate(th_d, thd_d)
+    Jdot = -mm(mm(J, J1dot), J)
+    thdd_d = array3(mv3(Jdot, omega_d))
+    return th_d, thd_d, thdd_d
+
+
+@njit(cache=True)
+def pd_net_torque(euler, omega, th_d, thd_d, thdd_d, kp, kd, H):
+    """τ_c + M_g of the PD law (Eq. 35), body frame, as a tuple:
+
+        Jᵀ(−K_D (Θ̇ − Θ̇_d) − K_P (Θ − Θ_d)) + H (J₁ Θ̈_d + J̇₁ Θ̇_d) + ω × (H J₁ Θ̇_d)
+
+    with Θ̇ = J(Θ) ω and J₁ = J⁻¹ (frames.py), written out in scalars (no allocation:
+    it runs at every stage of every Newton iteration). euler, omega may be complex
+    (complex-step Jacobian); the angle errors are wrapped to (−π, π] on their real part,
+    so ψ may grow without bound.
+    """
+    cf, sf = np.cos(euler[0]), np.sin(euler[0])
+    ct, st = np.cos(euler[1]), np.sin(euler[1])
+    w0, w1, w2 = omega[0], omega[1], omega[2]
+    # Θ̇ = J(Θ) ω
+    thd0 = w0 + sf * st / ct * w1 + cf * st / ct * w2
+    thd1 = cf * w1 - sf * w2
+    thd2 = sf / ct * w1 + cf / ct * w2
+    # wrapped angle errors and the PD terms v = −K_D ė − K_P e
+    e0 = euler[0] - th_d[0]
+    e1 = euler[1] - th_d[1]
+    e2 = euler[2] - th_d[2]
+    e0 = e0 - 2.0 * np.pi * np.floor((e0.real + np.pi) / (2.0 * np.pi))
+    e1 = e1 - 2.0 * np.pi * np.floor((e1.real + np.pi) / (2.0 * np.pi))
+    e2 = e2 - 2.0 * np.pi * np.floor((e2.real + np.pi) / (2.0 * np.pi))
+    v0 = -kd[0] * (thd0 - thd_d[0]) - kp[0] * e0
+    v1 = -kd[1] * (thd1 - thd_d[1]) - kp[1] * e1
+    v2 = -kd[2] * (thd2 - thd_d[2]) - kp[2] * e2
+    # Jᵀ v
+    t0 = v0
+    t1 = sf * st / ct * v0 + cf * v1 + sf / ct * v2
+    t2 = cf * st / ct * v0 - sf * v1 + cf / ct * v2
+    # J̇₁ for the rates Θ̇ (frames.kinematic_matrix_inverse_rate)
+    D02 = -ct * thd1
+    D11 = -sf * thd0
+    D12 = -st * sf * thd1 + ct * cf * thd0
+    D21 = -cf * thd0
+    D22 = -st * cf * thd1 - ct * sf * thd0
+    # ω_d = J₁ Θ̇_d and q = J₁ Θ̈_d + J̇₁ Θ̇_d
+    wd0 = thd_d[0] - st * thd_d[2]
+    wd1 = cf * thd_d[1] + ct * sf * thd_d[2]
+    wd2 = -sf * thd_d[1] + ct * cf * thd_d[2]
+    q0 = thdd_d[0] - st * thdd_d[2] + D02 * thd_d[2]
+    q1 = cf * thdd_d[1] + ct * sf * thdd_d[2] + D11 * thd_d[1] + D12 * thd_d[2]
+    q2 = -sf * thdd_d[1] + ct * cf * thdd_d[2] + D21 * thd_d[1] + D22 * thd_d[2]
+    h0 = H[0, 0] * wd0 + H[0, 1] * wd1 + H[0, 2] * wd2
+    h1 = H[1, 0] * wd0 + H[1, 1] * wd1 + H[1, 2] * wd2
+    h2 = H[2, 0] * wd0 + H[2, 1] * wd1 + H[2, 2] * wd2
+    return (t0 + H[0, 0] * q0 + H[0, 1] * q1 + H[0, 2] * q2 + (w1 * h2 - w2 * h1),
+            t1 + H[1, 0] * q0 + H[1, 1] * q1 + H[1, 2] * q2 + (w2 * h0 - w0 * h2),
+            t2 + H[2, 0] * q0 + H[2, 1] * q1 + H[2, 2] * q2 + (w0 * h1 - w1 * h0))
+
+
+@njit(cache=True)
+def pd_net_torque_jacobian(euler, omega, th_d, thd_d, thdd_d, kp, kd, H):
+    """∂(τ_c + M_g)/∂Θ and ∂/∂ω (3×3 each) by complex step: exact to rounding."""
+    h = 1e-30
+    dTh = np.zeros((3, 3))
+    dOm = np.zeros((3, 3))
+    ec = euler.astype(np.complex128)
+    oc = omega.astype(np.complex128)
+    thc = th_d.astype(np.complex128)
+    for k in range(3):
+        e1 = ec.copy()
+        e1[k] += 1j * h
+        f = pd_net_torque(e1, oc, thc, thd_d, thdd_d, kp, kd, H)
+        for r in range(3):
+            dTh[r, k] = f[r].imag / h
+        o1 = oc.copy()
+        o1[k] += 1j * h
+        f = pd_net_torque(ec, o1, thc, thd_d, thdd_d, kp, kd, H)
+        for r in range(3):
+            dOm[r, k] = f[r].imag / h
+    return dTh, dOm
+
+
+@njit(cache=True)
+def pd_control_torque(gains, t, euler, omega, hub_position):
+    """The law's control torque M_s,c (body, N m) for the hub state at time t (s): the
+    net torque of Eq. 35 minus the gravity-gradient torque it predicts and cancels."""
+    th_d, thd_d, thdd_d = desired_attitude(t, gains.initial_rotation,
+                                           gains.desired_omega_rad_s)
+    net = pd_net_torque(euler, omega, th_d, thd_d, thdd_d, gains.kp, gains.kd,
+                        gains.inertia_kg_m2)
+    gravity = gravity_gradient_torque_body(euler, hub_position, gains.inertia_kg_m2,
+                                           gains.sun_mu_m3_s2)
+    return array3(sub3(net, gravity))

@@ -1,0 +1,198 @@
+"""Small dense linear algebra for the compiled kernels: 3-vectors, 3×3 matrices and the
+(3s)- and (9s)-sized blocks of the stage Jacobian.
+
+Written as plain loops on purpose. numba's `@` and `np.linalg.inv` call BLAS/LAPACK,
+which costs about a microsecond per call in argument checks, copies and workspace
+allocation; for 3×3 to 18×18 matrices the loops below are 5–20× faster. An array
+allocation costs about 70 ns, so 3-vector helpers return tuples (no allocation) and the
+`*_into` forms write into a preallocated output. All accept complex input (the
+complex-step derivatives use them).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def mv3(M, v):
+    """M v for a 3×3 matrix and a 3-vector, as a tuple (no allocation)."""
+    return (M[0, 0] * v[0] + M[0, 1] * v[1] + M[0, 2] * v[2],
+            M[1, 0] * v[0] + M[1, 1] * v[1] + M[1, 2] * v[2],
+            M[2, 0] * v[0] + M[2, 1] * v[1] + M[2, 2] * v[2])
+
+
+@njit(cache=True, inline="always")
+def mtv3(M, v):
+    """Mᵀ v for a 3×3 matrix and a 3-vector, as a tuple."""
+    return (M[0, 0] * v[0] + M[1, 0] * v[1] + M[2, 0] * v[2],
+            M[0, 1] * v[0] + M[1, 1] * v[1] + M[2, 1] * v[2],
+            M[0, 2] * v[0] + M[1, 2] * v[1] + M[2, 2] * v[2])
+
+
+@njit(cache=True, inline="always")
+def cross3(a, b):
+    """a × b, as a tuple."""
+    return (a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0])
+
+
+@njit(cache=True, inline="always")
+def add3(a, b):
+    """a + b for 3-vectors (arrays or tuples), as a tuple. (Tuples' own + concatenates.)"""
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+@njit(cache=True, inline="always")
+def sub3(a, b):
+    """a − b for 3-vectors, as a tuple."""
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+@njit(cache=True, inline="always")
+def scale3(k, a):
+    """k a for a scalar k and a 3-vector, as a tuple."""
+    return (k * a[0], k * a[1], k * a[2])
+
+
+@njit(cache=True, inline="always")
+def array3(a):
+    """A 3-vector tuple as a new array."""
+    return np.array([a[0], a[1], a[2]])
+
+
+@njit(cache=True)
+def skew3(a):
+    """S(a) with S(a) b = a × b."""
+    S = np.zeros((3, 3))
+    S[0, 1] = -a[2]
+    S[0, 2] = a[1]
+    S[1, 0] = a[2]
+    S[1, 2] = -a[0]
+    S[2, 0] = -a[1]
+    S[2, 1] = a[0]
+    return S
+
+
+@njit(cache=True)
+def mm(A, B):
+    """A B for small dense matrices (new array, dtype of A)."""
+    n, k = A.shape
+    p = B.shape[1]
+    C = np.zeros((n, p), dtype=A.dtype)
+    for i in range(n):
+        for l in range(k):
+            a = A[i, l]
+            for j in range(p):
+                C[i, j] += a * B[l, j]
+    return C
+
+
+@njit(cache=True)
+def mmt(A, B):
+    """A Bᵀ for small dense matrices."""
+    n, k = A.shape
+    p = B.shape[0]
+    C = np.zeros((n, p), dtype=A.dtype)
+    for i in range(n):
+        for j in range(p):
+            acc = 0.0
+            for l in range(k):
+                acc += A[i, l] * B[j, l]
+            C[i, j] = acc
+    return C
+
+
+@njit(cache=True, inline="always")
+def mm_sub_into(C, A, B):
+    """C −= A B (in place)."""
+    n, k = A.shape
+    p = B.shape[1]
+    for i in range(n):
+        for l in range(k):
+            a = A[i, l]
+            if a != 0.0:
+                for j in range(p):
+                    C[i, j] -= a * B[l, j]
+
+
+@njit(cache=True, inline="always")
+def mm_into(C, A, B):
+    """C = A B (in place of C)."""
+    n, k = A.shape
+    p = B.shape[1]
+    for i in range(n):
+        for j in range(p):
+            C[i, j] = 0.0
+        for l in range(k):
+            a = A[i, l]
+            if a != 0.0:
+                for j in range(p):
+                    C[i, j] += a * B[l, j]
+
+
+@njit(cache=True, inline="always")
+def mv_into(y, A, x):
+    """y = A x (in place of y)."""
+    n, k = A.shape
+    for i in range(n):
+        acc = 0.0
+        for l in range(k):
+            acc += A[i, l] * x[l]
+        y[i] = acc
+
+
+@njit(cache=True, inline="always")
+def mv_sub_into(y, A, x):
+    """y −= A x (in place)."""
+    n, k = A.shape
+    for i in range(n):
+        acc = 0.0
+        for l in range(k):
+            acc += A[i, l] * x[l]
+        y[i] -= acc
+
+
+@njit(cache=True)
+def inv_into(Ainv, A, scratch):
+    """Ainv = A⁻¹ by Gauss–Jordan elimination with partial pivoting.
+
+    scratch is an (n, n) array that is overwritten. Returns False (Ainv undefined) if
+    a pivot is exactly zero or not finite.
+    """
+    n = A.shape[0]
+    for i in range(n):
+        for j in range(n):
+            scratch[i, j] = A[i, j]
+            Ainv[i, j] = 1.0 if i == j else 0.0
+    for col in range(n):
+        piv = col
+        big = abs(scratch[col, col])
+        for r in range(col + 1, n):
+            if abs(scratch[r, col]) > big:
+                big = abs(scratch[r, col])
+                piv = r
+        if not big > 0.0 or not np.isfinite(big):
+            return False
+        if piv != col:
+            for j in range(n):
+                t = scratch[col, j]
+                scratch[col, j] = scratch[piv, j]
+                scratch[piv, j] = t
+                t = Ainv[col, j]
+                Ainv[col, j] = Ainv[piv, j]
+                Ainv[piv, j] = t
+        d = 1.0 / scratch[col, col]
+        for j in range(n):
+            scratch[col, j] *= d
+            Ainv[col, j] *= d
+        for r in range(n):
+            if r != col:
+                f = scratch[r, col]
+                if f != 0.0:
+                    for j in range(n):
+                        scratch[r, j] -= f * scratch[col, j]
+                        Ainv[r, j] -= f * Ainv[col, j]
+    return True
