@@ -22,9 +22,9 @@ from sensor_msgs.msg import JointState, PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, MultiArrayDimension, UInt8MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
-from . import names
+from . import names, wire
 
-NS_PER_S = 1_000_000_000
+NS_PER_S = wire.NS_PER_S
 
 #: PointCloud2 layout of /esail/tethers/points: (name, numpy dtype, PointField datatype).
 POINT_FIELDS: tuple[tuple[str, str, int], ...] = (
@@ -40,11 +40,6 @@ POINT_DTYPE = np.dtype({
     "formats": [f[1] for f in POINT_FIELDS],
 })
 
-_PY_TO_NP = {
-    PointField.INT8: "i1", PointField.UINT8: "u1", PointField.INT16: "i2",
-    PointField.UINT16: "u2", PointField.INT32: "i4", PointField.UINT32: "u4",
-    PointField.FLOAT32: "f4", PointField.FLOAT64: "f8",
-}
 
 
 def message_class(type_name: str) -> type:
@@ -212,21 +207,8 @@ def point_cloud_from_snapshot(snap: Any) -> PointCloud2:
 
 
 def point_cloud_to_array(msg: PointCloud2) -> np.ndarray:
-    """Structured array (fields by name) of a little-endian, unorganised-or-dense PointCloud2."""
-    if msg.is_bigendian:
-        raise ValueError("PointCloud2: big-endian data is not supported")
-    formats, offsets, field_names = [], [], []
-    for f in msg.fields:
-        code = _PY_TO_NP.get(int(f.datatype))
-        if code is None:
-            raise ValueError(f"PointCloud2 field {f.name!r}: unknown datatype {f.datatype}")
-        field_names.append(f.name)
-        formats.append(("<" + code) if int(f.count) <= 1 else (f"<{code}", (int(f.count),)))
-        offsets.append(int(f.offset))
-    dtype = np.dtype({"names": field_names, "formats": formats, "offsets": offsets,
-                      "itemsize": int(msg.point_step)})
-    count = int(msg.width) * int(msg.height)
-    return np.frombuffer(bytes(msg.data), dtype=dtype, count=count)
+    """Structured array (fields by name) of a PointCloud2 (`msgs_util.wire.point_cloud_array`)."""
+    return wire.point_cloud_array(msg)
 
 
 # ---------------------------------------------------------------- joint states
@@ -385,15 +367,8 @@ def diagnostic_array(t_s: float, statuses: Sequence[DiagnosticStatus]) -> Diagno
 
 
 def diagnostic_values(msg: DiagnosticArray) -> dict[str, dict[str, str]]:
-    """{status name: {key: value}} of a DiagnosticArray, plus 'level' and 'message' keys."""
-    out: dict[str, dict[str, str]] = {}
-    for st in msg.status:
-        level = st.level[0] if isinstance(st.level, bytes | bytearray) else int(st.level)
-        values = {kv.key: kv.value for kv in st.values}
-        values["level"] = str(int(level))
-        values["message"] = st.message
-        out[st.name] = values
-    return out
+    """{status name: {key: value}} of a DiagnosticArray (`msgs_util.wire.diagnostic_values`)."""
+    return wire.diagnostic_values(msg)
 
 
 # ---------------------------------------------------------------- markers

@@ -23,6 +23,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from . import names, schemas
+from .wire import ENCAPSULATION_CDR_LE
 
 TF_TOPIC = "/tf"
 TF_MESSAGE_TYPE = "tf2_msgs/msg/TFMessage"
@@ -30,8 +31,6 @@ TF_MESSAGE_TYPE = "tf2_msgs/msg/TFMessage"
 TF_MESSAGE_DEFINITION = "geometry_msgs/TransformStamped[] transforms\n"
 #: Frame at the hub's centre of mass with the heliocentric axes (not rotating).
 FRAME_HUB_INERTIAL = "esail_hub_inertial"
-
-_ENCAPSULATION_CDR_LE = b"\x00\x01\x00\x00"
 
 
 @functools.lru_cache(maxsize=1)
@@ -106,7 +105,7 @@ def encode_tf_message(transforms: Sequence[Transform]) -> bytes:
         w.string(tr.child_frame)
         w.float64s(tuple(float(v) for v in tr.translation_m))
         w.float64s(tuple(float(v) for v in tr.rotation_xyzw))
-    return _ENCAPSULATION_CDR_LE + bytes(w.body)
+    return ENCAPSULATION_CDR_LE + bytes(w.body)
 
 
 def odometry_transforms(stamp_ns: int, hub_position_m: Sequence[float],

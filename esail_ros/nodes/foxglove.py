@@ -32,9 +32,9 @@ import threading
 from collections.abc import Sequence
 
 from msgs_util import names, qos, schemas, tf
+from msgs_util.wire import cdr_stamp_ns
 
 from . import declare_node_parameters, run_node
-from .recorder import cdr_stamp_ns
 
 NODE_NAME = "esail_foxglove"
 NODE_PARAMETERS: dict[str, object] = {

@@ -20,8 +20,8 @@ def write_recording(path: Path) -> Path:
     small zstd chunks (the reels' deployed length grows linearly, 10 m + 0.05 m/s t)."""
     from rclpy.serialization import serialize_message
 
-    from esail_ros.nodes.recorder import Ros2McapWriter
     from msgs_util import conversions as conv
+    from msgs_util.mcap_writer import Ros2McapWriter
 
     with Ros2McapWriter(path, chunk_size_bytes=4096, compression="zstd") as writer:
         writer.add_channel("/clock", "rosgraph_msgs/msg/Clock")

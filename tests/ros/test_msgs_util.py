@@ -16,9 +16,10 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message, serialize_message
 
-from esail_ros.nodes.recorder import Ros2McapWriter, cdr_stamp_ns
 from msgs_util import conversions as conv
 from msgs_util import names, qos, schemas
+from msgs_util.mcap_writer import Ros2McapWriter
+from msgs_util.wire import cdr_stamp_ns
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -70,7 +70,7 @@ def test_replay_pauses_and_refuses_bad_input(tmp_path, peer):
     from rosgraph_msgs.msg import Clock
     from std_srvs.srv import SetBool
 
-    from esail_ros.nodes.recorder import Ros2McapWriter
+    from msgs_util.mcap_writer import Ros2McapWriter
 
     # a recording without /clock: the replay makes its own
     bag = tmp_path / "tiny.mcap"

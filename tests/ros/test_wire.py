@@ -1,0 +1,190 @@
+"""msgs_util.wire against rclpy's own serialisation, and the rclpy-free layering.
+
+Every byte string here comes from rclpy.serialization.serialize_message on the real
+message types (or, for big-endian CDR, is built by hand and checked by rclpy's
+deserialize_message); the helpers must read what rclpy wrote, from rclpy's messages
+and from mcap_ros2's decoded objects (the offline reader's path) alike.
+"""
+
+from __future__ import annotations
+
+import struct
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from mcap.records import Schema
+from mcap_ros2.decoder import DecoderFactory
+from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState, PointCloud2, PointField
+from std_msgs.msg import UInt8MultiArray
+
+from msgs_util import schemas, wire
+from tests.conftest import ROOT, child_env
+
+pytestmark = pytest.mark.timeout(60)
+
+#: (sec, nanosec) at the edges of builtin_interfaces/Time (int32, uint32 < 1e9).
+STAMPS = [(0, 0), (0, 1), (12, 340_000_000), (2**31 - 1, 999_999_999), (-5, 3)]
+
+
+def _mcap_ros2_decode(msg) -> object:
+    """``msg`` serialized by rclpy, decoded by mcap_ros2 from the rosbag2 schema text."""
+    type_name = type(msg).__module__.split(".")[0] + "/msg/" + type(msg).__name__
+    schema = Schema(id=1, name=type_name, encoding=schemas.SCHEMA_ENCODING,
+                    data=schemas.schema_text(type_name).encode())
+    return DecoderFactory().decoder_for("cdr", schema)(serialize_message(msg))
+
+
+def _stamped(cls, sec: int, nanosec: int):
+    msg = cls()
+    msg.header.stamp = Time(sec=sec, nanosec=nanosec)
+    return msg
+
+
+@pytest.mark.parametrize("sec,nanosec", STAMPS)
+@pytest.mark.parametrize("cls", [Odometry, JointState, PointCloud2, WrenchStamped,
+                                 DiagnosticArray])
+def test_cdr_stamp_of_headed_messages_is_the_header_stamp(cls, sec, nanosec):
+    data = serialize_message(_stamped(cls, sec, nanosec))
+    assert data[:4] == wire.ENCAPSULATION_CDR_LE  # what rmw writes on this machine
+    assert wire.cdr_stamp_ns(data) == sec * 1_000_000_000 + nanosec
+
+
+@pytest.mark.parametrize("sec,nanosec", STAMPS)
+def test_cdr_stamp_of_clock_is_its_time(sec, nanosec):
+    data = serialize_message(Clock(clock=Time(sec=sec, nanosec=nanosec)))
+    assert wire.cdr_stamp_ns(data) == sec * 1_000_000_000 + nanosec
+
+
+@pytest.mark.parametrize("sec,nanosec", STAMPS)
+def test_cdr_stamp_of_big_endian_cdr_agrees_with_rclpy(sec, nanosec):
+    """A big-endian Clock (built by hand), which rclpy deserializes to the same time."""
+    data = wire.ENCAPSULATION_CDR_BE + struct.pack(">iI", sec, nanosec)
+    back = deserialize_message(data, Clock)
+    assert (back.clock.sec, back.clock.nanosec) == (sec, nanosec)
+    assert wire.cdr_stamp_ns(data) == sec * 1_000_000_000 + nanosec
+
+
+def test_cdr_stamp_refuses_what_is_not_plain_cdr():
+    good = serialize_message(Clock(clock=Time(sec=1, nanosec=2)))
+    assert wire.cdr_stamp_ns(good[:11]) is None  # too short for a stamp
+    assert wire.cdr_stamp_ns(b"\x00\x07" + good[2:]) is None  # XCDR2 / unknown kind
+    assert wire.cdr_stamp_ns(b"\x01\x01" + good[2:]) is None
+    # an empty UInt8MultiArray is 4 + 12 bytes of layout: readable but not a stamp;
+    # only the caller knows whether the type starts with one (schemas.header_stamp_offset)
+    assert schemas.header_stamp_offset("std_msgs/msg/UInt8MultiArray") is None
+    assert schemas.header_stamp_offset("sensor_msgs/msg/JointState") == 0
+    assert len(serialize_message(UInt8MultiArray())) >= 12
+
+
+def _cloud(points: np.ndarray, fields: list[PointField], is_bigendian: bool = False,
+           height: int = 1) -> PointCloud2:
+    msg = _stamped(PointCloud2, 3, 5)
+    msg.height, msg.width = height, points.size // height
+    msg.fields = fields
+    msg.is_bigendian = is_bigendian
+    msg.point_step = points.dtype.itemsize
+    msg.row_step = msg.point_step * msg.width
+    msg.data = points.tobytes()
+    return msg
+
+
+def _service_like_points(n: int, order: str = "<") -> np.ndarray:
+    """float32 positions and tension, uint32 tether and node (RViz's layout), padded."""
+    rng = np.random.default_rng(7)
+    dtype = np.dtype({"names": ["x", "y", "z", "tension", "tether", "node"],
+                      "formats": [order + "f4"] * 4 + [order + "u4"] * 2,
+                      "offsets": [0, 4, 8, 16, 20, 24], "itemsize": 32})
+    pts = np.zeros(n, dtype=dtype)
+    for name in ("x", "y", "z", "tension"):
+        pts[name] = rng.normal(size=n) * 100.0
+    pts["tether"] = rng.integers(1, 5, n)
+    pts["node"] = np.arange(n)
+    return pts
+
+
+def _fields(pts: np.ndarray) -> list[PointField]:
+    code = {"f4": PointField.FLOAT32, "u4": PointField.UINT32, "f8": PointField.FLOAT64}
+    return [PointField(name=name, offset=off, count=1,
+                       datatype=code[dt.base.str[1:]])
+            for name, (dt, off) in pts.dtype.fields.items()]
+
+
+@pytest.mark.parametrize("order", ["<", ">"])
+def test_point_cloud_array_reads_the_bytes_rclpy_carried(order):
+    pts = _service_like_points(11, order)
+    msg = _cloud(pts, _fields(pts), is_bigendian=order == ">")
+    for decoded in (deserialize_message(serialize_message(msg), PointCloud2),
+                    _mcap_ros2_decode(msg)):
+        got = wire.point_cloud_array(decoded)
+        assert got.dtype.names == pts.dtype.names
+        for name in pts.dtype.names:
+            np.testing.assert_array_equal(got[name], pts[name], err_msg=name)
+
+
+def test_point_cloud_array_keeps_a_multi_count_field_and_several_rows():
+    dtype = np.dtype([("xyz", "<f8", (3,)), ("rgb", "<u1", (4,))])
+    pts = np.zeros(6, dtype=dtype)
+    pts["xyz"] = np.arange(18, dtype=float).reshape(6, 3)
+    pts["rgb"] = np.arange(24).reshape(6, 4)
+    fields = [PointField(name="xyz", offset=0, datatype=PointField.FLOAT64, count=3),
+              PointField(name="rgb", offset=24, datatype=PointField.UINT8, count=4)]
+    msg = _cloud(pts, fields, height=2)
+    got = wire.point_cloud_array(deserialize_message(serialize_message(msg), PointCloud2))
+    np.testing.assert_array_equal(got["xyz"], pts["xyz"])
+    np.testing.assert_array_equal(got["rgb"], pts["rgb"])
+
+
+def test_point_cloud_array_refuses_bad_layouts_naming_them():
+    pts = _service_like_points(4)
+    bad_type = _fields(pts)
+    bad_type[3] = PointField(name="tension", offset=16, datatype=9, count=1)
+    with pytest.raises(ValueError, match="'tension'.*datatype 9"):
+        wire.point_cloud_array(_cloud(pts, bad_type))
+    short = _cloud(pts, _fields(pts))
+    short.data = short.data[:-1]
+    with pytest.raises(ValueError, match="127 bytes of data for 4 points"):
+        wire.point_cloud_array(deserialize_message(serialize_message(short), PointCloud2))
+    padded = _cloud(pts, _fields(pts), height=2)
+    padded.row_step += 8
+    with pytest.raises(ValueError, match="padded rows"):
+        wire.point_cloud_array(padded)
+
+
+def test_diagnostic_values_are_the_same_from_rclpy_and_mcap_ros2():
+    msg = _stamped(DiagnosticArray, 9, 0)
+    msg.status = [
+        DiagnosticStatus(level=DiagnosticStatus.WARN, name="esail_simulator: run",
+                         message="running", hardware_id="esail",
+                         values=[KeyValue(key="residual", value="1.25e-11"),
+                                 KeyValue(key="jammed_1", value="false")]),
+        DiagnosticStatus(level=DiagnosticStatus.STALE, name="other", message="",
+                         values=[]),
+    ]
+    want = {"esail_simulator: run": {"residual": "1.25e-11", "jammed_1": "false",
+                                     "level": "1", "message": "running"},
+            "other": {"level": "3", "message": ""}}
+    assert wire.diagnostic_values(deserialize_message(serialize_message(msg),
+                                                      DiagnosticArray)) == want
+    assert wire.diagnostic_values(_mcap_ros2_decode(msg)) == want
+
+
+def test_wire_writer_and_analysis_import_no_rclpy():
+    """The offline analysis and the shared wire modules run where rclpy is absent."""
+    code = (
+        "import sys\n"
+        "for name in ('rclpy', 'sensor_msgs', 'std_msgs', 'builtin_interfaces'):\n"
+        "    sys.modules[name] = None  # any import of them fails\n"
+        "import msgs_util.wire, msgs_util.mcap_writer, msgs_util.bag_metadata\n"
+        "import esail_ros.analysis.reader, esail_ros.analysis.cli\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=child_env(),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
