@@ -1,6 +1,9 @@
 """Post-analysis of batch results and MCAP recordings (no rclpy needed).
 
-* :mod:`~esail_ros.analysis.reader`: both sources into one :class:`RunSeries`;
+* :mod:`~esail_ros.analysis.reader`: both sources into one :class:`RunSeries`
+  (:mod:`~esail_ros.analysis.series` the data classes, :mod:`~esail_ros.analysis.read_npz`
+  the batch result, :mod:`~esail_ros.analysis.read_mcap` the recording,
+  :mod:`~esail_ros.analysis.align` its time alignment);
 * :mod:`~esail_ros.analysis.plots`: the PNG figures (overlaying several runs);
 * :mod:`~esail_ros.analysis.summary`: the summary table (Markdown, CSV);
 * :mod:`~esail_ros.analysis.study`: the paper's case study, run in parallel;

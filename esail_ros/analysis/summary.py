@@ -157,6 +157,19 @@ def summary_markdown(
     return "\n".join(lines) + "\n\n" + "\n".join(notes) + "\n"
 
 
+#: Figures of a run summary written as CSV columns after the libration, in this order.
+_CSV_FIGURES: tuple[str, ...] = (
+    "tension_hub_min_n",
+    "tension_hub_max_n",
+    "tension_remote_unit_min_n",
+    "tension_remote_unit_max_n",
+    "newton_iterations_max",
+    "constraint_violation_max_m",
+    "real_time_factor",
+    "wall_time_s",
+)
+
+
 def summary_csv_rows(
     runs: Sequence[RunSeries], lengths_m: Sequence[float] = DEFAULT_LENGTHS_M
 ) -> tuple[list[str], list[list[str]]]:
@@ -171,16 +184,7 @@ def summary_csv_rows(
     header += [f"final_deployed_length_m_tether_{j + 1}" for j in range(m)]
     for length in lengths_m:
         header += [f"libration_in_plane_deg_tether_{j + 1}_at_{length:g}_m" for j in range(m)]
-    header += [
-        "tension_hub_min_n",
-        "tension_hub_max_n",
-        "tension_remote_unit_min_n",
-        "tension_remote_unit_max_n",
-        "newton_iterations_max",
-        "constraint_violation_max_m",
-        "real_time_factor",
-        "wall_time_s",
-    ]
+    header += list(_CSV_FIGURES)
 
     def num(x: float) -> str:
         return "" if not math.isfinite(x) else repr(float(x))
@@ -195,19 +199,7 @@ def summary_csv_rows(
             vals = s["libration_in_plane_deg"][float(length)]
             vals = vals + [math.nan] * (m - len(vals))
             row += [NOT_REACHED if not math.isfinite(v) else repr(v) for v in vals]
-        row += [
-            num(s[k])
-            for k in (
-                "tension_hub_min_n",
-                "tension_hub_max_n",
-                "tension_remote_unit_min_n",
-                "tension_remote_unit_max_n",
-                "newton_iterations_max",
-                "constraint_violation_max_m",
-                "real_time_factor",
-                "wall_time_s",
-            )
-        ]
+        row += [num(s[k]) for k in _CSV_FIGURES]
         rows.append(row)
     return header, rows
 

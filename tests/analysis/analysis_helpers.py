@@ -2,18 +2,16 @@
 
 ``write_recording_from_result`` turns a batch result (read with plain
 ``np.load``, not with the reader under test) into a recording of the service's
-topics, using the real ROS message classes and ``mcap_ros2.writer`` with
-``ros2msg`` schemas assembled from the installed ``.msg`` files, as the
-recorder does. It stands in for the recorder until the live service exists,
-and is independent of the reader: quaternions come from the T_b2g of docs/model.md §2
-matrix, not from the reader's conversion.
+topics as the recorder writes it: the real ROS message classes, serialized by
+rclpy, written by the recorder's own `msgs_util.mcap_writer.Ros2McapWriter` with
+``log_time`` and ``publish_time`` on the simulation clock. It is independent of the
+reader: quaternions come from the T_b2g of docs/model.md §2 matrix, not from the
+reader's conversion.
 """
 
 from __future__ import annotations
 
 import importlib
-import re
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,56 +22,6 @@ SHORT_DT_S = 0.002
 SHORT_CASE = "E"
 SHORT_OUTPUT_INTERVAL_S = 0.01  # every control period, as the service publishes
 SHORT_SNAPSHOT_INTERVAL_S = 0.5
-
-BUILTIN = {
-    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
-    "int32", "uint32", "int64", "uint64", "string", "wstring",
-}  # fmt: skip
-
-
-def _msg_file(pkg: str, name: str) -> Path:
-    return Path(sys.prefix) / "share" / pkg / "msg" / f"{name}.msg"
-
-
-def msgdef_text(type_name: str) -> str:
-    """ros2msg schema text of ``pkg/msg/Type``: the .msg and its dependencies."""
-    pkg, _, name = type_name.split("/")
-    seen: list[str] = []
-    order: list[tuple[str, str]] = []
-
-    def deps(p: str, n: str) -> list[tuple[str, str]]:
-        out = []
-        for line in _msg_file(p, n).read_text().splitlines():
-            line = line.split("#", 1)[0].strip()
-            if not line or "=" in line.split()[0]:
-                continue
-            ftype = re.sub(r"\[.*\]$", "", line.split()[0])
-            ftype = re.sub(r"<=\d+$", "", ftype)
-            if ftype in BUILTIN or "=" in line.split(maxsplit=1)[-1].split()[0]:
-                continue
-            if ftype == "Header":
-                out.append(("std_msgs", "Header"))
-            elif "/" in ftype:
-                a, b = ftype.split("/")[0], ftype.split("/")[-1]
-                out.append((a, b))
-            else:
-                out.append((p, ftype))
-        return out
-
-    def visit(p: str, n: str) -> None:
-        for d in deps(p, n):
-            key = f"{d[0]}/{d[1]}"
-            if key not in seen:
-                seen.append(key)
-                order.append(d)
-                visit(*d)
-
-    visit(pkg, name)
-    text = _msg_file(pkg, name).read_text()
-    for p, n in order:
-        text += "\n" + "=" * 80 + f"\nMSG: {p}/{n}\n" + _msg_file(p, n).read_text()
-    return text
-
 
 def rotation_b2g(euler: np.ndarray) -> np.ndarray:
     """T_b2g of docs/model.md §2 for one (phi, theta, psi)."""
@@ -127,25 +75,6 @@ def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
-def to_plain(msg):
-    """A ROS message object as nested dicts and lists (numpy/array fields to lists)."""
-    if hasattr(msg, "get_fields_and_field_types"):
-        out = {}
-        for name, ftype in msg.get_fields_and_field_types().items():
-            value = getattr(msg, name)
-            if ftype == "octet" and isinstance(value, bytes):  # a `byte` scalar
-                value = int.from_bytes(value, "little")
-            out[name] = to_plain(value)
-        return out
-    if isinstance(msg, (bytes, bytearray)):
-        return bytes(msg)
-    if isinstance(msg, (list, tuple)):
-        return [to_plain(v) for v in msg]
-    if hasattr(msg, "tolist"):  # numpy arrays, array.array
-        return msg.tolist()
-    return msg
-
-
 def _stamp(t_s: float):
     Time = importlib.import_module("builtin_interfaces.msg").Time
     ns = int(round(t_s * 1e9))
@@ -176,7 +105,8 @@ def write_recording_from_result(
         topics (clock, odometry) and the commands at every one, as the
         service does with ``publish_rate_hz`` below the control rate.
     diagnostics_jams : bool
-        Also report ``jammed_J`` in /diagnostics (as the simulator does).
+        Also report ``jammed_J`` in /diagnostics (as the simulator does); without
+        them the jams are only on /esail/fault/status.
     chunk_size : int
         MCAP chunk size, bytes (small values make many chunks).
 
@@ -185,7 +115,9 @@ def write_recording_from_result(
     dict
         Messages written per topic.
     """
-    from mcap_ros2.writer import Writer
+    from rclpy.serialization import serialize_message
+
+    from msgs_util.mcap_writer import Ros2McapWriter
 
     sensor = importlib.import_module("sensor_msgs.msg")
     nav = importlib.import_module("nav_msgs.msg")
@@ -199,22 +131,19 @@ def write_recording_from_result(
     m = a["deployed_length"].shape[1]
     rates_a = np.gradient(a["libration_in_plane"], t, axis=0)
     rates_b = np.gradient(a["libration_out_of_plane"], t, axis=0)
-    reel = np.gradient(a["deployed_length"], t, axis=0)
+    reel = a["reel_rate"]
     jammed = a.get("jammed", np.zeros((t.size, m), dtype=bool))
     counts: dict[str, int] = {}
     snap_t = a.get("snapshot_t", np.zeros(0))
     snap_at = {int(round(ts * 1e9)): k for k, ts in enumerate(snap_t)}
 
-    with open(mcap_path, "wb") as f, Writer(f, chunk_size=chunk_size) as w:
-        schemas = {}
+    with Ros2McapWriter(mcap_path, chunk_size_bytes=chunk_size) as w:
 
         def write(topic: str, type_name: str, msg, t_s: float) -> None:
-            if type_name not in schemas:
-                schemas[type_name] = w.register_msgdef(type_name, msgdef_text(type_name))
-            log_ns = int(round(t_s * 1e9)) + 1_700_000_000_000_000_000
-            w.write_message(
-                topic, schemas[type_name], to_plain(msg), log_time=log_ns, publish_time=log_ns
-            )
+            if w.channel_id(topic) is None:
+                w.add_channel(topic, type_name)
+            sim_ns = int(round(t_s * 1e9))  # the recorder logs on the simulation clock
+            w.write(topic, serialize_message(msg), log_time_ns=sim_ns, publish_time_ns=sim_ns)
             counts[topic] = counts.get(topic, 0) + 1
 
         last_jam = None
@@ -284,15 +213,19 @@ def write_recording_from_result(
 
             arr = diag.DiagnosticArray()
             arr.header.stamp = stamp
-            status = diag.DiagnosticStatus(name="esail_simulator: solver", hardware_id="esail")
+            status = diag.DiagnosticStatus(name="esail_simulator: run", hardware_id="esail")
             status.values = [
                 diag.KeyValue(key="newton_iterations", value=str(int(a["newton_iterations"][i]))),
                 diag.KeyValue(key="residual", value=repr(float(a["residual"][i]))),
                 diag.KeyValue(
-                    key="constraint_violation", value=repr(float(a["constraint_violation"][i]))
+                    key="constraint_violation_m", value=repr(float(a["constraint_violation"][i]))
                 ),
                 diag.KeyValue(key="real_time_factor", value="1.5"),
-                diag.KeyValue(key="stop_reason", value=""),
+                diag.KeyValue(key="stop_reason", value="none"),
+            ] + [
+                diag.KeyValue(key=f"element_count_{j + 1}",
+                              value=str(int(a["element_count"][i, j])))
+                for j in range(m)
             ]
             if diagnostics_jams:
                 status.values += [
@@ -406,6 +339,7 @@ def write_synthetic_result(
         "libration_out_of_plane": beta,
         "remote_unit_spin_rate": omega[:, 2:3] * (1 + alpha),
         "deployed_length": L,
+        "reel_rate": np.tile(speed * (1.0 + 0.01 * np.arange(m)), (n, 1)),
         "tension_hub": 0.2 + 0.001 * L,
         "tension_remote_unit": 0.1 + 0.001 * L,
         "element_count": np.floor(L / 20.0) + 1,
@@ -456,6 +390,8 @@ def truncate_copy(src: Path, dst: Path, keep_fraction: float) -> Path:
 # Euler angles go through a quaternion and back.
 SERIES_ATOL = {
     "deployed_length_m": 1e-12,
+    "reel_rate_mps": 1e-15,
+    "element_count": 0.0,
     "libration_in_plane_rad": 1e-15,
     "libration_out_of_plane_rad": 1e-15,
     "remote_unit_spin_rate_radps": 1e-15,

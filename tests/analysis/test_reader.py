@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from analysis_helpers import (
     assert_same_series,
-    msgdef_text,
     quaternion_from_matrix,
     rotation_b2g,
     truncate_copy,
@@ -30,6 +29,7 @@ from esail_ros.analysis.reader import (
     read_recording,
     read_run,
 )
+from msgs_util.schemas import schema_text
 
 
 @pytest.mark.timeout(120)
@@ -134,7 +134,7 @@ def test_unfinished_recording_without_footer_warns(synthetic_result, tmp_path):
     buf = io.BytesIO()
     w = Writer(buf, chunk_size=4096)
     schema = w.register_msgdef(
-        "sensor_msgs/msg/JointState", msgdef_text("sensor_msgs/msg/JointState")
+        "sensor_msgs/msg/JointState", schema_text("sensor_msgs/msg/JointState")
     )
     for i in range(50):
         msg = {
@@ -186,7 +186,7 @@ def _write_other_mcap(path: Path) -> Path:
     from mcap_ros2.writer import Writer
 
     with open(path, "wb") as f, Writer(f) as w:
-        schema = w.register_msgdef("std_msgs/msg/String", msgdef_text("std_msgs/msg/String"))
+        schema = w.register_msgdef("std_msgs/msg/String", schema_text("std_msgs/msg/String"))
         w.write_message("/chatter", schema, {"data": "hello"}, log_time=1)
     return path
 
