@@ -109,14 +109,9 @@ def read_run(path: str | Path, label: str | None = None) -> RunSeries:
     label : str, optional
         Legend label; default: the case name, else the file stem.
 
-    Returns
-    -------
-    RunSeries
-
-    Raises
-    ------
-    InputFormatError
-        If the file is neither, or lacks what the analysis needs.
+    The `RunSeries` comes from `read_batch_result` or `read_recording`; an
+    `InputFormatError` says, naming the file, that it is neither or lacks what the
+    analysis needs.
     """
     p = _resolve_input(Path(path))
     if detect_format(p) == "batch":
