@@ -13,8 +13,9 @@ the other state topics at ``publish_rate_hz`` in simulation time.
 The lockstep bookkeeping is ROS-free (`esail_ros.lockstep`): `TickCommands` matches
 the commands to the tick, `SpeculativeStepper` integrates the period ahead on the
 commands it predicts while they travel (``predict_commands``; the result is the
-same bit for bit, only faster), and this node wires them to topics, timers and
-services.
+same bit for bit, only faster). So are the run state, the start gate and the values
+of /diagnostics (`esail_ros.service_core`). `SimulatorNode` wires them to topics,
+timers and services.
 """
 
 from __future__ import annotations
@@ -24,7 +25,17 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState, PointCloud2
+from std_msgs.msg import UInt8, UInt8MultiArray
+from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import MarkerArray
 
+from esail_ros import service_core as core
 from esail_ros.command_check import (
     DEFAULT_MAX_THRUST_N,
     DEFAULT_MAX_TORQUE_NM,
@@ -32,6 +43,12 @@ from esail_ros.command_check import (
     CommandGate,
     Refusal,
 )
+from esail_ros.control.laws import SampledPD, sampled_commands
+from esail_ros.lockstep import CommandWatchdog, RateSchedule, SpeculativeStepper, TickCommands
+from esail_ros.model.outputs import hub_quaternion_xyzw
+from esail_ros.model.parameters import ParameterError
+from esail_ros.service_core import OK, WARN
+from esail_ros.simulation import Simulation
 from msgs_util import conversions as conv
 from msgs_util import names, qos
 
@@ -76,663 +93,594 @@ def _load_model(argv: Sequence[str], case: str):
     return load_parameter_file(source), (files[-1] if files else None)
 
 
-def make_node(argv: Sequence[str]):
-    """Build the simulator node (rclpy must be initialised). Raises ParameterError."""
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-    from geometry_msgs.msg import WrenchStamped
-    from nav_msgs.msg import Odometry
-    from rclpy.node import Node
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState, PointCloud2
-    from std_msgs.msg import UInt8, UInt8MultiArray
-    from std_srvs.srv import SetBool, Trigger
-    from visualization_msgs.msg import MarkerArray
+class SimulatorNode(Node):
+    """The simulator node; all time bookkeeping in sim seconds / wall seconds.
 
-    from esail_ros.control.laws import SampledPD, sampled_commands
-    from esail_ros.lockstep import (
-        CommandWatchdog,
-        RateSchedule,
-        SpeculativeStepper,
-        TickCommands,
-    )
-    from esail_ros.model.outputs import hub_quaternion_xyzw
-    from esail_ros.model.parameters import ParameterError
-    from esail_ros.simulation import Simulation
+    ``argv`` is the process's command line (its ``--params-file`` names the run).
+    Raises `ParameterError` on a bad parameter.
+    """
 
-    OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+    def __init__(self, argv: Sequence[str]) -> None:
+        super().__init__(names.SIMULATOR_NODE)
+        self._values = declare_node_parameters(self, NODE_PARAMETERS)
+        g = self._param
+        self.publish_rate_hz = float(g("publish_rate_hz"))
+        self.lockstep = bool(g("lockstep"))
+        self.real_time_factor = float(g("real_time_factor"))
+        self.command_timeout_s = float(g("command_timeout_s"))
+        self.on_timeout = str(g("on_command_timeout"))
+        self.keep_alive = bool(g("keep_alive_after_stop"))
+        self.duration_s = float(g("duration_s"))
+        self.wait_for_subscribers = bool(g("wait_for_subscribers"))
+        self.predict_commands = bool(g("predict_commands"))
+        self.clock_rate_hz = float(g("clock_rate_hz"))
+        self.max_torque_nm = float(g("max_torque_nm"))
+        self.max_thrust_n = float(g("max_thrust_n"))
+        self.created_wall = time.monotonic()
+        self._check_node_parameters()
+        self.params, self.params_path = _load_model(argv, str(g("case")))
+        self.case = case_label(self.params_path, getattr(self.params, "case", ""))
+        # compile / load the numba kernels now, not inside the first lockstep tick
+        Simulation(self.params, control="external").advance()
+        self.sim = Simulation(self.params, control="external")
+        self.m = int(self.params.tether_count)
+        self.tc_s = float(self.sim.control_period_s)
+        self._law = SampledPD(self.params)
+        self.gate = CommandGate(
+            [names.tether_joint_name(j) for j in range(self.m)], names.FRAME_BODY,
+            self.max_torque_nm, self.max_thrust_n, lockstep=self.lockstep)
+        self.stepper = SpeculativeStepper(
+            self.sim, self._predict_commands if self.lockstep and self.predict_commands
+            else None)
 
-    class SimulatorNode(Node):
-        """The simulator node; all time bookkeeping in sim seconds / wall seconds."""
+        self.pub = {
+            names.CLOCK: self.create_publisher(Clock, names.CLOCK, qos.CLOCK),
+            names.HUB_ODOM: self.create_publisher(Odometry, names.HUB_ODOM, qos.STATE),
+            names.TETHER_POINTS: self.create_publisher(
+                PointCloud2, names.TETHER_POINTS, qos.STATE),
+            names.TETHER_REELS: self.create_publisher(
+                JointState, names.TETHER_REELS, qos.STATE),
+            names.TETHER_LIBRATION: self.create_publisher(
+                JointState, names.TETHER_LIBRATION, qos.STATE),
+            names.REMOTE_UNITS: self.create_publisher(
+                JointState, names.REMOTE_UNITS, qos.STATE),
+            names.MARKERS: self.create_publisher(MarkerArray, names.MARKERS, qos.STATE),
+            names.DIAGNOSTICS: self.create_publisher(
+                DiagnosticArray, names.DIAGNOSTICS, qos.STATE),
+            names.FAULT_STATUS: self.create_publisher(
+                UInt8MultiArray, names.FAULT_STATUS, qos.FAULT_STATUS),
+        }
+        self.create_subscription(WrenchStamped, names.CMD_TORQUE, self._on_torque,
+                                 qos.COMMAND)
+        self.create_subscription(JointState, names.CMD_THRUST, self._on_thrust,
+                                 qos.COMMAND)
+        self.create_subscription(UInt8, names.FAULT_JAM, self._on_jam, qos.FAULT_JAM)
+        self.create_service(SetBool, names.SRV_PAUSE, self._srv_pause)
+        self.create_service(Trigger, names.SRV_STEP, self._srv_step)
+        self.create_service(Trigger, names.SRV_RESET, self._srv_reset)
+        self._ready_client = self.create_client(SetBool, names.RECORDER_READY_SERVICE)
+        self._ready_call = None
+        self._ready_asked_wall = 0.0
+        self.start_gate = core.StartGate(self.created_wall, SUBSCRIBER_WAIT_REPORT_S)
+        self.create_timer(WATCHDOG_PERIOD_S, self._watchdog)
+        pace = self.real_time_factor if self.real_time_factor > 0 else 0.0
+        self._ticker = self.create_timer(max(1e-4, self.tc_s / pace) if pace else 1e-4,
+                                         self._on_ticker)
+        self._ticker.cancel()
+        self._hold_ticker = self.create_timer(
+            self.tc_s / (pace if pace else 1.0), self._on_ticker)
+        self._hold_ticker.cancel()
+        self._odom_msg = conv.odometry(0.0, np.zeros(3), np.array([0, 0, 0, 1.0]),
+                                       np.zeros(3), np.zeros(3))
+        self._clock_msg = conv.clock_msg(0.0)
+        self._markers_msg = None  # reused while no tether divides
+        self.run = core.RunState()
+        self._reset_run_state()
+        self.done = False
+        self.start_wall = time.monotonic()
+        self.get_logger().info(
+            f"{self.case}: {self.m} tethers, control period {self.tc_s} s, "
+            f"{'lockstep' if self.lockstep else 'free run'}, publishing at "
+            f"{self.publish_rate_hz} Hz sim time")
 
-        def __init__(self) -> None:
-            super().__init__(names.SIMULATOR_NODE)
-            self._values = declare_node_parameters(self, NODE_PARAMETERS)
-            g = self._param
-            self.publish_rate_hz = float(g("publish_rate_hz"))
-            self.lockstep = bool(g("lockstep"))
-            self.real_time_factor = float(g("real_time_factor"))
-            self.command_timeout_s = float(g("command_timeout_s"))
-            self.on_timeout = str(g("on_command_timeout"))
-            self.keep_alive = bool(g("keep_alive_after_stop"))
-            self.duration_s = float(g("duration_s"))
-            self.wait_for_subscribers = bool(g("wait_for_subscribers"))
-            self.predict_commands = bool(g("predict_commands"))
-            self.clock_rate_hz = float(g("clock_rate_hz"))
-            self.max_torque_nm = float(g("max_torque_nm"))
-            self.max_thrust_n = float(g("max_thrust_n"))
-            self.created_wall = time.monotonic()
-            self._check_node_parameters()
-            self.params, self.params_path = _load_model(argv, str(g("case")))
-            self.case = case_label(self.params_path, getattr(self.params, "case", ""))
-            # compile / load the numba kernels now, not inside the first lockstep tick
-            Simulation(self.params, control="external").advance()
-            self.sim = Simulation(self.params, control="external")
-            self.m = int(self.params.tether_count)
-            self.tc_s = float(self.sim.control_period_s)
-            self._law = SampledPD(self.params)
-            self.gate = CommandGate(
-                [names.tether_joint_name(j) for j in range(self.m)], names.FRAME_BODY,
-                self.max_torque_nm, self.max_thrust_n, lockstep=self.lockstep)
-            self.stepper = SpeculativeStepper(
-                self.sim, self._predict_commands if self.lockstep and self.predict_commands
-                else None)
+    # ------------------------------------------------------------ setup
+    def _param(self, name: str):
+        return self._values[name]
 
-            self.pub = {
-                names.CLOCK: self.create_publisher(Clock, names.CLOCK, qos.CLOCK),
-                names.HUB_ODOM: self.create_publisher(Odometry, names.HUB_ODOM, qos.STATE),
-                names.TETHER_POINTS: self.create_publisher(
-                    PointCloud2, names.TETHER_POINTS, qos.STATE),
-                names.TETHER_REELS: self.create_publisher(
-                    JointState, names.TETHER_REELS, qos.STATE),
-                names.TETHER_LIBRATION: self.create_publisher(
-                    JointState, names.TETHER_LIBRATION, qos.STATE),
-                names.REMOTE_UNITS: self.create_publisher(
-                    JointState, names.REMOTE_UNITS, qos.STATE),
-                names.MARKERS: self.create_publisher(MarkerArray, names.MARKERS, qos.STATE),
-                names.DIAGNOSTICS: self.create_publisher(
-                    DiagnosticArray, names.DIAGNOSTICS, qos.STATE),
-                names.FAULT_STATUS: self.create_publisher(
-                    UInt8MultiArray, names.FAULT_STATUS, qos.FAULT_STATUS),
-            }
-            self.create_subscription(WrenchStamped, names.CMD_TORQUE, self._on_torque,
-                                     qos.COMMAND)
-            self.create_subscription(JointState, names.CMD_THRUST, self._on_thrust,
-                                     qos.COMMAND)
-            self.create_subscription(UInt8, names.FAULT_JAM, self._on_jam, qos.FAULT_JAM)
-            self.create_service(SetBool, names.SRV_PAUSE, self._srv_pause)
-            self.create_service(Trigger, names.SRV_STEP, self._srv_step)
-            self.create_service(Trigger, names.SRV_RESET, self._srv_reset)
-            self._ready_client = self.create_client(SetBool, names.RECORDER_READY_SERVICE)
-            self._ready_call = None
-            self._ready_asked_wall = 0.0
-            self._recorder_says = "not asked yet"
-            self._wait_reported_wall = time.monotonic()
-            self.create_timer(WATCHDOG_PERIOD_S, self._watchdog)
-            pace = self.real_time_factor if self.real_time_factor > 0 else 0.0
-            self._ticker = self.create_timer(max(1e-4, self.tc_s / pace) if pace else 1e-4,
-                                             self._on_ticker)
-            self._ticker.cancel()
-            self._hold_ticker = self.create_timer(
-                self.tc_s / (pace if pace else 1.0), self._on_ticker)
-            self._hold_ticker.cancel()
-            self._odom_msg = conv.odometry(0.0, np.zeros(3), np.array([0, 0, 0, 1.0]),
-                                           np.zeros(3), np.zeros(3))
-            self._clock_msg = conv.clock_msg(0.0)
-            self._markers_msg = None  # reused while no tether divides
-            self._reset_run_state()
-            self.done = False
-            self.started = False
-            self.start_wall = time.monotonic()
-            self.get_logger().info(
-                f"{self.case}: {self.m} tethers, control period {self.tc_s} s, "
-                f"{'lockstep' if self.lockstep else 'free run'}, publishing at "
-                f"{self.publish_rate_hz} Hz sim time")
+    def _check_node_parameters(self) -> None:
+        def bad(name: str, why: str) -> None:
+            raise ParameterError(
+                f"parameter '{name}' = {self._param(name)!r} of {names.SIMULATOR_NODE}: {why}")
 
-        # ------------------------------------------------------------ setup
-        def _param(self, name: str):
-            return self._values[name]
+        if not self.publish_rate_hz > 0:
+            bad("publish_rate_hz", "must be > 0")
+        if not self.command_timeout_s > 0:
+            bad("command_timeout_s", "must be > 0")
+        if self.on_timeout not in ("hold", "pause"):
+            bad("on_command_timeout", "must be 'hold' or 'pause'")
+        if self.real_time_factor < 0:
+            bad("real_time_factor", "must be >= 0 (0 = as fast as possible)")
+        if self.clock_rate_hz < 0:
+            bad("clock_rate_hz", "must be >= 0 (0 = at every control tick)")
+        if self.duration_s < 0:
+            bad("duration_s", "must be >= 0 (0 = the case's end time)")
+        for name in ("max_torque_nm", "max_thrust_n"):
+            if not 0 < float(self._param(name)) < float("inf"):
+                bad(name, "must be finite and > 0")
 
-        def _check_node_parameters(self) -> None:
-            def bad(name: str, why: str) -> None:
-                raise ParameterError(
-                    f"parameter '{name}' = {self._param(name)!r} of {names.SIMULATOR_NODE}: {why}")
+    def _reset_run_state(self) -> None:
+        self.commands = TickCommands()
+        self.step_pending = False  # ~/step asked while the tick's commands travel
+        self.watch = CommandWatchdog(self.command_timeout_s, self.lockstep, time.monotonic())
+        self.last_odom_wall = 0.0
+        self.run.reset()
+        self.rate_topics_due = RateSchedule(self.publish_rate_hz, self.tc_s, self.sim.t_s)
+        self.clock_due = RateSchedule(self.clock_rate_hz, self.tc_s, self.sim.t_s)
+        self.counts = core.StepCounts()
+        self.rtf = core.RealTimeFactor(time.monotonic(), float(self.sim.t_s))
+        self.events: list = []
+        #: refusals counted when the state of this tick went out (a stall on them)
+        self.refused_at_tick = self.gate.refused_total
+        self.last_diag_wall = 0.0
 
-            if not self.publish_rate_hz > 0:
-                bad("publish_rate_hz", "must be > 0")
-            if not self.command_timeout_s > 0:
-                bad("command_timeout_s", "must be > 0")
-            if self.on_timeout not in ("hold", "pause"):
-                bad("on_command_timeout", "must be 'hold' or 'pause'")
-            if self.real_time_factor < 0:
-                bad("real_time_factor", "must be >= 0 (0 = as fast as possible)")
-            if self.clock_rate_hz < 0:
-                bad("clock_rate_hz", "must be >= 0 (0 = at every control tick)")
-            if self.duration_s < 0:
-                bad("duration_s", "must be >= 0 (0 = the case's end time)")
-            for name in ("max_torque_nm", "max_thrust_n"):
-                if not 0 < float(self._param(name)) < float("inf"):
-                    bad(name, "must be finite and > 0")
+    # ------------------------------------------------------------ publishing
+    @property
+    def t_ns(self) -> int:
+        return conv.ns_from_s(self.sim.t_s)
 
-        def _reset_run_state(self) -> None:
-            self.commands = TickCommands()
-            self.step_pending = False  # ~/step asked while the tick's commands travel
-            self.watch = CommandWatchdog(self.command_timeout_s, self.lockstep, time.monotonic())
-            self.last_odom_wall = 0.0
-            self.paused = False
-            self.stop_reason: str | None = None
-            self.rate_topics_due = RateSchedule(self.publish_rate_hz, self.tc_s, self.sim.t_s)
-            self.clock_due = RateSchedule(self.clock_rate_hz, self.tc_s, self.sim.t_s)
-            self.ticks = 0
-            self.wait_total_s = 0.0
-            self.rtf_mark = (time.monotonic(), float(self.sim.t_s))
-            self.rtf = float("nan")
-            self.events: list = []
-            #: refusals counted when the state of this tick went out (a stall on them)
-            self.refused_at_tick = self.gate.refused_total
-            self.last_diag_wall = 0.0
+    def _publish_odom(self) -> None:
+        st = self.sim.state
+        t = self.sim.t_s
+        # odometry first: the controller answers it while /clock goes out
+        self.pub[names.HUB_ODOM].publish(conv.odometry(
+            t, st.hub[0:3], hub_quaternion_xyzw(st), st.hub[3:6], st.hub[9:12],
+            out=self._odom_msg))
+        self.last_odom_wall = time.monotonic()
 
+    def _publish_clock(self) -> None:
+        self.pub[names.CLOCK].publish(conv.clock_msg(self.sim.t_s, self._clock_msg))
 
-        # ------------------------------------------------------------ publishing
-        @property
-        def t_ns(self) -> int:
-            return conv.ns_from_s(self.sim.t_s)
+    def _predict_commands(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the controller answers to the odometry just sent (same law, same
+        message, the jam status it was sent)."""
+        hub = conv.hub_state_from_odometry(self._odom_msg)
+        return sampled_commands(self._law, self.params, hub["t_s"], hub["quaternion_xyzw"],
+                                hub["omega_body_radps"], hub["position_m"],
+                                self.sim.jammed)
 
-        def _publish_odom(self) -> None:
-            st = self.sim.state
-            t = self.sim.t_s
-            # odometry first: the controller answers it while /clock goes out
-            self.pub[names.HUB_ODOM].publish(conv.odometry(
-                t, st.hub[0:3], hub_quaternion_xyzw(st), st.hub[3:6], st.hub[9:12],
-                out=self._odom_msg))
-            self.last_odom_wall = time.monotonic()
+    def _publish_tick(self, force_all: bool = False) -> None:
+        """State of tick t_k: odometry always, the rest when due (or forced)."""
+        self._publish_odom()
+        self.commands.new_tick(self.t_ns)
+        self.refused_at_tick = self.gate.refused_total
+        self.watch.state_sent(time.monotonic())
+        if self.lockstep and self.run.stop_reason is None and not self.watch.timed_out:
+            self.stepper.start_ahead()  # integrates while the commands travel
+        if self.clock_due.due(self.sim.t_s, force_all):
+            self._publish_clock()  # after the odometry: off the round trip's path
+        if self.rate_topics_due.due(self.sim.t_s, force_all):
+            self._publish_rate_topics()
 
-        def _publish_clock(self) -> None:
-            self.pub[names.CLOCK].publish(conv.clock_msg(self.sim.t_s, self._clock_msg))
+    def _publish_rate_topics(self) -> None:
+        s = self.sim.snapshot()
+        t = s.t_s
+        self.pub[names.TETHER_POINTS].publish(conv.point_cloud_from_snapshot(s))
+        self.pub[names.TETHER_REELS].publish(
+            conv.reels(t, s.deployed_length_m, s.reel_rate_mps, s.tension_hub_n))
+        self.pub[names.TETHER_LIBRATION].publish(conv.libration(
+            t, s.libration_in_plane_rad, s.libration_out_of_plane_rad,
+            s.libration_in_plane_rate_radps, s.libration_out_of_plane_rate_radps))
+        self.pub[names.REMOTE_UNITS].publish(
+            conv.remote_units(t, s.remote_unit_spin_rate_radps, s.tension_remote_unit_n))
+        self._markers_msg = conv.markers(
+            t, s.node_position_body_m, s.node_tether, s.jammed,
+            self.params.hub_radius_m, self.params.hub_height_m, out=self._markers_msg)
+        self.pub[names.MARKERS].publish(self._markers_msg)
+        self._publish_diagnostics(s)
 
-        def _predict_commands(self) -> tuple[np.ndarray, np.ndarray]:
-            """What the controller answers to the odometry just sent (same law, same
-            message, the jam status it was sent)."""
-            hub = conv.hub_state_from_odometry(self._odom_msg)
-            return sampled_commands(self._law, self.params, hub["t_s"], hub["quaternion_xyzw"],
-                                    hub["omega_body_radps"], hub["position_m"],
-                                    self.sim.jammed)
+    def _run_state(self) -> str:
+        return self.run.label(lockstep=self.lockstep, timed_out=self.watch.timed_out,
+                              on_timeout=self.on_timeout,
+                              commands_seen=self.watch.commands_seen)
 
-        def _publish_tick(self, force_all: bool = False) -> None:
-            """State of tick t_k: odometry always, the rest when due (or forced)."""
-            self._publish_odom()
-            self.commands.new_tick(self.t_ns)
-            self.refused_at_tick = self.gate.refused_total
-            self.watch.state_sent(time.monotonic())
-            if self.lockstep and self.stop_reason is None and not self.watch.timed_out:
-                self.stepper.start_ahead()  # integrates while the commands travel
-            if self.clock_due.due(self.sim.t_s, force_all):
-                self._publish_clock()  # after the odometry: off the round trip's path
-            if self.rate_topics_due.due(self.sim.t_s, force_all):
-                self._publish_rate_topics()
+    def _publish_diagnostics(self, s=None) -> None:
+        s = s if s is not None else self.sim.snapshot()
+        now = time.monotonic()
+        reason = self.run.stop_reason
+        state = self._run_state()
+        values = core.run_values(
+            case=getattr(self.params, "case", ""), snapshot=s, run_state=state,
+            stop_reason=reason, lockstep=self.lockstep,
+            real_time_factor=self.rtf.update(now, s.t_s), counts=self.counts,
+            ahead_adopted=self.stepper.hits, ahead_redone=self.stepper.misses,
+            ahead_errors=self.stepper.worker_errors)
+        statuses = [conv.diagnostic_status(names.DIAG_RUN, core.stop_level(reason),
+                                           core.run_message(state, reason), values)]
+        level, message, cmd_values = core.command_status(
+            timed_out=self.watch.timed_out, on_timeout=self.on_timeout,
+            timeout_s=self.command_timeout_s,
+            last_command_age_s=self.watch.last_command_age_s(now),
+            stall=self._refusal_stall(), gate=self.gate, refusal_kinds=REFUSAL_KINDS,
+            max_torque_nm=self.max_torque_nm, max_thrust_n=self.max_thrust_n)
+        statuses.append(conv.diagnostic_status(names.DIAG_COMMANDS, level, message,
+                                               cmd_values))
+        statuses.extend(self.events)
+        self.events = []
+        self.pub[names.DIAGNOSTICS].publish(conv.diagnostic_array(s.t_s, statuses))
+        self.last_diag_wall = now
 
-        def _publish_rate_topics(self) -> None:
-            s = self.sim.snapshot()
-            t = s.t_s
-            self.pub[names.TETHER_POINTS].publish(conv.point_cloud_from_snapshot(s))
-            self.pub[names.TETHER_REELS].publish(
-                conv.reels(t, s.deployed_length_m, s.reel_rate_mps, s.tension_hub_n))
-            self.pub[names.TETHER_LIBRATION].publish(conv.libration(
-                t, s.libration_in_plane_rad, s.libration_out_of_plane_rad,
-                s.libration_in_plane_rate_radps, s.libration_out_of_plane_rate_radps))
-            self.pub[names.REMOTE_UNITS].publish(
-                conv.remote_units(t, s.remote_unit_spin_rate_radps, s.tension_remote_unit_n))
-            self._markers_msg = conv.markers(
-                t, s.node_position_body_m, s.node_tether, s.jammed,
-                self.params.hub_radius_m, self.params.hub_height_m, out=self._markers_msg)
-            self.pub[names.MARKERS].publish(self._markers_msg)
-            self._publish_diagnostics(s)
+    def _stall_suffix(self) -> str:
+        stall = self._refusal_stall()
+        return f" ({stall})" if stall else ""
 
-        def _run_state(self) -> str:
-            if self.stop_reason is not None:
-                return "stopped"
-            if not self.started:
-                return "starting"
-            if self.paused:
-                return "paused"
-            if self.watch.timed_out:
-                return "holding" if self.on_timeout == "hold" else "paused_no_commands"
-            if self.lockstep and not self.watch.commands_seen:
-                return "waiting_for_controller"
-            return "running"
+    def _refusal_stall(self) -> str:
+        return core.refusal_stall(
+            lockstep=self.lockstep,
+            running=self.run.started and self.run.stop_reason is None,
+            complete=self.commands.complete,
+            refused_since_tick=self.gate.refused_total - self.refused_at_tick,
+            last_refusal=self.gate.last_refusal, t_s=self.sim.t_s)
 
-        def _publish_diagnostics(self, s=None) -> None:
-            s = s if s is not None else self.sim.snapshot()
-            now = time.monotonic()
-            w0, t0 = self.rtf_mark
-            if now - w0 > 0.2:
-                self.rtf = (s.t_s - t0) / (now - w0)
-                self.rtf_mark = (now, s.t_s)
-            reason = self.stop_reason
-            level = OK if reason in (None, "end_time") else (ERROR if reason == "step_failed"
-                                                               else WARN)
-            values = {
-                "case": getattr(self.params, "case", ""),
-                "t_s": s.t_s,
-                "run_state": self._run_state(),
-                "stop_reason": reason or "none",
-                "mode": "lockstep" if self.lockstep else "free_run",
-                "newton_iterations": s.newton_iterations,
-                "residual": s.residual,
-                "constraint_violation_m": s.constraint_violation_m,
-                "real_time_factor": self.rtf,
-                "ticks": self.ticks,
-                "lockstep_wait_us_per_tick": (1e6 * self.wait_total_s / self.ticks
-                                              if self.ticks else float("nan")),
-                "periods_integrated_ahead_adopted": self.stepper.hits,
-                "periods_integrated_ahead_redone": self.stepper.misses,
-                "periods_integrated_ahead_errors": self.stepper.worker_errors,
-            }
-            for j in range(self.m):
-                values[f"element_count_{j + 1}"] = int(s.element_count[j])
-                values[f"jammed_{j + 1}"] = bool(s.jammed[j])
-            statuses = [conv.diagnostic_status(names.DIAG_RUN, level, values["run_state"]
-                                               if reason is None else f"stopped: {reason}",
-                                               values)]
-            age = self.watch.last_command_age_s(now)
-            stall = self._refusal_stall()
-            cmd_level = WARN if self.watch.timed_out or stall else OK
-            if self.watch.timed_out:
-                held = "holding the last commands" if self.on_timeout == "hold" else "paused"
-                message = (f"no commands for {age:.2f} s (timeout {self.command_timeout_s} s): "
-                           f"{held}")
-            else:
-                message = "commands ok"
-            if stall:
-                message = stall if message == "commands ok" else f"{message}; {stall}"
-            cmd_values = {"command_timeout_s": self.command_timeout_s,
-                          "last_command_age_s": age, "on_command_timeout": self.on_timeout,
-                          "commands_accepted": self.gate.accepted,
-                          "commands_refused": self.gate.refused_total,
-                          "max_torque_nm": self.max_torque_nm,
-                          "max_thrust_n": self.max_thrust_n}
-            for kind in REFUSAL_KINDS:
-                cmd_values[f"refused_{kind}"] = self.gate.refused[kind]
-            statuses.append(conv.diagnostic_status(names.DIAG_COMMANDS, cmd_level, message,
-                                                   cmd_values))
-            statuses.extend(self.events)
-            self.events = []
-            self.pub[names.DIAGNOSTICS].publish(conv.diagnostic_array(s.t_s, statuses))
-            self.last_diag_wall = now
+    def _event(self, name: str, level: int, message: str, **values) -> None:
+        """Report an event on /diagnostics now (and log it)."""
+        log = self.get_logger()  # one call site per severity (rclpy requires it)
+        if level == OK:
+            log.info(message)
+        elif level == WARN:
+            log.warning(message)
+        else:
+            log.error(message)
+        self.events.append(conv.diagnostic_status(name, level, message, values))
+        self._publish_diagnostics()
 
-        def _stall_suffix(self) -> str:
-            stall = self._refusal_stall()
-            return f" ({stall})" if stall else ""
+    def _publish_fault_status(self) -> None:
+        self.pub[names.FAULT_STATUS].publish(conv.fault_status(self.sim.jammed))
 
-        def _refusal_stall(self) -> str:
-            """Why the run waits, if only refused commands came since this tick's state
-            went out (e.g. all stamped in the future); "" otherwise."""
-            since = self.gate.refused_total - self.refused_at_tick
-            if not (self.lockstep and self.started and self.stop_reason is None
-                    and since > 0 and not self.commands.complete):
-                return ""
-            last = self.gate.last_refusal
-            return (f"waiting at t = {self.sim.t_s:.6g} s: {since} command(s) refused since "
-                    f"this state went out, last {last.kind}: {last.reason}")
+    # ------------------------------------------------------------ stepping
+    def _start(self) -> None:
+        self.run.started = True
+        self.start_wall = time.monotonic()
+        self._publish_fault_status()
+        self._publish_tick(force_all=True)
+        if not self.lockstep:
+            self._ticker.reset()
 
-        def _event(self, name: str, level: int, message: str, **values) -> None:
-            """Report an event on /diagnostics now (and log it)."""
-            log = self.get_logger()  # one call site per severity (rclpy requires it)
-            if level == OK:
-                log.info(message)
-            elif level == WARN:
-                log.warning(message)
-            else:
-                log.error(message)
-            self.events.append(conv.diagnostic_status(name, level, message, values))
-            self._publish_diagnostics()
-
-        def _publish_fault_status(self) -> None:
-            self.pub[names.FAULT_STATUS].publish(conv.fault_status(self.sim.jammed))
-
-        # ------------------------------------------------------------ stepping
-        def _start(self) -> None:
-            self.started = True
-            self.start_wall = time.monotonic()
+    def _tick(self, torque: np.ndarray, thrust: np.ndarray | None) -> None:
+        """Advance one control period holding (torque, thrust), then publish."""
+        self.counts.wait_total_s += time.monotonic() - self.watch.state_sent_s
+        jammed_before = self.sim.jammed.copy()
+        errors = self.stepper.worker_errors
+        self.stepper.advance(torque, thrust)
+        if self.stepper.worker_errors > errors:
+            self._event(names.DIAG_RUN, WARN,
+                        f"integrating ahead failed at t = {self.sim.t_s:.6g} s "
+                        f"({self.stepper.last_worker_error}); the period was integrated "
+                        "again in the main thread")
+        self.counts.ticks += 1
+        for j in core.newly_jammed(jammed_before, self.sim.jammed):
+            # a jam of the case's schedule: tell the controller before the next state
             self._publish_fault_status()
-            self._publish_tick(force_all=True)
-            if not self.lockstep:
-                self._ticker.reset()
+            self._event(names.DIAG_FAULT, WARN,
+                        f"tether {j + 1} jammed (scheduled) at t = {self.sim.t_s:.6g} s",
+                        tether=j + 1, accepted=True, t_s=self.sim.t_s)
+        if self.sim.finished:
+            self.run.stop_reason = self.sim.stop_reason
+        elif self.duration_s > 0 and self.sim.t_s >= self.duration_s - 0.5 * self.tc_s:
+            self.run.stop_reason = "end_time"
+        if self.run.stop_reason is not None:
+            self._stop()
+        else:
+            self._publish_tick()
 
-        def _tick(self, torque: np.ndarray, thrust: np.ndarray | None) -> None:
-            """Advance one control period holding (torque, thrust), then publish."""
-            self.wait_total_s += time.monotonic() - self.watch.state_sent_s
-            jammed_before = self.sim.jammed.copy()
-            errors = self.stepper.worker_errors
-            self.stepper.advance(torque, thrust)
-            if self.stepper.worker_errors > errors:
-                self._event(names.DIAG_RUN, WARN,
-                            f"integrating ahead failed at t = {self.sim.t_s:.6g} s "
-                            f"({self.stepper.last_worker_error}); the period was integrated "
-                            "again in the main thread")
-            self.ticks += 1
-            for j in np.flatnonzero(self.sim.jammed & ~jammed_before):
-                # a jam of the case's schedule: tell the controller before the next state
-                self._publish_fault_status()
-                self._event(names.DIAG_FAULT, WARN,
-                            f"tether {j + 1} jammed (scheduled) at t = {self.sim.t_s:.6g} s",
-                            tether=int(j + 1), accepted=True, t_s=self.sim.t_s)
-            if self.sim.finished:
-                self.stop_reason = self.sim.stop_reason
-            elif self.duration_s > 0 and self.sim.t_s >= self.duration_s - 0.5 * self.tc_s:
-                self.stop_reason = "end_time"
-            if self.stop_reason is not None:
-                self._stop()
-            else:
-                self._publish_tick()
+    def _stop(self) -> None:
+        self._ticker.cancel()
+        self._hold_ticker.cancel()
+        self.stepper.discard()
+        self._publish_tick(force_all=True)
+        self._publish_fault_status()
+        wall_s = time.monotonic() - self.start_wall
+        wait_us = 1e6 * self.counts.wait_total_s / max(1, self.counts.ticks)
+        self.get_logger().info(
+            f"stopped at t = {self.sim.t_s:.6g} s: {self.run.stop_reason} after "
+            f"{wall_s:.3f} s wall, {self.counts.ticks} ticks, lockstep wait "
+            f"{wait_us:.1f} us/tick, "
+            f"periods integrated ahead: {self.stepper.hits} adopted, "
+            f"{self.stepper.misses} redone"
+            + ("" if not self.keep_alive else " (kept alive: keep_alive_after_stop)"))
+        if not self.keep_alive:
+            self.done = True
 
-        def _stop(self) -> None:
-            self._ticker.cancel()
-            self._hold_ticker.cancel()
-            self.stepper.discard()
-            self._publish_tick(force_all=True)
-            self._publish_fault_status()
-            wall_s = time.monotonic() - self.start_wall
-            wait_us = 1e6 * self.wait_total_s / max(1, self.ticks)
-            self.get_logger().info(
-                f"stopped at t = {self.sim.t_s:.6g} s: {self.stop_reason} after "
-                f"{wall_s:.3f} s wall, {self.ticks} ticks, lockstep wait {wait_us:.1f} us/tick, "
-                f"periods integrated ahead: {self.stepper.hits} adopted, "
-                f"{self.stepper.misses} redone"
-                + ("" if not self.keep_alive else " (kept alive: keep_alive_after_stop)"))
-            if not self.keep_alive:
-                self.done = True
+    def _can_run(self) -> bool:
+        return self.run.can_run
 
-        def _can_run(self) -> bool:
-            return self.started and not self.paused and self.stop_reason is None
+    def _maybe_advance(self) -> None:
+        """Lockstep: advance once both commands of this tick are in (and not paused,
+        unless a ~/step waits for them)."""
+        if not (self.lockstep and self.run.started and self.run.stop_reason is None
+                and self.commands.complete):
+            return
+        if self.run.paused and not self.step_pending:
+            return
+        self.step_pending = False
+        if self.watch.timed_out:
+            self._resume_after_timeout()
+        self._tick(*self.commands.take())
 
-        def _maybe_advance(self) -> None:
-            """Lockstep: advance once both commands of this tick are in (and not paused,
-            unless a ~/step waits for them)."""
-            if not (self.lockstep and self.started and self.stop_reason is None
-                    and self.commands.complete):
-                return
-            if self.paused and not self.step_pending:
-                return
-            self.step_pending = False
-            if self.watch.timed_out:
-                self._resume_after_timeout()
-            self._tick(*self.commands.take())
+    def _resume_after_timeout(self) -> None:
+        self.watch.resumed()
+        self._hold_ticker.cancel()
+        self._event(names.DIAG_COMMANDS, OK,
+                    f"commands are back at t = {self.sim.t_s:.6g} s: resuming")
 
-        def _resume_after_timeout(self) -> None:
-            self.watch.resumed()
-            self._hold_ticker.cancel()
-            self._event(names.DIAG_COMMANDS, OK,
-                        f"commands are back at t = {self.sim.t_s:.6g} s: resuming")
+    def _on_ticker(self) -> None:
+        """Free run, or holding after a command timeout: advance with the latest commands."""
+        if not self._can_run():
+            return
+        if not self.lockstep and self.watch.timed_out and self.on_timeout == "pause":
+            return
+        self._tick(*self.commands.latest())
 
-        def _on_ticker(self) -> None:
-            """Free run, or holding after a command timeout: advance with the latest commands."""
-            if not self._can_run():
-                return
-            if not self.lockstep and self.watch.timed_out and self.on_timeout == "pause":
-                return
-            self._tick(*self.commands.latest())
+    # ------------------------------------------------------------ callbacks
+    def _command_arrived(self) -> None:
+        self.watch.command_received(time.monotonic())
+        if not self.lockstep and self.watch.timed_out:
+            self._resume_after_timeout()
 
-        # ------------------------------------------------------------ callbacks
-        def _command_arrived(self) -> None:
-            self.watch.command_received(time.monotonic())
-            if not self.lockstep and self.watch.timed_out:
-                self._resume_after_timeout()
+    def _on_torque(self, msg) -> None:
+        t = msg.wrench.torque
+        stamp_ns = conv.stamp_ns(msg.header.stamp)
+        self._on_command("torque", stamp_ns, self.gate.check_torque(
+            stamp_ns, msg.header.frame_id, (t.x, t.y, t.z), self.commands.tick_ns))
 
-        def _on_torque(self, msg) -> None:
-            t = msg.wrench.torque
-            stamp_ns = conv.stamp_ns(msg.header.stamp)
-            self._on_command("torque", stamp_ns, self.gate.check_torque(
-                stamp_ns, msg.header.frame_id, (t.x, t.y, t.z), self.commands.tick_ns))
+    def _on_thrust(self, msg) -> None:
+        stamp_ns = conv.stamp_ns(msg.header.stamp)
+        self._on_command("thrust", stamp_ns, self.gate.check_thrust(
+            stamp_ns, msg.name, msg.effort, self.commands.tick_ns))
 
-        def _on_thrust(self, msg) -> None:
-            stamp_ns = conv.stamp_ns(msg.header.stamp)
-            self._on_command("thrust", stamp_ns, self.gate.check_thrust(
-                stamp_ns, msg.name, msg.effort, self.commands.tick_ns))
+    def _on_command(self, kind: str, stamp_ns: int, value) -> None:
+        """A command checked by the gate: a refused one never reaches the simulation;
+        the first of each kind of refusal is logged and reported, all are counted."""
+        if isinstance(value, Refusal):
+            self._refused(kind, value)
+            return
+        self.commands.offer(kind, stamp_ns, value)
+        self._command_arrived()
+        self._maybe_advance()
 
-        def _on_command(self, kind: str, stamp_ns: int, value) -> None:
-            """A command checked by the gate: a refused one never reaches the simulation;
-            the first of each kind of refusal is logged and reported, all are counted."""
-            if isinstance(value, Refusal):
-                self._refused(kind, value)
-                return
-            self.commands.offer(kind, stamp_ns, value)
-            self._command_arrived()
-            self._maybe_advance()
+    def _refused(self, kind: str, refusal: Refusal) -> None:
+        topic = names.CMD_TORQUE if kind == "torque" else names.CMD_THRUST
+        if self.gate.first_of_kind(refusal):
+            # a late copy of an answer to a re-sent state is stamped in the past too:
+            # expected after a re-send or a hold, so not a warning
+            level = OK if refusal.kind == "stamp_past" else WARN
+            self._event(names.DIAG_COMMANDS, level,
+                        f"{topic} refused ({refusal.kind}): {refusal.reason}; further "
+                        f"{refusal.kind} refusals are counted on {names.DIAGNOSTICS}",
+                        refusal=refusal.kind, topic=topic, t_s=self.sim.t_s)
 
-        def _refused(self, kind: str, refusal: Refusal) -> None:
-            topic = names.CMD_TORQUE if kind == "torque" else names.CMD_THRUST
-            if self.gate.first_of_kind(refusal):
-                # a late copy of an answer to a re-sent state is stamped in the past too:
-                # expected after a re-send or a hold, so not a warning
-                level = OK if refusal.kind == "stamp_past" else WARN
-                self._event(names.DIAG_COMMANDS, level,
-                            f"{topic} refused ({refusal.kind}): {refusal.reason}; further "
-                            f"{refusal.kind} refusals are counted on {names.DIAGNOSTICS}",
-                            refusal=refusal.kind, topic=topic, t_s=self.sim.t_s)
+    def _on_jam(self, msg) -> None:
+        j = int(msg.data)
+        if not 1 <= j <= self.m:
+            self._event(names.DIAG_FAULT, WARN,
+                        f"jam of tether {j} refused: the case has tethers 1..{self.m}; "
+                        "ignored", tether=j, accepted=False, t_s=self.sim.t_s)
+            return
+        try:
+            if not self.sim.jammed[j - 1]:
+                self.stepper.invalidate()  # the period integrated ahead had no jam
+            self.sim.jam(j - 1)
+        except ValueError as exc:
+            self._event(names.DIAG_FAULT, WARN, f"jam of tether {j} refused: {exc}",
+                        tether=j, accepted=False, t_s=self.sim.t_s)
+            return
+        self._publish_fault_status()
+        self._event(names.DIAG_FAULT, OK, f"tether {j} jammed at t = {self.sim.t_s:.6g} s",
+                    tether=j, accepted=True, t_s=self.sim.t_s)
 
-        def _on_jam(self, msg) -> None:
-            j = int(msg.data)
-            if not 1 <= j <= self.m:
-                self._event(names.DIAG_FAULT, WARN,
-                            f"jam of tether {j} refused: the case has tethers 1..{self.m}; "
-                            "ignored", tether=j, accepted=False, t_s=self.sim.t_s)
-                return
-            try:
-                if not self.sim.jammed[j - 1]:
-                    self.stepper.invalidate()  # the period integrated ahead had no jam
-                self.sim.jam(j - 1)
-            except ValueError as exc:
-                self._event(names.DIAG_FAULT, WARN, f"jam of tether {j} refused: {exc}",
-                            tether=j, accepted=False, t_s=self.sim.t_s)
-                return
-            self._publish_fault_status()
-            self._event(names.DIAG_FAULT, OK, f"tether {j} jammed at t = {self.sim.t_s:.6g} s",
-                        tether=j, accepted=True, t_s=self.sim.t_s)
-
-        def _subscribers_ready(self) -> bool:
-            """The start gate of wait_for_subscribers: nothing of the run can be missed
-            by the recorder, and in lockstep the controller is there."""
-            if self._missing_subscribers():
-                return False
-            return self._recorder_ready()
-
-        def _missing_subscribers(self) -> list[str]:
-            """What the start still waits for, as seen in this node's graph.
-
-            The service's own nodes are known by name, so a stranger (any other node on
-            the domain, subscribing or publishing on our topics) is never taken for
-            them: the recorder must subscribe to every topic of this node and to the
-            commands; in lockstep the controller must subscribe to odometry and the fault
-            status and publish both commands. Every subscriber whose QoS matches ours must
-            be matched by our publisher (messages before the match would not reach it).
-            """
-            missing = []
-            for topic, pub in self.pub.items():
-                # a subscriber of another type is another DDS topic: it never matches
-                infos = [i for i in self.get_subscriptions_info_by_topic(topic)
-                         if i.topic_type == names.TOPIC_TYPES[topic]]
-                nodes = {i.node_name for i in infos}
-                if names.RECORDER_NODE not in nodes:
-                    missing.append(f"{topic} (subscriber {names.RECORDER_NODE})")
-                if (self.lockstep and topic in (names.HUB_ODOM, names.FAULT_STATUS)
-                        and names.CONTROLLER_NODE not in nodes):
-                    missing.append(f"{topic} (subscriber {names.CONTROLLER_NODE})")
-                offered = [qos.profile_for(topic)]
-                compatible = sum(qos.accepts(i.qos_profile, offered) for i in infos)
-                matched = pub.get_subscription_count()
-                if matched < compatible:
-                    missing.append(f"{topic} ({matched} of {compatible} subscribers matched)")
-            for topic in names.CONTROLLER_TOPICS:
-                if names.RECORDER_NODE not in {
-                        i.node_name for i in self.get_subscriptions_info_by_topic(topic)}:
-                    missing.append(f"{topic} (subscriber {names.RECORDER_NODE})")
-                if self.lockstep and names.CONTROLLER_NODE not in {
-                        i.node_name for i in self.get_publishers_info_by_topic(topic)}:
-                    missing.append(f"{topic} (publisher {names.CONTROLLER_NODE})")
-            return missing
-
-        def _recorder_ready(self) -> bool:
-            """Ask the recorder (~/ready, asynchronously) whether its subscriptions
-            matched every publisher, the controller's included in lockstep: only it
-            knows. True once it said so."""
-            call = self._ready_call
-            if call is not None and call.done():
-                self._ready_call = None
-                answer = call.result()
-                if answer is not None and answer.success:
-                    return True
-                self._recorder_says = answer.message if answer is not None else "no answer"
-            now = time.monotonic()
-            if (self._ready_call is None and now - self._ready_asked_wall > READY_ASK_PERIOD_S
-                    and self._ready_client.service_is_ready()):
-                self._ready_asked_wall = now
-                self._ready_call = self._ready_client.call_async(
-                    SetBool.Request(data=self.lockstep))
+    def _subscribers_ready(self) -> bool:
+        """The start gate of wait_for_subscribers: nothing of the run can be missed
+        by the recorder, and in lockstep the controller is there."""
+        if self._missing_subscribers():
             return False
+        return self._recorder_ready()
 
-        def _watchdog(self) -> None:
-            now = time.monotonic()
-            if not self.started:
-                if not self.wait_for_subscribers or self._subscribers_ready():
-                    self._start()
-                elif now - self._wait_reported_wall > SUBSCRIBER_WAIT_REPORT_S:
-                    # never start with a recording that would miss messages: keep waiting
-                    self._wait_reported_wall = now
-                    missing = self._missing_subscribers()
-                    self.get_logger().warning(
-                        f"wait_for_subscribers: after {now - self.created_wall:.0f} s still "
-                        "waiting for " + (", ".join(missing) if missing else
-                                          f"the recorder: {self._recorder_says}"))
-                return
-            if self.stop_reason is not None:
-                return
-            # a (re)joining controller gets a state to answer (also for a held ~/step)
-            awaiting = (self.lockstep and not self.commands.complete
-                        and (not self.paused or self.step_pending)
-                        and (not self.watch.timed_out or self.on_timeout == "pause"))
-            if awaiting and now - self.last_odom_wall > REPUBLISH_PERIOD_S:
-                self._publish_odom()
-                if not self.watch.commands_seen:
-                    self._publish_diagnostics()
-            if (awaiting and self._refusal_stall()
-                    and now - self.last_diag_wall > REPUBLISH_PERIOD_S):
-                self._publish_diagnostics()  # the stall and its cause, while it lasts
-            if not self._can_run():
-                return
-            late = self.watch.check(now)
-            if late is None:
-                return
-            kind, waited = late
-            if kind == "no_controller":
-                # lockstep keeps waiting for a first controller; nothing is held
-                self._event(names.DIAG_COMMANDS, WARN,
-                            f"no command received {waited:.2f} s after the first state "
-                            f"(command_timeout_s = {self.command_timeout_s}): waiting for "
-                            "a controller" + self._stall_suffix())
-                return
-            self.stepper.discard()  # its commands will not come
-            action = ("holding the last commands" if self.on_timeout == "hold"
-                      else "paused until commands return")
+    def _graph(self) -> dict[str, core.TopicGraph]:
+        """This node's view of the service's topics, for the start gate."""
+        def endpoint(info, offered=None) -> core.Endpoint:
+            return core.Endpoint(info.node_name, info.node_namespace, info.topic_type,
+                                 offered is None or qos.accepts(info.qos_profile, offered))
+
+        graph = {}
+        for topic, pub in self.pub.items():
+            offered = [qos.profile_for(topic)]
+            graph[topic] = core.TopicGraph(
+                subscribers=[endpoint(i, offered)
+                             for i in self.get_subscriptions_info_by_topic(topic)],
+                matched=pub.get_subscription_count())
+        for topic in names.CONTROLLER_TOPICS:
+            graph[topic] = core.TopicGraph(
+                subscribers=[endpoint(i) for i in self.get_subscriptions_info_by_topic(topic)],
+                publishers=[endpoint(i) for i in self.get_publishers_info_by_topic(topic)])
+        return graph
+
+    def _missing_subscribers(self) -> list[str]:
+        """What the start still waits for, as seen in this node's graph
+        (`service_core.missing_for_start`)."""
+        return core.missing_for_start(
+            self._graph(), published=tuple(self.pub), commands=names.CONTROLLER_TOPICS,
+            topic_types=names.TOPIC_TYPES, controller_inputs=(names.HUB_ODOM,
+                                                              names.FAULT_STATUS),
+            lockstep=self.lockstep, recorder=names.RECORDER_NODE,
+            controller=names.CONTROLLER_NODE, namespace=self.get_namespace())
+
+    def _recorder_ready(self) -> bool:
+        """Ask the recorder (~/ready, asynchronously) whether its subscriptions
+        matched every publisher, the controller's included in lockstep: only it
+        knows. True once it said so."""
+        call = self._ready_call
+        if call is not None and call.done():
+            self._ready_call = None
+            answer = call.result()
+            if answer is not None and answer.success:
+                return True
+            self.start_gate.recorder_says = (answer.message if answer is not None
+                                             else "no answer")
+        now = time.monotonic()
+        if (self._ready_call is None and now - self._ready_asked_wall > READY_ASK_PERIOD_S
+                and self._ready_client.service_is_ready()):
+            self._ready_asked_wall = now
+            self._ready_call = self._ready_client.call_async(
+                SetBool.Request(data=self.lockstep))
+        return False
+
+    def _watchdog(self) -> None:
+        now = time.monotonic()
+        if not self.run.started:
+            if not self.wait_for_subscribers or self._subscribers_ready():
+                self._start()
+            elif self.start_gate.report_due(now):
+                # never start with a recording that would miss messages: keep waiting
+                self.get_logger().warning(
+                    self.start_gate.report(now, self._missing_subscribers()))
+            return
+        if self.run.stop_reason is not None:
+            return
+        # a (re)joining controller gets a state to answer (also for a held ~/step)
+        awaiting = (self.lockstep and not self.commands.complete
+                    and (not self.run.paused or self.step_pending)
+                    and (not self.watch.timed_out or self.on_timeout == "pause"))
+        if awaiting and now - self.last_odom_wall > REPUBLISH_PERIOD_S:
+            self._publish_odom()
+            if not self.watch.commands_seen:
+                self._publish_diagnostics()
+        if (awaiting and self._refusal_stall()
+                and now - self.last_diag_wall > REPUBLISH_PERIOD_S):
+            self._publish_diagnostics()  # the stall and its cause, while it lasts
+        if not self._can_run():
+            return
+        late = self.watch.check(now)
+        if late is None:
+            return
+        kind, waited = late
+        if kind == "no_controller":
+            # lockstep keeps waiting for a first controller; nothing is held
             self._event(names.DIAG_COMMANDS, WARN,
-                        f"no commands for {waited:.2f} s at t = {self.sim.t_s:.6g} s "
-                        f"(command_timeout_s = {self.command_timeout_s}): {action}"
-                        + self._stall_suffix())
-            if self.lockstep and self.on_timeout == "hold":
-                self._hold_ticker.reset()
+                        f"no command received {waited:.2f} s after the first state "
+                        f"(command_timeout_s = {self.command_timeout_s}): waiting for "
+                        "a controller" + self._stall_suffix())
+            return
+        self.stepper.discard()  # its commands will not come
+        action = ("holding the last commands" if self.on_timeout == "hold"
+                  else "paused until commands return")
+        self._event(names.DIAG_COMMANDS, WARN,
+                    f"no commands for {waited:.2f} s at t = {self.sim.t_s:.6g} s "
+                    f"(command_timeout_s = {self.command_timeout_s}): {action}"
+                    + self._stall_suffix())
+        if self.lockstep and self.on_timeout == "hold":
+            self._hold_ticker.reset()
 
-        # ------------------------------------------------------------ services
-        def _srv_pause(self, request, response):
-            self.paused = bool(request.data)
-            self.step_pending = False  # a step belongs to the pause it was asked in
-            self.watch.rearm(time.monotonic())  # no timeout for the time paused
+    # ------------------------------------------------------------ services
+    def _srv_pause(self, request, response):
+        self.run.paused = bool(request.data)
+        self.step_pending = False  # a step belongs to the pause it was asked in
+        self.watch.rearm(time.monotonic())  # no timeout for the time paused
+        response.success = True
+        response.message = f"{'paused' if self.run.paused else 'running'} at t = {self.sim.t_s} s"
+        self._publish_diagnostics()
+        if not self.run.paused:
+            self._maybe_advance()
+        return response
+
+    def _srv_step(self, request, response):
+        if not self.run.paused or self.run.stop_reason is not None or not self.run.started:
+            response.success = False
+            response.message = ("step needs a paused, running simulation (call ~/pause "
+                                "true first)")
+            return response
+        if self.step_pending:
+            response.success = False
+            response.message = (f"a step from t = {self.sim.t_s} s is already waiting "
+                                "for its commands")
+            return response
+        if self.watch.timed_out and self.lockstep and self.commands.complete:
+            self._resume_after_timeout()
+        if not self.lockstep:
+            self._tick(*self.commands.latest())
+        elif self.commands.complete:
+            self._tick(*self.commands.take())
+        else:
+            # never step on the last tick's commands: step when this tick's arrive
+            t_from = self.sim.t_s
+            self.step_pending = True
             response.success = True
-            response.message = f"{'paused' if self.paused else 'running'} at t = {self.sim.t_s} s"
+            response.message = (f"stepping from t = {t_from} s when its commands "
+                                "arrive")
+            return response
+        response.success = True
+        response.message = f"stepped to t = {self.sim.t_s} s"
+        return response
+
+    def _srv_reset(self, request, response):
+        self._hold_ticker.cancel()
+        self.stepper.discard()
+        self.stepper.reset_counters()
+        self.gate.reset_counts()
+        self.sim.reset()
+        paused = self.run.paused
+        self._reset_run_state()
+        self.run.paused = paused
+        self.done = False
+        self._publish_fault_status()
+        self._publish_tick(force_all=True)
+        if not self.lockstep:
+            self._ticker.reset()
+        response.success = True
+        response.message = f"reset to t = {self.sim.t_s} s"
+        return response
+
+    def interrupted(self) -> None:
+        """A signal stopped the process: report it as the stop reason (unless the run
+        had already stopped)."""
+        if self.run.stop_reason is None:
+            self.get_logger().info(f"interrupted at t = {self.sim.t_s:.6g} s")
+            self.run.stop_reason = "interrupted"
             self._publish_diagnostics()
-            if not self.paused:
-                self._maybe_advance()
-            return response
 
-        def _srv_step(self, request, response):
-            if not self.paused or self.stop_reason is not None or not self.started:
-                response.success = False
-                response.message = ("step needs a paused, running simulation (call ~/pause "
-                                    "true first)")
-                return response
-            if self.step_pending:
-                response.success = False
-                response.message = (f"a step from t = {self.sim.t_s} s is already waiting "
-                                    "for its commands")
-                return response
-            if self.watch.timed_out and self.lockstep and self.commands.complete:
-                self._resume_after_timeout()
-            if not self.lockstep:
-                self._tick(*self.commands.latest())
-            elif self.commands.complete:
-                self._tick(*self.commands.take())
-            else:
-                # never step on the last tick's commands: step when this tick's arrive
-                t_from = self.sim.t_s
-                self.step_pending = True
-                response.success = True
-                response.message = (f"stepping from t = {t_from} s when its commands "
-                                    "arrive")
-                return response
-            response.success = True
-            response.message = f"stepped to t = {self.sim.t_s} s"
-            return response
+    def flush(self, timeout_s: float = FLUSH_TIMEOUT_S) -> None:
+        """Wait (bounded) until subscribers acknowledged what was published."""
+        from rclpy.duration import Duration
 
-        def _srv_reset(self, request, response):
-            self._hold_ticker.cancel()
-            self.stepper.discard()
-            self.stepper.reset_counters()
-            self.gate.reset_counts()
-            self.sim.reset()
-            paused = self.paused
-            self._reset_run_state()
-            self.paused = paused
-            self.done = False
-            self._publish_fault_status()
-            self._publish_tick(force_all=True)
-            if not self.lockstep:
-                self._ticker.reset()
-            response.success = True
-            response.message = f"reset to t = {self.sim.t_s} s"
-            return response
-
-        def flush(self, timeout_s: float = FLUSH_TIMEOUT_S) -> None:
-            """Wait (bounded) until subscribers acknowledged what was published."""
-            from rclpy.duration import Duration
-
-            deadline = time.monotonic() + timeout_s
-            for p in self.pub.values():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    break
-                try:
-                    p.wait_for_all_acked(Duration(seconds=left))
-                except Exception:  # noqa: BLE001 - best effort at exit
-                    pass
-
-    return SimulatorNode()
+        deadline = time.monotonic() + timeout_s
+        for p in self.pub.values():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            try:
+                p.wait_for_all_acked(Duration(seconds=left))
+            except Exception:  # noqa: BLE001 - best effort at exit
+                pass
 
 
-def _after_stop(node, stop) -> int:
+
+def make_node(argv: Sequence[str]) -> SimulatorNode:
+    """Build the simulator node (rclpy must be initialised). Raises ParameterError."""
+    return SimulatorNode(argv)
+
+
+def _after_stop(node: SimulatorNode, stop) -> int:
     node.stepper.close()
-    if stop.requested and node.stop_reason is None:
-        node.get_logger().info(f"interrupted at t = {node.sim.t_s:.6g} s")
-        node.stop_reason = "interrupted"
-        node._publish_diagnostics()
+    if stop.requested:
+        node.interrupted()
     node.flush()
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `esail-simulator` (exit 0 after a stop, 2 on a bad parameter)."""
-    from esail_ros.model.parameters import ParameterError
-
     return run_node("esail-simulator", argv, make_node, (ParameterError,),
                     done=lambda node: node.done, on_stopped=_after_stop,
                     on_exit=lambda node: node.stepper.close())
+
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -1,0 +1,266 @@
+"""The simulator node's service bookkeeping, without ROS.
+
+What the node reports and decides apart from stepping: the run state (`RunState`), the
+start gate of ``wait_for_subscribers`` (`missing_for_start` on a plain description of
+the graph, `StartGate`), the values of its /diagnostics statuses (`run_values`,
+`command_status`, `refusal_stall`), and which tethers a period jammed
+(`newly_jammed`). The node (esail_ros.nodes.simulator) turns rclpy's graph queries into
+`TopicGraph` and these values into messages; everything here is tested without ROS
+(tests/model/test_service_core.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Levels of diagnostic_msgs/DiagnosticStatus (OK, WARN, ERROR), as integers.
+OK, WARN, ERROR = 0, 1, 2
+
+
+class RunState:
+    """Started, paused, stopped (and why): the run's own state, apart from commands.
+
+    ``reset()`` (a ``~/reset``) clears the stop and the pause but not ``started``: the
+    start gate is passed once per process.
+    """
+
+    def __init__(self) -> None:
+        self.started = False
+        self.paused = False
+        self.stop_reason: str | None = None
+
+    def reset(self) -> None:
+        self.paused = False
+        self.stop_reason = None
+
+    @property
+    def can_run(self) -> bool:
+        """Started, not paused, not stopped."""
+        return self.started and not self.paused and self.stop_reason is None
+
+    def label(self, *, lockstep: bool, timed_out: bool, on_timeout: str,
+              commands_seen: bool) -> str:
+        """One word for /diagnostics: starting, running, paused, holding,
+        paused_no_commands, waiting_for_controller or stopped."""
+        if self.stop_reason is not None:
+            return "stopped"
+        if not self.started:
+            return "starting"
+        if self.paused:
+            return "paused"
+        if timed_out:
+            return "holding" if on_timeout == "hold" else "paused_no_commands"
+        if lockstep and not commands_seen:
+            return "waiting_for_controller"
+        return "running"
+
+
+def stop_level(stop_reason: str | None) -> int:
+    """Level of the run status: OK while running or at the end time, ERROR after a
+    failed step, WARN for any other stop (a wrap is a result, but one to look at; an
+    interruption)."""
+    if stop_reason is None or stop_reason == "end_time":
+        return OK
+    return ERROR if stop_reason == "step_failed" else WARN
+
+
+# ---------------------------------------------------------------- the start gate
+@dataclass(frozen=True)
+class Endpoint:
+    """One publisher or subscriber of a topic, as the graph shows it."""
+
+    node_name: str
+    node_namespace: str
+    topic_type: str
+    #: its QoS accepts the simulator's offer (a subscriber), so it must be matched
+    compatible: bool = True
+
+
+@dataclass
+class TopicGraph:
+    """What the simulator's graph shows of one topic."""
+
+    subscribers: list[Endpoint] = field(default_factory=list)
+    publishers: list[Endpoint] = field(default_factory=list)
+    #: subscriptions matched by the simulator's own publisher (None: it does not publish)
+    matched: int | None = None
+
+
+def _nodes(endpoints: Sequence[Endpoint], topic_type: str, namespace: str) -> set[str]:
+    """Names of the nodes of ``namespace`` among ``endpoints`` of ``topic_type`` (an
+    endpoint of another type is another DDS topic, and a node of another namespace
+    belongs to another service)."""
+    return {e.node_name for e in endpoints
+            if e.topic_type == topic_type and e.node_namespace == namespace}
+
+
+def missing_for_start(graph: Mapping[str, TopicGraph], *, published: Sequence[str],
+                      commands: Sequence[str], topic_types: Mapping[str, str],
+                      controller_inputs: Sequence[str], lockstep: bool, recorder: str,
+                      controller: str | None, namespace: str = "/") -> list[str]:
+    """What the start of ``wait_for_subscribers`` still waits for; empty: nothing.
+
+    The service's own nodes are known by name in the simulator's namespace, so a
+    stranger (any other node on the domain, subscribing or publishing on our topics) is
+    never taken for them: the recorder must subscribe to every ``published`` topic and
+    to the ``commands``; in lockstep the controller (if named) must subscribe to its
+    ``controller_inputs`` and publish the ``commands``. Every subscriber whose QoS
+    accepts ours must be matched by our publisher (messages before the match would not
+    reach it).
+    """
+    missing = []
+    for topic in published:
+        g = graph.get(topic, TopicGraph())
+        kind = topic_types[topic]
+        nodes = _nodes(g.subscribers, kind, namespace)
+        if recorder not in nodes:
+            missing.append(f"{topic} (subscriber {recorder})")
+        if (lockstep and controller is not None and topic in controller_inputs
+                and controller not in nodes):
+            missing.append(f"{topic} (subscriber {controller})")
+        compatible = sum(e.compatible for e in g.subscribers if e.topic_type == kind)
+        matched = g.matched or 0
+        if matched < compatible:
+            missing.append(f"{topic} ({matched} of {compatible} subscribers matched)")
+    for topic in commands:
+        g = graph.get(topic, TopicGraph())
+        kind = topic_types[topic]
+        if recorder not in _nodes(g.subscribers, kind, namespace):
+            missing.append(f"{topic} (subscriber {recorder})")
+        if (lockstep and controller is not None
+                and controller not in _nodes(g.publishers, kind, namespace)):
+            missing.append(f"{topic} (publisher {controller})")
+    return missing
+
+
+class StartGate:
+    """Bookkeeping of the start's wait: when to say what it waits for (wall clock) and
+    what the recorder answered last."""
+
+    def __init__(self, created_wall_s: float, report_period_s: float) -> None:
+        self.created_wall_s = created_wall_s
+        self.report_period_s = report_period_s
+        self.reported_wall_s = created_wall_s
+        self.recorder_says = "not asked yet"
+
+    def report_due(self, now_wall_s: float) -> bool:
+        """Whether to log the wait now (every ``report_period_s``)."""
+        if now_wall_s - self.reported_wall_s > self.report_period_s:
+            self.reported_wall_s = now_wall_s
+            return True
+        return False
+
+    def report(self, now_wall_s: float, missing: Sequence[str]) -> str:
+        """The line logged while the start waits."""
+        return (f"wait_for_subscribers: after {now_wall_s - self.created_wall_s:.0f} s still "
+                "waiting for " + (", ".join(missing) if missing
+                                  else f"the recorder: {self.recorder_says}"))
+
+
+# ---------------------------------------------------------------- jams
+def newly_jammed(before: np.ndarray, after: np.ndarray) -> list[int]:
+    """0-based indices of the tethers jammed in ``after`` and not in ``before``."""
+    return [int(j) for j in np.flatnonzero(np.asarray(after, bool) & ~np.asarray(before, bool))]
+
+
+# ---------------------------------------------------------------- diagnostics values
+class RealTimeFactor:
+    """Sim seconds per wall second, over windows of at least ``window_s`` wall seconds
+    (shorter windows would report the jitter of one tick)."""
+
+    def __init__(self, now_wall_s: float, t_s: float, window_s: float = 0.2) -> None:
+        self.window_s = window_s
+        self.mark = (now_wall_s, t_s)
+        self.value = float("nan")
+
+    def update(self, now_wall_s: float, t_s: float) -> float:
+        w0, t0 = self.mark
+        if now_wall_s - w0 > self.window_s:
+            self.value = (t_s - t0) / (now_wall_s - w0)
+            self.mark = (now_wall_s, t_s)
+        return self.value
+
+
+@dataclass
+class StepCounts:
+    """Ticks stepped and the wall time spent waiting for commands (lockstep)."""
+
+    ticks: int = 0
+    wait_total_s: float = 0.0
+
+    @property
+    def wait_us_per_tick(self) -> float:
+        return 1e6 * self.wait_total_s / self.ticks if self.ticks else float("nan")
+
+
+def run_values(*, case: str, snapshot, run_state: str, stop_reason: str | None,
+               lockstep: bool, real_time_factor: float, counts: StepCounts,
+               ahead_adopted: int, ahead_redone: int, ahead_errors: int) -> dict[str, object]:
+    """Values of the run status: time, state, the Newton figures of the last step,
+    pace, periods integrated ahead, elements and jams per tether (1-based keys)."""
+    s = snapshot
+    values: dict[str, object] = {
+        "case": case,
+        "t_s": s.t_s,
+        "run_state": run_state,
+        "stop_reason": stop_reason or "none",
+        "mode": "lockstep" if lockstep else "free_run",
+        "newton_iterations": s.newton_iterations,
+        "residual": s.residual,
+        "constraint_violation_m": s.constraint_violation_m,
+        "real_time_factor": real_time_factor,
+        "ticks": counts.ticks,
+        "lockstep_wait_us_per_tick": counts.wait_us_per_tick,
+        "periods_integrated_ahead_adopted": ahead_adopted,
+        "periods_integrated_ahead_redone": ahead_redone,
+        "periods_integrated_ahead_errors": ahead_errors,
+    }
+    for j in range(len(s.element_count)):
+        values[f"element_count_{j + 1}"] = int(s.element_count[j])
+        values[f"jammed_{j + 1}"] = bool(s.jammed[j])
+    return values
+
+
+def run_message(run_state: str, stop_reason: str | None) -> str:
+    return run_state if stop_reason is None else f"stopped: {stop_reason}"
+
+
+def refusal_stall(*, lockstep: bool, running: bool, complete: bool, refused_since_tick: int,
+                  last_refusal, t_s: float) -> str:
+    """Why the run waits, if only refused commands came since this tick's state went out
+    (e.g. all stamped in the future); "" otherwise. ``running``: started, not stopped."""
+    if not (lockstep and running and refused_since_tick > 0 and not complete):
+        return ""
+    return (f"waiting at t = {t_s:.6g} s: {refused_since_tick} command(s) refused since "
+            f"this state went out, last {last_refusal.kind}: {last_refusal.reason}")
+
+
+def command_status(*, timed_out: bool, on_timeout: str, timeout_s: float,
+                   last_command_age_s: float, stall: str, gate, refusal_kinds: Sequence[str],
+                   max_torque_nm: float, max_thrust_n: float) -> tuple[int, str, dict]:
+    """(level, message, values) of the commands status: timeouts, stalls on refused
+    commands, and the gate's counts by kind of refusal."""
+    level = WARN if timed_out or stall else OK
+    if timed_out:
+        held = "holding the last commands" if on_timeout == "hold" else "paused"
+        message = (f"no commands for {last_command_age_s:.2f} s (timeout {timeout_s} s): "
+                   f"{held}")
+    else:
+        message = "commands ok"
+    if stall:
+        message = stall if message == "commands ok" else f"{message}; {stall}"
+    values: dict[str, object] = {
+        "command_timeout_s": timeout_s,
+        "last_command_age_s": last_command_age_s,
+        "on_command_timeout": on_timeout,
+        "commands_accepted": gate.accepted,
+        "commands_refused": gate.refused_total,
+        "max_torque_nm": max_torque_nm,
+        "max_thrust_n": max_thrust_n,
+    }
+    for kind in refusal_kinds:
+        values[f"refused_{kind}"] = gate.refused[kind]
+    return level, message, values

@@ -1,0 +1,172 @@
+"""The simulator node's bookkeeping without ROS (esail_ros.service_core): run state,
+start gate, diagnostics values, jam diff."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from esail_ros import service_core as core
+from esail_ros.command_check import REFUSAL_KINDS, CommandGate
+
+TYPES = {"/a": "pkg/msg/A", "/odom": "nav_msgs/msg/Odometry",
+         "/cmd": "geometry_msgs/msg/WrenchStamped"}
+REC, CTL = "esail_recorder", "esail_controller"
+
+
+def ep(node: str, topic: str, ns: str = "/", compatible: bool = True,
+       kind: str | None = None) -> core.Endpoint:
+    return core.Endpoint(node, ns, kind or TYPES[topic], compatible)
+
+
+def full_graph(ns: str = "/") -> dict[str, core.TopicGraph]:
+    return {
+        "/a": core.TopicGraph(subscribers=[ep(REC, "/a", ns)], matched=1),
+        "/odom": core.TopicGraph(subscribers=[ep(REC, "/odom", ns), ep(CTL, "/odom", ns)],
+                                 matched=2),
+        "/cmd": core.TopicGraph(subscribers=[ep(REC, "/cmd", ns)],
+                                publishers=[ep(CTL, "/cmd", ns)]),
+    }
+
+
+def missing(graph, lockstep: bool = True, ns: str = "/") -> list[str]:
+    return core.missing_for_start(graph, published=("/a", "/odom"), commands=("/cmd",),
+                                  topic_types=TYPES, controller_inputs=("/odom",),
+                                  lockstep=lockstep, recorder=REC, controller=CTL,
+                                  namespace=ns)
+
+
+def test_start_gate_passes_a_complete_graph_only():
+    assert missing(full_graph()) == []
+    assert missing({}) == ["/a (subscriber esail_recorder)",
+                           "/odom (subscriber esail_recorder)",
+                           "/odom (subscriber esail_controller)",
+                           "/cmd (subscriber esail_recorder)",
+                           "/cmd (publisher esail_controller)"]
+    # free run: the controller is not waited for
+    assert missing({}, lockstep=False) == ["/a (subscriber esail_recorder)",
+                                           "/odom (subscriber esail_recorder)",
+                                           "/cmd (subscriber esail_recorder)"]
+
+
+def test_start_gate_waits_for_an_unmatched_compatible_stranger_only():
+    g = full_graph()
+    g["/a"].subscribers.append(ep("stranger", "/a"))
+    assert missing(g) == ["/a (1 of 2 subscribers matched)"]
+    g["/a"].subscribers[-1] = ep("stranger", "/a", compatible=False)  # would never match
+    assert missing(g) == []
+    g["/a"].subscribers[-1] = ep("stranger", "/a", kind="other/msg/Type")  # another topic
+    assert missing(g) == []
+
+
+def test_start_gate_knows_the_service_nodes_by_name_in_its_namespace():
+    g = full_graph()
+    g["/odom"].subscribers[1] = ep("not_the_controller", "/odom")
+    assert missing(g) == ["/odom (subscriber esail_controller)"]
+    # another service's recorder and controller (another namespace) are not ours
+    other = full_graph(ns="/other")
+    assert len(missing(other, ns="/esail")) == 5
+    assert missing(other, ns="/other") == []
+    # a recorder of the right name but another type on the topic is no subscriber
+    g = full_graph()
+    g["/a"].subscribers[0] = ep(REC, "/a", kind="other/msg/Type")
+    assert missing(g) == ["/a (subscriber esail_recorder)"]
+
+
+def test_start_gate_reports_at_its_period():
+    gate = core.StartGate(created_wall_s=100.0, report_period_s=60.0)
+    assert not gate.report_due(130.0)
+    assert gate.report_due(161.0)
+    assert not gate.report_due(200.0)  # 39 s after the last report
+    assert gate.report_due(222.0)
+    assert gate.report(222.0, ["/x (subscriber r)"]).endswith("after 122 s still waiting "
+                                                                "for /x (subscriber r)")
+    gate.recorder_says = "not matched: /cmd"
+    assert gate.report(222.0, []).endswith("waiting for the recorder: not matched: /cmd")
+
+
+@pytest.mark.parametrize("kw, label", [
+    (dict(), "starting"),
+    (dict(started=True), "waiting_for_controller"),
+    (dict(started=True, seen=True), "running"),
+    (dict(started=True, lockstep=False), "running"),
+    (dict(started=True, seen=True, paused=True), "paused"),
+    (dict(started=True, seen=True, timed_out=True, on_timeout="hold"), "holding"),
+    (dict(started=True, seen=True, timed_out=True), "paused_no_commands"),
+    (dict(started=True, seen=True, paused=True, stop="wrap"), "stopped"),
+])
+def test_run_state_label(kw, label):
+    run = core.RunState()
+    run.started = kw.get("started", False)
+    run.paused = kw.get("paused", False)
+    run.stop_reason = kw.get("stop")
+    assert run.label(lockstep=kw.get("lockstep", True), timed_out=kw.get("timed_out", False),
+                     on_timeout=kw.get("on_timeout", "pause"),
+                     commands_seen=kw.get("seen", False)) == label
+
+
+def test_reset_clears_pause_and_stop_but_not_the_start():
+    run = core.RunState()
+    run.started, run.paused, run.stop_reason = True, True, "end_time"
+    assert not run.can_run
+    run.reset()
+    assert (run.started, run.paused, run.stop_reason) == (True, False, None)
+    assert run.can_run
+
+
+@pytest.mark.parametrize("reason, level", [(None, core.OK), ("end_time", core.OK),
+                                           ("wrap", core.WARN), ("interrupted", core.WARN),
+                                           ("step_failed", core.ERROR)])
+def test_stop_level(reason, level):
+    assert core.stop_level(reason) == level
+
+
+def test_newly_jammed_is_the_difference_only():
+    before = np.array([False, True, False, False])
+    after = np.array([True, True, False, True])
+    assert core.newly_jammed(before, after) == [0, 3]
+    assert core.newly_jammed(after, after) == []
+
+
+def test_real_time_factor_over_windows():
+    rtf = core.RealTimeFactor(now_wall_s=10.0, t_s=0.0, window_s=0.2)
+    assert np.isnan(rtf.update(10.1, 5.0))  # window too short: not yet
+    assert rtf.update(10.5, 2.0) == pytest.approx(4.0)
+    assert rtf.update(10.6, 100.0) == pytest.approx(4.0)  # kept until the next window
+    assert rtf.update(11.0, 4.0) == pytest.approx(4.0)
+
+
+def test_run_values_name_every_tether_and_the_wait():
+    snap = SimpleNamespace(t_s=1.5, newton_iterations=2, residual=1e-12,
+                           constraint_violation_m=3e-9, element_count=np.array([1, 2, 1]),
+                           jammed=np.array([False, True, False]))
+    counts = core.StepCounts(ticks=4, wait_total_s=0.002)
+    v = core.run_values(case="E", snapshot=snap, run_state="running", stop_reason=None,
+                        lockstep=True, real_time_factor=3.0, counts=counts,
+                        ahead_adopted=3, ahead_redone=1, ahead_errors=0)
+    assert v["lockstep_wait_us_per_tick"] == pytest.approx(500.0)
+    assert (v["element_count_2"], v["jammed_2"], v["jammed_3"]) == (2, True, False)
+    assert "element_count_4" not in v and v["stop_reason"] == "none"
+    assert np.isnan(core.StepCounts().wait_us_per_tick)
+
+
+def test_command_status_levels_and_refusal_counts():
+    gate = CommandGate(["tether_1", "tether_2"], "esail_body", 10.0, 1.0, lockstep=True)
+    refusal = gate.check_torque(5, "esail_body", (0.0, 0.0, 0.0), 0)  # stamped after t_k
+    assert refusal.kind == "stamp_future"
+    stall = core.refusal_stall(lockstep=True, running=True, complete=False,
+                               refused_since_tick=1, last_refusal=refusal, t_s=0.0)
+    assert "1 command(s) refused" in stall and "stamp_future" in stall
+    assert core.refusal_stall(lockstep=True, running=True, complete=True,
+                              refused_since_tick=1, last_refusal=refusal, t_s=0.0) == ""
+    kw = dict(on_timeout="hold", timeout_s=2.0, last_command_age_s=3.0, gate=gate,
+              refusal_kinds=REFUSAL_KINDS, max_torque_nm=10.0, max_thrust_n=1.0)
+    level, message, values = core.command_status(timed_out=False, stall="", **kw)
+    assert (level, message) == (core.OK, "commands ok")
+    assert values["refused_stamp_future"] == 1 and values["commands_refused"] == 1
+    level, message, _ = core.command_status(timed_out=True, stall=stall, **kw)
+    assert level == core.WARN
+    assert message.startswith("no commands for 3.00 s (timeout 2.0 s): holding the last")
+    assert message.endswith(stall)
