@@ -179,6 +179,83 @@ _NON_NEGATIVE = {"deploy_speed_m_s", "thrust_n", "continuous_kp", "continuous_kd
                  "element_length_step", "jam_time_s", "max_step_halvings"}
 
 
+#: What each field is, for the ROS parameter descriptors (`ros2 param describe`).
+DESCRIPTIONS: dict[str, str] = {
+    "case": "case label; a letter A..J also selects config/case_X.yaml as the defaults",
+    "hub_mass_kg": "hub (cylinder) mass",
+    "hub_radius_m": "hub radius r_s",
+    "hub_height_m": "hub height (I_X = I_Y = m(3r^2+h^2)/12, I_Z = m r^2/2)",
+    "tether_count": "number of tethers m, equally spaced in the spin plane",
+    "anchor_radius_m": "radius of the tether anchors on the hub",
+    "tether_density_kg_m3": "tether material density",
+    "tether_diameter_m": "tether diameter d (A = pi d^2/4)",
+    "youngs_modulus_pa": "tether Young's modulus E",
+    "initial_length_m": "deployed length of every tether at t = 0",
+    "remote_unit_mass_kg": "mass of each remote unit at a tether tip",
+    "sun_gravity": "solar gravity (and its gradient torque) on",
+    "sun_mu_m3_s2": "solar gravitational parameter mu",
+    "initial_distance_m": "hub distance from the Sun at t = 0 (on +X_g, circular velocity)",
+    "initial_euler_rad": "hub Euler angles at t = 0 (3 values)",
+    "initial_omega_deg_s": "hub angular velocity at t = 0, body frame (3 values)",
+    "desired_omega_deg_s": "angular velocity the PD law holds, body frame (3 values)",
+    "control": "attitude control of the batch run: continuous | sampled | off",
+    "continuous_kp": "proportional gain of the continuous PD law",
+    "continuous_kd": "derivative gain of the continuous PD law",
+    "control_period_s": "zero-order-hold period of the commands (one lockstep tick)",
+    "sampled_natural_frequency_rad_s": "sampled PD: natural frequency w_n (K_P = I w_n^2)",
+    "sampled_damping_ratio": "sampled PD: damping ratio zeta (K_D = 2 zeta I w_n)",
+    "deploy_speed_m_s": "reel-out speed of every tether",
+    "thrust_n": "tangential thrust per remote unit (along +Y')",
+    "multiple_elements": "divide a tether into more elements as it grows",
+    "standard_element_length_m": "standard element length L_s of tether 1",
+    "division_factor": "an element divides at division_factor * L_s (> 1)",
+    "element_length_step": "tether j uses [1 + step (j - 1)] L_s",
+    "jam_tether": "tether jammed by the schedule (1-based; 0 = no jam)",
+    "jam_time_s": "time of the scheduled jam",
+    "dt_s": "integration step (divides control_period_s a whole number of times)",
+    "end_time_s": "simulated time at which the run ends",
+    "stages": "Gauss-Legendre stages s (order 2s)",
+    "newton_tolerance": "Newton convergence tolerance",
+    "newton_max_iterations": "Newton iterations before a step is halved",
+    "max_step_halvings": "step halvings before the run fails (step_failed)",
+    "jacobian_reuse_steps": "steps one Jacobian factorization is reused (1: every step)",
+    "wrap_angle_deg": "in-plane libration at which a tether counts as wrapped (stop)",
+    "output_interval_s": "sampling interval of the batch result",
+    "snapshot_interval_s": "interval of the full-state snapshots of the batch result",
+}
+
+#: Largest value of an unbounded integer range (a ROS IntegerRange is int64).
+INT64_MAX = 2**63 - 1
+
+
+def parameter_range(name: str, tether_count: int | None = None
+                    ) -> tuple[float, float, bool] | None:
+    """(lower, upper, lower_exclusive) of a numeric field, None if it has no range.
+
+    ROS ranges are inclusive: an exclusive lower bound (> 0) is given as the bound
+    itself and refused by `validate`; ``jam_tether``'s upper bound is the tether count
+    when known.
+    """
+    kind = type(_FIELDS[name].default)
+    if name in _POSITIVE:
+        return (0.0, 180.0 if name == "wrap_angle_deg" else math.inf, True)
+    if name in _NON_NEGATIVE:
+        return (0, INT64_MAX, False) if kind is int else (0.0, math.inf, False)
+    return {
+        "tether_count": (2, INT64_MAX, False),
+        "stages": (1, 3, False),
+        "division_factor": (1.0, math.inf, True),
+        "jacobian_reuse_steps": (1, INT64_MAX, False),
+        "newton_max_iterations": (1, INT64_MAX, False),
+        "jam_tether": (0, INT64_MAX if tether_count is None else int(tether_count), False),
+    }.get(name)
+
+
+def field_names() -> tuple[str, ...]:
+    """Every ModelParameters field a parameter file may set, in declaration order."""
+    return tuple(_FIELDS)
+
+
 def _fail(name: str, value: Any, why: str) -> None:
     raise ParameterError(f"parameter '{name}' = {value!r}: {why}")
 
@@ -252,16 +329,32 @@ def _coerce(name: str, value: Any) -> Any:
     return value
 
 
-def parameters_from_dict(values: dict, source: str = "<dict>") -> ModelParameters:
-    """ModelParameters from a flat dict of parameter names; unknown names are refused."""
+def check_type(name: str, value: Any) -> None:
+    """Raise ParameterError if ``value`` is not of the kind field ``name`` takes."""
+    _coerce(name, value)
+
+
+def parameters_from_dict(values: dict, source: str = "<dict>",
+                         base: ModelParameters | None = None) -> ModelParameters:
+    """ModelParameters from a flat dict of parameter names (the others from ``base``,
+    default the dataclass defaults); unknown names are refused."""
     kwargs = {}
     for name, value in values.items():
         if name not in _FIELDS:
             raise ParameterError(f"parameter '{name}' in {source}: unknown parameter")
         kwargs[name] = _coerce(name, value)
-    params = ModelParameters(**kwargs)
+    params = ModelParameters(**kwargs) if base is None else dataclasses.replace(base, **kwargs)
     validate(params)
     return params
+
+
+def base_parameters(case: str) -> ModelParameters:
+    """The defaults of a run labelled ``case``: config/case_X.yaml for a letter A..J,
+    case E's file when empty, else the dataclass defaults labelled ``case``."""
+    text = str(case).strip()
+    if not text or (len(text) == 1 and text.upper() in CASE_LETTERS):
+        return load_parameter_file(text or "E")
+    return dataclasses.replace(ModelParameters(), case=text)
 
 
 def resolve_parameter_file(case_or_path: str | Path) -> Path:

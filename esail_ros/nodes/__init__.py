@@ -41,6 +41,43 @@ def params_files_from_argv(argv: Sequence[str]) -> list[str]:
     return out
 
 
+def _scalar(text: str) -> object:
+    """A ``-p`` value as rcl reads it: integer, float, boolean, else a string."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    if text.lower() in ("true", "false", "on", "off", "yes", "no"):
+        return text.lower() in ("true", "on", "yes")
+    return text.strip("'\"")
+
+
+def p_overrides_from_argv(argv: Sequence[str], node_name: str) -> dict[str, object]:
+    """The ``-p [NODE:]name:=value`` of the command line (after ``--ros-args``) that apply
+    to ``node_name`` (unqualified, or qualified with its name), the last one of each name
+    winning; values read as rcl reads them (a ``[...]`` list element by element)."""
+    out: dict[str, object] = {}
+    in_ros = False
+    args = list(argv)
+    for i, a in enumerate(args):
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a in ("-p", "--param") and i + 1 < len(args) and ":=" in args[i + 1]:
+            key, value = args[i + 1].split(":=", 1)
+            node, _, name = key.rpartition(":")
+            if node and node.lstrip("/") not in (node_name, "**"):
+                continue
+            text = value.strip()
+            if text.startswith("[") and text.endswith("]"):
+                out[name] = [_scalar(x.strip()) for x in text[1:-1].split(",") if x.strip()]
+            else:
+                out[name] = _scalar(text)
+    return out
+
+
 def case_label(params_path: str | None, case: str = "") -> str:
     """A short label of the run: 'case_E' from a file stem, or from the case letter."""
     if params_path:
@@ -85,6 +122,87 @@ def declare_node_parameters(node, defaults: dict[str, object]) -> dict[str, obje
 
     node.add_on_set_parameters_callback(refuse_changes)
     return values
+
+
+def _ros_value(value: object) -> object:
+    """A field's value as a ROS parameter value (a tuple is a double array)."""
+    return [float(x) for x in value] if isinstance(value, tuple) else value
+
+
+def _descriptor(name: str, value: object, tether_count: int):
+    """Read-only, typed descriptor of model field ``name`` with its description and range."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+    from esail_ros.model.parameters import DESCRIPTIONS, parameter_range
+
+    d = ParameterDescriptor(description=DESCRIPTIONS.get(name, ""), read_only=True)
+    bounds = parameter_range(name, tether_count)
+    if bounds is not None and not isinstance(value, bool):
+        lower, upper, exclusive = bounds
+        if isinstance(value, int):
+            d.integer_range = [IntegerRange(from_value=int(lower), to_value=int(upper), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lower),
+                                                         to_value=float(upper), step=0.0)]
+        if exclusive:
+            d.additional_constraints = f"> {lower:g}"
+    return d
+
+
+def declare_model_parameters(node, argv: Sequence[str], fields: Sequence[str] | None = None):
+    """Declare the model's fields (all, or ``fields``) as read-only parameters of
+    ``node`` and return the ModelParameters built from their values.
+
+    The values are what rcl resolved for this node from every ``--params-file`` (its
+    ``/**`` section and its own) and ``-p``, in rcl's order; a field given nowhere takes
+    the default of the case named by the ``case`` parameter (`base_parameters`). A
+    wrong type or value raises `ParameterError` naming the parameter; an integer is
+    taken for a float (``-p hub_mass_kg:=500``). Each parameter is first declared
+    dynamically typed, to read whatever was given, then again with its type, its
+    description and its range, holding the validated value.
+    """
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    from esail_ros.model.parameters import (
+        ParameterError,
+        base_parameters,
+        check_type,
+        field_names,
+        parameters_from_dict,
+    )
+
+    def given(name: str, default: object) -> object:
+        node.declare_parameter(name, _ros_value(default),
+                               ParameterDescriptor(dynamic_typing=True))
+        value = node.get_parameter(name).value
+        node.undeclare_parameter(name)
+        # rclpy gives arrays as array.array or numpy: a list, for the loader's checks
+        return list(value) if hasattr(value, "__len__") and not isinstance(value, str) \
+            else value
+
+    # rcl keeps a value of another type given earlier (a file's double under a later
+    # -p string) and rclpy then reads the earlier one: the override would be lost
+    # silently, so a -p of the wrong type is refused here, naming it
+    for name, value in p_overrides_from_argv(argv, node.get_name()).items():
+        if name in field_names():
+            check_type(name, value)
+    wanted = list(field_names() if fields is None else fields)
+    if "case" not in wanted:
+        wanted.insert(0, "case")
+    case = given("case", "")
+    if not isinstance(case, str):
+        raise ParameterError(f"parameter 'case' = {case!r} of {node.get_name()}: must be a "
+                             "string")
+    base = base_parameters(case)
+    raw = {name: given(name, getattr(base, name)) for name in wanted if name != "case"}
+    raw["case"] = base.case
+    source = f"the parameters of {node.get_name()}"
+    params = parameters_from_dict(raw, source=source, base=base)
+    for name in wanted:
+        value = _ros_value(getattr(params, name))
+        node.declare_parameter(name, value, _descriptor(name, value, params.tether_count),
+                               ignore_override=True)
+    return params
 
 
 class StopFlag:

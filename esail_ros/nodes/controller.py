@@ -17,12 +17,20 @@ import numpy as np
 from msgs_util import conversions as conv
 from msgs_util import names, qos
 
-from . import declare_node_parameters, params_files_from_argv, run_node
+from . import declare_model_parameters, declare_node_parameters, run_node
 
 NODE_PARAMETERS: dict[str, object] = {
-    "case": "",
     "executor": "events",
 }
+
+#: The model fields the controller uses (the sampled PD law and the thrust): declared as
+#: its read-only parameters, the same way as the simulator declares them all.
+MODEL_FIELDS: tuple[str, ...] = (
+    "case", "hub_mass_kg", "hub_radius_m", "hub_height_m", "tether_count",
+    "initial_euler_rad", "desired_omega_deg_s", "sun_gravity", "sun_mu_m3_s2",
+    "control_period_s", "sampled_natural_frequency_rad_s", "sampled_damping_ratio",
+    "thrust_n",
+)
 
 
 def make_node(argv: Sequence[str]):
@@ -35,16 +43,13 @@ def make_node(argv: Sequence[str]):
     from std_msgs.msg import UInt8MultiArray
 
     from esail_ros.control.laws import SampledPD, sampled_commands
-    from esail_ros.model.parameters import load_parameter_file
 
     class ControllerNode(Node):
         def __init__(self) -> None:
             super().__init__(names.CONTROLLER_NODE, parameter_overrides=[
                 Parameter("use_sim_time", Parameter.Type.BOOL, True)])
             declare_node_parameters(self, NODE_PARAMETERS)
-            files = params_files_from_argv(argv)
-            case = str(self.get_parameter("case").value)
-            self.params = load_parameter_file(files[-1] if files else (case or "E"))
+            self.params = declare_model_parameters(self, argv, MODEL_FIELDS)
             self.law = SampledPD(self.params)
             self.law.torque_body_nm(0.0, np.zeros(3), np.zeros(3), np.ones(3))  # JIT warm-up
             self.m = int(self.params.tether_count)

@@ -52,7 +52,13 @@ from esail_ros.simulation import Simulation
 from msgs_util import conversions as conv
 from msgs_util import names, qos
 
-from . import case_label, declare_node_parameters, params_files_from_argv, run_node
+from . import (
+    case_label,
+    declare_model_parameters,
+    declare_node_parameters,
+    params_files_from_argv,
+    run_node,
+)
 
 #: Wall period of the watchdog (timeouts, start gate, republishing), s.
 WATCHDOG_PERIOD_S = 0.05
@@ -75,22 +81,12 @@ NODE_PARAMETERS: dict[str, object] = {
     "keep_alive_after_stop": False,
     "duration_s": 0.0,
     "wait_for_subscribers": False,
-    "case": "",
     "executor": "events",
     "predict_commands": True,
     "clock_rate_hz": 0.0,
     "max_torque_nm": DEFAULT_MAX_TORQUE_NM,
     "max_thrust_n": DEFAULT_MAX_THRUST_N,
 }
-
-
-def _load_model(argv: Sequence[str], case: str):
-    """ModelParameters from the last --params-file (else the case letter, else E)."""
-    from esail_ros.model.parameters import load_parameter_file
-
-    files = params_files_from_argv(argv)
-    source = files[-1] if files else (case or "E")
-    return load_parameter_file(source), (files[-1] if files else None)
 
 
 class SimulatorNode(Node):
@@ -118,8 +114,11 @@ class SimulatorNode(Node):
         self.max_thrust_n = float(g("max_thrust_n"))
         self.created_wall = time.monotonic()
         self._check_node_parameters()
-        self.params, self.params_path = _load_model(argv, str(g("case")))
-        self.case = case_label(self.params_path, getattr(self.params, "case", ""))
+        # the model: every field a declared, read-only parameter (docs/service.md)
+        self.params = declare_model_parameters(self, argv)
+        files = params_files_from_argv(argv)
+        self.params_path = files[-1] if files else None
+        self.case = case_label(self.params_path, self.params.case)
         # compile / load the numba kernels now, not inside the first lockstep tick
         Simulation(self.params, control="external").advance()
         self.sim = Simulation(self.params, control="external")

@@ -90,3 +90,56 @@ def test_cli_run_refuses_bad_file_naming_the_parameter(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "'dt_s'" in proc.stderr
+
+
+def test_base_of_a_case_letter_is_its_file_and_a_label_keeps_the_defaults():
+    from esail_ros.model.parameters import base_parameters
+
+    assert base_parameters("J").jam_tether == 1 and base_parameters("j").case == "J"
+    assert base_parameters("") == load_parameter_file("E")
+    mine = base_parameters("my_run")
+    assert mine.case == "my_run" and mine.hub_mass_kg == ModelParameters().hub_mass_kg
+
+
+def test_every_field_has_a_description_and_the_ranges_match_validation():
+    import dataclasses
+    import math
+
+    from esail_ros.model.parameters import DESCRIPTIONS, field_names, parameter_range
+
+    assert set(field_names()) == set(DESCRIPTIONS) and "extra" not in field_names()
+    base = ModelParameters()
+    for name in field_names():
+        bounds = parameter_range(name, base.tether_count)
+        if bounds is None:
+            continue
+        lower, upper, exclusive = bounds
+        kind = type(getattr(base, name))
+        below = lower - (1 if kind is int else max(1e-9, abs(lower) * 1e-9))
+        # just outside the range: validation refuses it (the declared range says so too)
+        try:
+            dataclasses.replace(base, **{name: kind(below)}).replace()
+        except ParameterError as exc:
+            assert f"'{name}'" in str(exc)
+        else:
+            pytest.fail(f"{name} = {below} below the declared range was accepted")
+        if exclusive:
+            with pytest.raises(ParameterError):
+                dataclasses.replace(base, **{name: kind(lower)}).replace()
+        if math.isfinite(upper) and upper < 2**62:
+            with pytest.raises(ParameterError, match=f"'{name}'"):
+                dataclasses.replace(base, **{name: kind(upper + 1)}).replace()
+
+
+def test_p_overrides_of_the_command_line_for_this_node():
+    from esail_ros.nodes import p_overrides_from_argv
+
+    argv = ["prog", "-p", "x:=1", "--ros-args", "-p", "hub_mass_kg:=500", "-p",
+            "esail_controller:thrust_n:=0.1", "--param", "esail_simulator:dt_s:=1e-3",
+            "-p", "/**:control:=sampled", "-p", "initial_euler_rad:=[0, 0.1, 0]",
+            "-p", "sun_gravity:=false", "--", "-p", "y:=2"]
+    got = p_overrides_from_argv(argv, "esail_simulator")
+    assert got == {"hub_mass_kg": 500, "dt_s": 1e-3, "control": "sampled",
+                   "initial_euler_rad": [0, 0.1, 0], "sun_gravity": False}
+    assert type(got["hub_mass_kg"]) is int
+    assert p_overrides_from_argv(argv, "esail_controller")["thrust_n"] == 0.1
