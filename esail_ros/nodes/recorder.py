@@ -285,6 +285,7 @@ TIME_BASE = {
 
 def make_node(argv: Sequence[str]):
     """Build the recorder node (rclpy must be initialised); it opens the output file."""
+    from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_srvs.srv import SetBool
@@ -302,9 +303,13 @@ def make_node(argv: Sequence[str]):
                 if not float(g(name)) > 0:
                     raise ValueError(f"parameter '{name}' = {g(name)!r} of "
                                      f"{names.RECORDER_NODE}: must be > 0")
-            self.writer = Ros2McapWriter(out, int(g("chunk_size_bytes")), str(g("compression")),
-                                         extra_metadata=TIME_BASE)
+            self._writer_args = (int(g("chunk_size_bytes")), str(g("compression")))
+            self.writer = Ros2McapWriter(out, *self._writer_args, extra_metadata=TIME_BASE)
             self.output = Path(out)
+            #: every file of this recording: one per run, a ~/reset starts the next
+            self.outputs = [self.output]
+            #: messages per topic in the files finished before the current one
+            self.earlier_counts: dict[str, int] = {}
             self._subs: dict[str, object] = {}
             self._sub_qos: dict[str, object] = {}
             #: topic -> [replaced subscription, scans left] while the new one settles
@@ -321,8 +326,12 @@ def make_node(argv: Sequence[str]):
                     self._subscribe(topic, type_name,
                                     qos.subscription_profile(offered, qos.RECORDER_DEPTH)
                                     if offered else qos.recorder_profile(topic))
-            self.create_timer(float(g("rescan_period_s")), self.rescan)
-            self.create_timer(float(g("flush_period_s")), self.writer.flush)
+            # wall-clock timers: they must run before the first /clock, also when
+            # use_sim_time is set for every node ('/**')
+            wall = Clock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(float(g("rescan_period_s")), self.rescan, clock=wall)
+            self.create_timer(float(g("flush_period_s")), lambda: self.writer.flush(),
+                              clock=wall)
             self.rescan()
             self.create_service(SetBool, names.SRV_RECORDER_READY, self._srv_ready)
             self.get_logger().info(f"recording to {self.output}")
@@ -439,6 +448,24 @@ def make_node(argv: Sequence[str]):
                 self.writer.update_offered_qos(
                     topic, qos.offered_qos_profiles_yaml(self._offered(topic)))
 
+        def _next_file(self, clock_ns: int) -> None:
+            """Simulation time went back (a ~/reset of the simulator): finish this file
+            and record the new run to the next one, ``<stem>_reset<N><suffix>``, so that
+            each file holds one run on one time base."""
+            old = self.writer
+            path = self.output.with_name(
+                f"{self.output.stem}_reset{len(self.outputs)}{self.output.suffix}")
+            self.writer = Ros2McapWriter(path, *self._writer_args, extra_metadata=dict(
+                TIME_BASE, run_index=str(len(self.outputs)),
+                previous_file=self.outputs[-1].name))
+            self.outputs.append(path)
+            old.finish()
+            for topic, n in old.message_counts.items():
+                self.earlier_counts[topic] = self.earlier_counts.get(topic, 0) + n
+            self.get_logger().info(
+                f"simulation time went back from {self.sim_time_ns * 1e-9:.6g} s to "
+                f"{clock_ns * 1e-9:.6g} s (a reset): recording to {path}")
+
         def _register(self, topic: str) -> None:
             type_name = self._types[topic]
             infos = self.get_publishers_info_by_topic(topic)
@@ -453,6 +480,8 @@ def make_node(argv: Sequence[str]):
             if topic == names.CLOCK:
                 clock_ns = cdr_stamp_ns(data)
                 if clock_ns is not None:
+                    if clock_ns < self.sim_time_ns:
+                        self._next_file(clock_ns)
                     self.sim_time_ns = clock_ns
             recent = self._recent.get(topic)
             if recent is not None:
@@ -477,9 +506,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     def report(node, _stop) -> int:
         node.writer.finish()
-        counts = node.writer.message_counts
+        counts = dict(node.earlier_counts)
+        for topic, n in node.writer.message_counts.items():
+            counts[topic] = counts.get(topic, 0) + n
         print(f"esail-recorder: {sum(counts.values())} messages on {len(counts)} topics in "
-              f"{time.monotonic() - t0:.1f} s -> {node.output}", flush=True)
+              f"{time.monotonic() - t0:.1f} s -> "
+              + ", ".join(str(p) for p in node.outputs), flush=True)
         return 0
 
     return run_node("esail-recorder", argv, make_node, (ValueError, OSError),

@@ -28,7 +28,10 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import UInt8, UInt8MultiArray
@@ -98,6 +101,7 @@ class SimulatorNode(Node):
 
     def __init__(self, argv: Sequence[str]) -> None:
         super().__init__(names.SIMULATOR_NODE)
+        self._ignore_use_sim_time()
         self._values = declare_node_parameters(self, NODE_PARAMETERS)
         g = self._param
         self.publish_rate_hz = float(g("publish_rate_hz"))
@@ -161,13 +165,17 @@ class SimulatorNode(Node):
         self._ready_call = None
         self._ready_asked_wall = 0.0
         self.start_gate = core.StartGate(self.created_wall, SUBSCRIBER_WAIT_REPORT_S)
-        self.create_timer(WATCHDOG_PERIOD_S, self._watchdog)
+        # every timer of this node counts wall time: it is the source of /clock, and its
+        # watchdog and start gate must run before the first /clock (a ROS-time timer under
+        # use_sim_time would never fire)
+        wall = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(WATCHDOG_PERIOD_S, self._watchdog, clock=wall)
         pace = self.real_time_factor if self.real_time_factor > 0 else 0.0
         self._ticker = self.create_timer(max(1e-4, self.tc_s / pace) if pace else 1e-4,
-                                         self._on_ticker)
+                                         self._on_ticker, clock=wall)
         self._ticker.cancel()
         self._hold_ticker = self.create_timer(
-            self.tc_s / (pace if pace else 1.0), self._on_ticker)
+            self.tc_s / (pace if pace else 1.0), self._on_ticker, clock=wall)
         self._hold_ticker.cancel()
         self._odom_msg = conv.odometry(0.0, np.zeros(3), np.array([0, 0, 0, 1.0]),
                                        np.zeros(3), np.zeros(3))
@@ -183,6 +191,16 @@ class SimulatorNode(Node):
             f"{self.publish_rate_hz} Hz sim time")
 
     # ------------------------------------------------------------ setup
+    def _ignore_use_sim_time(self) -> None:
+        """use_sim_time (typically from a file's '/**' meant for the other nodes) is
+        turned off here, with a note: this node publishes /clock, and its own clock
+        following /clock would wait for itself."""
+        if self.get_parameter("use_sim_time").value:
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
+            self.get_logger().info(
+                "use_sim_time ignored: esail_simulator is the source of /clock and keeps "
+                "the system clock (its messages are stamped with the simulation time)")
+
     def _param(self, name: str):
         return self._values[name]
 
@@ -247,15 +265,16 @@ class SimulatorNode(Node):
                                 hub["omega_body_radps"], hub["position_m"],
                                 self.sim.jammed)
 
-    def _publish_tick(self, force_all: bool = False) -> None:
-        """State of tick t_k: odometry always, the rest when due (or forced)."""
+    def _publish_tick(self, force_all: bool = False, clock_sent: bool = False) -> None:
+        """State of tick t_k: odometry always, the rest when due (or forced); /clock
+        unless ``clock_sent`` (a reset sends it first)."""
         self._publish_odom()
         self.commands.new_tick(self.t_ns)
         self.refused_at_tick = self.gate.refused_total
         self.watch.state_sent(time.monotonic())
         if self.lockstep and self.run.stop_reason is None and not self.watch.timed_out:
             self.stepper.start_ahead()  # integrates while the commands travel
-        if self.clock_due.due(self.sim.t_s, force_all):
+        if self.clock_due.due(self.sim.t_s, force_all) and not clock_sent:
             self._publish_clock()  # after the odometry: off the round trip's path
         if self.rate_topics_due.due(self.sim.t_s, force_all):
             self._publish_rate_topics()
@@ -629,8 +648,11 @@ class SimulatorNode(Node):
         self._reset_run_state()
         self.run.paused = paused
         self.done = False
+        # /clock first: the recorder starts a new file at the first /clock that goes back
+        # in time, and the state of the new run should land in it
+        self._publish_clock()
         self._publish_fault_status()
-        self._publish_tick(force_all=True)
+        self._publish_tick(force_all=True, clock_sent=True)
         if not self.lockstep:
             self._ticker.reset()
         response.success = True
