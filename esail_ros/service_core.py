@@ -196,11 +196,57 @@ class StepCounts:
         return 1e6 * self.wait_total_s / self.ticks if self.ticks else float("nan")
 
 
+class DiagnosticsSchedule:
+    """When to publish /diagnostics: every ``period_s`` of wall time, and at once when
+    the state they report changes (``key``: anything comparable that names it)."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.sent_wall_s = -float("inf")
+        self.key: object = None
+
+    def due(self, now_wall_s: float, key: object) -> bool:
+        return key != self.key or now_wall_s - self.sent_wall_s >= self.period_s
+
+    def sent(self, now_wall_s: float, key: object) -> None:
+        self.sent_wall_s, self.key = now_wall_s, key
+
+
+Status = tuple[str, int, str, dict]
+"""(name, level, message, values) of one diagnostic status."""
+
+
+def with_events(statuses: Sequence[Status], events: Sequence[Status]) -> list[Status]:
+    """The statuses with the events folded in, one status per name: an event's message
+    replaces its status's, its values are added, the level is the worse of the two; an
+    event of a name with no status is a status of its own."""
+    out: dict[str, Status] = {st[0]: st for st in statuses}
+    for name, level, message, values in events:
+        if name in out:
+            _, base_level, _, base_values = out[name]
+            out[name] = (name, max(base_level, level), message, {**base_values, **values})
+        else:
+            out[name] = (name, level, message, dict(values))
+    return list(out.values())
+
+
+def fault_status(jammed: np.ndarray, t_s: float) -> tuple[int, str, dict]:
+    """(level, message, values) of the fault status: which tethers are jammed (WARN
+    while any is), ``jammed_J`` per tether (1-based)."""
+    jammed = np.asarray(jammed, dtype=bool)
+    values: dict[str, object] = {f"jammed_{j + 1}": bool(v) for j, v in enumerate(jammed)}
+    values["jammed_count"] = int(jammed.sum())
+    if not jammed.any():
+        return OK, "no tether jammed", values
+    which = ", ".join(str(j + 1) for j in np.flatnonzero(jammed))
+    return WARN, f"jammed at t = {t_s:.6g} s: tether {which}", values
+
+
 def run_values(*, case: str, snapshot, run_state: str, stop_reason: str | None,
                lockstep: bool, real_time_factor: float, counts: StepCounts,
                ahead_adopted: int, ahead_redone: int, ahead_errors: int) -> dict[str, object]:
-    """Values of the run status: time, state, the Newton figures of the last step,
-    pace, periods integrated ahead, elements and jams per tether (1-based keys)."""
+    """Values of the stepping status: time, state, the Newton figures of the last step,
+    pace, periods integrated ahead, elements per tether (1-based keys)."""
     s = snapshot
     values: dict[str, object] = {
         "case": case,
@@ -220,7 +266,6 @@ def run_values(*, case: str, snapshot, run_state: str, stop_reason: str | None,
     }
     for j in range(len(s.element_count)):
         values[f"element_count_{j + 1}"] = int(s.element_count[j])
-        values[f"jammed_{j + 1}"] = bool(s.jammed[j])
     return values
 
 

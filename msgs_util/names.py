@@ -69,7 +69,6 @@ RATE_TOPICS: tuple[str, ...] = (
     TETHER_LIBRATION,
     REMOTE_UNITS,
     MARKERS,
-    DIAGNOSTICS,
 )
 
 #: Topics the simulator publishes at every control tick (the controller's input).
@@ -78,11 +77,16 @@ TICK_TOPICS: tuple[str, ...] = (CLOCK, HUB_ODOM)
 #: Name prefixes of the topics the recorder records.
 RECORDED_PREFIXES: tuple[str, ...] = ("/esail/", DIAGNOSTICS, CLOCK)
 
-#: Diagnostic status names published by the simulator on /diagnostics.
-DIAG_RUN = "esail_simulator: run"
-DIAG_COMMANDS = "esail_simulator: commands"
-DIAG_FAULT = "esail_simulator: fault"
+#: Diagnostic status names on /diagnostics, one per task (docs/service.md): the
+#: simulator's stepping (run state, Newton, pace), its command door, the fault (jam)
+#: state, and the recorder's recording.
+DIAG_RUN = "simulator/stepping"
+DIAG_COMMANDS = "simulator/commands"
+DIAG_FAULT = "simulator/fault"
+DIAG_RECORDER = "recorder/recording"
 DIAG_HARDWARE_ID = "esail"
+#: Wall period of the periodic /diagnostics (they also go out at once on a change), s.
+DIAGNOSTICS_PERIOD_S = 1.0
 
 
 def tether_joint_name(j: int) -> str:

@@ -332,6 +332,12 @@ def make_node(argv: Sequence[str]):
             self.create_timer(float(g("rescan_period_s")), self.rescan, clock=wall)
             self.create_timer(float(g("flush_period_s")), lambda: self.writer.flush(),
                               clock=wall)
+            from diagnostic_msgs.msg import DiagnosticArray
+
+            self._diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS,
+                                                   qos.STATE)
+            self.create_timer(names.DIAGNOSTICS_PERIOD_S, self.publish_diagnostics,
+                              clock=wall)
             self.rescan()
             self.create_service(SetBool, names.SRV_RECORDER_READY, self._srv_ready)
             self.get_logger().info(f"recording to {self.output}")
@@ -465,6 +471,25 @@ def make_node(argv: Sequence[str]):
             self.get_logger().info(
                 f"simulation time went back from {self.sim_time_ns * 1e-9:.6g} s to "
                 f"{clock_ns * 1e-9:.6g} s (a reset): recording to {path}")
+            self.sim_time_ns = clock_ns
+            self.publish_diagnostics()
+
+        def publish_diagnostics(self) -> None:
+            """The recorder's status on /diagnostics (about 1 Hz, and at a new file):
+            the file, what it holds; WARN if a topic of the service cannot be recorded."""
+            refused = sorted(t for t, sub in self._subs.items() if sub is None)
+            counts = self.writer.message_counts
+            values = {"file": str(self.writer.path or self.output),
+                      "files": len(self.outputs), "messages": sum(counts.values()),
+                      "topics": len(counts),
+                      "sim_time_s": self.sim_time_ns * 1e-9}
+            if refused:
+                values["not_recorded"] = ", ".join(refused)
+            level = 1 if refused else 0
+            message = (f"recording to {values['file']}" if not refused
+                       else f"recording, but not {values['not_recorded']}")
+            self._diag_pub.publish(conv.diagnostic_array(self.sim_time_ns * 1e-9, [
+                conv.diagnostic_status(names.DIAG_RECORDER, level, message, values)]))
 
         def _register(self, topic: str) -> None:
             type_name = self._types[topic]

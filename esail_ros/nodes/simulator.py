@@ -165,6 +165,8 @@ class SimulatorNode(Node):
         self._ready_call = None
         self._ready_asked_wall = 0.0
         self.start_gate = core.StartGate(self.created_wall, SUBSCRIBER_WAIT_REPORT_S)
+        #: hardware_id of this node's diagnostic statuses
+        self.hardware_id = names.DIAG_HARDWARE_ID
         # every timer of this node counts wall time: it is the source of /clock, and its
         # watchdog and start gate must run before the first /clock (a ROS-time timer under
         # use_sim_time would never fire)
@@ -235,10 +237,10 @@ class SimulatorNode(Node):
         self.clock_due = RateSchedule(self.clock_rate_hz, self.tc_s, self.sim.t_s)
         self.counts = core.StepCounts()
         self.rtf = core.RealTimeFactor(time.monotonic(), float(self.sim.t_s))
-        self.events: list = []
+        self.events: list[core.Status] = []
         #: refusals counted when the state of this tick went out (a stall on them)
         self.refused_at_tick = self.gate.refused_total
-        self.last_diag_wall = 0.0
+        self.diag_due = core.DiagnosticsSchedule(names.DIAGNOSTICS_PERIOD_S)
 
     # ------------------------------------------------------------ publishing
     @property
@@ -278,6 +280,10 @@ class SimulatorNode(Node):
             self._publish_clock()  # after the odometry: off the round trip's path
         if self.rate_topics_due.due(self.sim.t_s, force_all):
             self._publish_rate_topics()
+        if force_all:
+            self._publish_diagnostics()  # a start, a reset, a stop
+        else:
+            self._maybe_publish_diagnostics()
 
     def _publish_rate_topics(self) -> None:
         s = self.sim.snapshot()
@@ -294,15 +300,27 @@ class SimulatorNode(Node):
             t, s.node_position_body_m, s.node_tether, s.jammed,
             self.params.hub_radius_m, self.params.hub_height_m, out=self._markers_msg)
         self.pub[names.MARKERS].publish(self._markers_msg)
-        self._publish_diagnostics(s)
 
     def _run_state(self) -> str:
         return self.run.label(lockstep=self.lockstep, timed_out=self.watch.timed_out,
                               on_timeout=self.on_timeout,
                               commands_seen=self.watch.commands_seen)
 
-    def _publish_diagnostics(self, s=None) -> None:
-        s = s if s is not None else self.sim.snapshot()
+    def _diag_key(self) -> tuple:
+        """What a change of publishes /diagnostics at once: the run state, the commands'
+        trouble (timeout, a stall on refusals), the jams."""
+        return (self._run_state(), self.run.stop_reason, self.watch.timed_out,
+                bool(self._refusal_stall()), self.sim.jammed.tobytes())
+
+    def _maybe_publish_diagnostics(self) -> None:
+        """/diagnostics if the state changed or a period (wall) went by."""
+        key = self._diag_key()
+        if self.diag_due.due(time.monotonic(), key):
+            self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        """One status per task: stepping, commands, fault (events folded in)."""
+        s = self.sim.snapshot()
         now = time.monotonic()
         reason = self.run.stop_reason
         state = self._run_state()
@@ -312,20 +330,21 @@ class SimulatorNode(Node):
             real_time_factor=self.rtf.update(now, s.t_s), counts=self.counts,
             ahead_adopted=self.stepper.hits, ahead_redone=self.stepper.misses,
             ahead_errors=self.stepper.worker_errors)
-        statuses = [conv.diagnostic_status(names.DIAG_RUN, core.stop_level(reason),
-                                           core.run_message(state, reason), values)]
+        statuses = [(names.DIAG_RUN, core.stop_level(reason), core.run_message(state, reason),
+                     values)]
         level, message, cmd_values = core.command_status(
             timed_out=self.watch.timed_out, on_timeout=self.on_timeout,
             timeout_s=self.command_timeout_s,
             last_command_age_s=self.watch.last_command_age_s(now),
             stall=self._refusal_stall(), gate=self.gate, refusal_kinds=REFUSAL_KINDS,
             max_torque_nm=self.max_torque_nm, max_thrust_n=self.max_thrust_n)
-        statuses.append(conv.diagnostic_status(names.DIAG_COMMANDS, level, message,
-                                               cmd_values))
-        statuses.extend(self.events)
+        statuses.append((names.DIAG_COMMANDS, level, message, cmd_values))
+        statuses.append((names.DIAG_FAULT, *core.fault_status(s.jammed, s.t_s)))
+        statuses = core.with_events(statuses, self.events)
         self.events = []
-        self.pub[names.DIAGNOSTICS].publish(conv.diagnostic_array(s.t_s, statuses))
-        self.last_diag_wall = now
+        self.pub[names.DIAGNOSTICS].publish(conv.diagnostic_array(s.t_s, [
+            conv.diagnostic_status(*st, hardware_id=self.hardware_id) for st in statuses]))
+        self.diag_due.sent(now, self._diag_key())
 
     def _stall_suffix(self) -> str:
         stall = self._refusal_stall()
@@ -348,7 +367,7 @@ class SimulatorNode(Node):
             log.warning(message)
         else:
             log.error(message)
-        self.events.append(conv.diagnostic_status(name, level, message, values))
+        self.events.append((name, level, message, values))
         self._publish_diagnostics()
 
     def _publish_fault_status(self) -> None:
@@ -553,6 +572,7 @@ class SimulatorNode(Node):
 
     def _watchdog(self) -> None:
         now = time.monotonic()
+        self._maybe_publish_diagnostics()  # about 1 Hz of wall time, starting or not
         if not self.run.started:
             if not self.wait_for_subscribers or self._subscribers_ready():
                 self._start()
@@ -569,11 +589,6 @@ class SimulatorNode(Node):
                     and (not self.watch.timed_out or self.on_timeout == "pause"))
         if awaiting and now - self.last_odom_wall > REPUBLISH_PERIOD_S:
             self._publish_odom()
-            if not self.watch.commands_seen:
-                self._publish_diagnostics()
-        if (awaiting and self._refusal_stall()
-                and now - self.last_diag_wall > REPUBLISH_PERIOD_S):
-            self._publish_diagnostics()  # the stall and its cause, while it lasts
         if not self._can_run():
             return
         late = self.watch.check(now)

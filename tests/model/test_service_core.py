@@ -147,9 +147,41 @@ def test_run_values_name_every_tether_and_the_wait():
                         lockstep=True, real_time_factor=3.0, counts=counts,
                         ahead_adopted=3, ahead_redone=1, ahead_errors=0)
     assert v["lockstep_wait_us_per_tick"] == pytest.approx(500.0)
-    assert (v["element_count_2"], v["jammed_2"], v["jammed_3"]) == (2, True, False)
+    assert (v["element_count_2"], v["element_count_3"]) == (2, 1)
     assert "element_count_4" not in v and v["stop_reason"] == "none"
+    assert not any(k.startswith("jammed") for k in v)  # the fault status has them
     assert np.isnan(core.StepCounts().wait_us_per_tick)
+
+
+def test_fault_status_names_the_jammed_tethers():
+    level, message, values = core.fault_status(np.array([False, True, False, True]), 12.5)
+    assert level == core.WARN and message == "jammed at t = 12.5 s: tether 2, 4"
+    assert values == {"jammed_1": False, "jammed_2": True, "jammed_3": False,
+                      "jammed_4": True, "jammed_count": 2}
+    assert core.fault_status(np.zeros(2, bool), 0.0)[:2] == (core.OK, "no tether jammed")
+
+
+def test_events_fold_into_one_status_per_name():
+    periodic = [("sim/fault", core.WARN, "jammed", {"jammed_1": True}),
+                ("sim/commands", core.OK, "commands ok", {"n": 1})]
+    events = [("sim/fault", core.OK, "tether 1 jammed at t = 3 s", {"tether": 1}),
+              ("sim/other", core.ERROR, "boom", {})]
+    out = {st[0]: st for st in core.with_events(periodic, events)}
+    assert len(out) == 3
+    # the event's message and values, the worse level
+    assert out["sim/fault"] == ("sim/fault", core.WARN, "tether 1 jammed at t = 3 s",
+                                {"jammed_1": True, "tether": 1})
+    assert out["sim/commands"] == periodic[1] and out["sim/other"][1] == core.ERROR
+
+
+def test_diagnostics_are_due_each_period_and_on_a_change():
+    due = core.DiagnosticsSchedule(period_s=1.0)
+    assert due.due(0.0, "starting")  # nothing sent yet
+    due.sent(0.0, "starting")
+    assert not due.due(0.5, "starting")
+    assert due.due(0.5, "running")  # a change: at once
+    due.sent(0.5, "running")
+    assert not due.due(1.4, "running") and due.due(1.5, "running")
 
 
 def test_command_status_levels_and_refusal_counts():

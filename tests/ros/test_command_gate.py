@@ -169,7 +169,10 @@ def test_a_stall_on_future_stamps_is_reported_naming_them(tmp_path, procs, peer,
 
     def stall_reported() -> bool:
         st = door.commands_status()
-        return bool(st) and st["level"] == "1" and "stamp_future" in st["message"]
+        # both commands of the tick refused (the first refusal is reported at once, the
+        # count of the second with the next status)
+        return (bool(st) and st["level"] == "1" and "stamp_future" in st["message"]
+                and int(st["refused_stamp_future"]) >= 2)
 
     assert peer.spin(120, stall_reported), (door.commands_status(), procs.log("simulator"))
     st = door.commands_status()

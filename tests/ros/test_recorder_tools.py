@@ -78,7 +78,9 @@ def test_recorder_sigterm_leaves_a_valid_file(tmp_path, procs, peer):
         summary = reader.get_summary()
         assert summary is not None and reader.get_header().profile == "ros2"
         topics = {c.topic: c for c in summary.channels.values()}
-        assert set(topics) == {names.HUB_ODOM, names.CLOCK, names.FAULT_STATUS, "/esail/extra"}
+        # /diagnostics: the recorder's own status (recorder/recording)
+        assert set(topics) == {names.HUB_ODOM, names.CLOCK, names.FAULT_STATUS, "/esail/extra",
+                               names.DIAGNOSTICS}
         schemas_by_id = summary.schemas
         assert schemas_by_id[topics[names.HUB_ODOM].schema_id].name == "nav_msgs/msg/Odometry"
         assert all(s.encoding == "ros2msg" for s in schemas_by_id.values())

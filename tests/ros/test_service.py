@@ -66,6 +66,15 @@ def _wait_exit(proc: subprocess.Popen, seconds: float) -> int:
         return -999
 
 
+def _esail_metadata(bag) -> dict[str, str]:
+    """The recorder's ``esail_ros`` metadata record (wall-clock span, time base)."""
+    with bag.open("rb") as f:
+        for record in make_reader(f).iter_metadata():
+            if record.name == "esail_ros":
+                return dict(record.metadata)
+    return {}
+
+
 def _recording(bag):
     out: dict[str, list] = {}
     with bag.open("rb") as f:
@@ -117,12 +126,13 @@ def test_lockstep_run_equals_sampled_batch_and_recording_is_complete(tmp_path, p
     assert ticks == round(duration_s / TC_S)
 
     summary, rec = _recording(bag)
+    meta = _esail_metadata(bag)
     expected = {t for t in names.TOPIC_TYPES if t != names.FAULT_JAM}
     assert set(rec) == expected
     for topic, items in rec.items():
         assert items[0][0] == names.TOPIC_TYPES[topic], topic  # schema name
-        if topic in (names.MARKERS, names.FAULT_STATUS):
-            continue
+        if topic in (names.MARKERS, names.FAULT_STATUS, names.DIAGNOSTICS):
+            continue  # /diagnostics: two publishers (simulator, recorder), checked below
         stamps = [_stamp_of(d) for _, _, _, d in items]
         assert stamps == sorted(stamps), f"{topic}: stamps not monotonic"
         assert [p for _, _, p, _ in items] == stamps, f"{topic}: publish_time != stamp"
@@ -166,9 +176,24 @@ def test_lockstep_run_equals_sampled_batch_and_recording_is_complete(tmp_path, p
         _close(np.column_stack([arr["x"], arr["y"], arr["z"]]), s.node_position_body_m)
         _close(arr["tension"], s.node_tension_n)
     assert (snaps[-1].deployed_length_m > snaps[0].deployed_length_m).all()  # deploying
-    stop = [d[names.DIAG_RUN] for _, _, _, d in
-            [(a, b, c, conv.diagnostic_values(x)) for a, b, c, x in rec[names.DIAGNOSTICS]]
-            if names.DIAG_RUN in d]
+    # /diagnostics: one status per task, once per array; about 1 Hz of wall time plus the
+    # state changes (start, waiting for the controller, running, stop), not per tick
+    arrays = [d for _, _, _, d in rec[names.DIAGNOSTICS]]
+    for d in arrays:
+        status_names = [st.name for st in d.status]
+        assert len(status_names) == len(set(status_names)), status_names
+    sim_diag = [conv.diagnostic_values(d) for d in arrays
+                if names.DIAG_RUN in conv.diagnostic_values(d)]
+    for v in sim_diag:
+        assert {names.DIAG_COMMANDS, names.DIAG_FAULT} <= set(v), set(v)
+        assert v[names.DIAG_FAULT]["jammed_count"] == "0"
+    sim_stamps = [_stamp_of(d) for d in arrays if names.DIAG_RUN in conv.diagnostic_values(d)]
+    assert sim_stamps == sorted(sim_stamps)
+    wall_s = (int(meta["wall_last_message_ns"]) - int(meta["wall_first_message_ns"])) * 1e-9
+    assert 2 <= len(sim_diag) <= wall_s / names.DIAGNOSTICS_PERIOD_S + 8, (len(sim_diag),
+                                                                           wall_s)
+    assert any(names.DIAG_RECORDER in conv.diagnostic_values(d) for d in arrays)
+    stop = [v[names.DIAG_RUN] for v in sim_diag]
     assert stop[-1]["stop_reason"] == "end_time" and stop[-1]["run_state"] == "stopped"
     # every period was integrated ahead on the predicted commands and adopted (or none)
     assert int(stop[-1]["periods_integrated_ahead_adopted"]) == (ticks if predict else 0)
@@ -230,13 +255,13 @@ def test_jam_over_the_topic_and_jam_of_tether_9_refused(tmp_path, procs, peer):
     assert peer.spin(10, lambda: watch.thrust and list(watch.thrust[-1].effort)[0] == 0.0)
     assert list(watch.thrust[-1].effort)[1:] == [0.005, 0.005, 0.005]
     assert watch.status[-1] == [1, 0, 0, 0]
-    accepted = [s for s in watch.diag_status(names.DIAG_FAULT) if s["accepted"] == "true"]
+    accepted = [s for s in watch.diag_status(names.DIAG_FAULT) if s.get("accepted") == "true"]
     assert accepted and accepted[-1]["tether"] == "1"
 
     n_status = len(watch.status)
     code, out = _spin_until_exit(peer, _tool("esail_ros.ros_tools.jam", "9"))
     assert code == 1 and "refused" in out and "1..4" in out, out
-    refused = [s for s in watch.diag_status(names.DIAG_FAULT) if s["accepted"] == "false"]
+    refused = [s for s in watch.diag_status(names.DIAG_FAULT) if s.get("accepted") == "false"]
     assert refused and refused[-1]["tether"] == "9" and refused[-1]["level"] == "1"
     t_ref = watch.t_s
     watch.wait_t(t_ref + 0.2)  # the run goes on
