@@ -1,6 +1,6 @@
 # Case B (Li, Zhu & Du 2021, Table 3): deployment 0.2 m/s, no thrust, one element.
 # ROS 2 parameter-file layout. '/**' holds the model, shared by every node;
-# each node's own section follows. Units are SI (angles: rad unless _deg).
+# each node's own section follows ('/**/NODE': the node in any namespace). Units are SI (angles: rad unless _deg).
 /**:
   ros__parameters:
     case: "B"
@@ -44,7 +44,7 @@
     wrap_angle_deg: 90.0
     output_interval_s: 0.1
     snapshot_interval_s: 10.0
-esail_simulator:
+/**/esail_simulator:
   ros__parameters:
     publish_rate_hz: 20.0  # state topics, sim time; odometry and /clock go every tick
     lockstep: true  # wait for torque and thrust stamped t_k before integrating
@@ -57,10 +57,10 @@ esail_simulator:
     executor: "events"  # events | single
     predict_commands: true  # lockstep: integrate ahead on the predicted commands (same result)
     clock_rate_hz: 0.0  # /clock rate in sim time; 0 = at every control tick
-esail_controller:
+/**/esail_controller:
   ros__parameters:
     executor: "events"
-esail_recorder:
+/**/esail_recorder:
   ros__parameters:
     rescan_period_s: 1.0
     flush_period_s: 1.0

@@ -51,19 +51,19 @@ def layout() -> fl.Layout:
     controls = fl.SplitContainer(direction="column", items=[
         fl.SplitItem(proportion=1, content=fl.ServiceCallPanel(
             title="pause", config=fl.ServiceCallConfig(
-                service_name="/esail_simulator/pause", request_payload='{"data": true}',
+                service_name="/esail/esail_simulator/pause", request_payload='{"data": true}',
                 button_text="pause"))),
         fl.SplitItem(proportion=1, content=fl.ServiceCallPanel(
             title="resume", config=fl.ServiceCallConfig(
-                service_name="/esail_simulator/pause", request_payload='{"data": false}',
+                service_name="/esail/esail_simulator/pause", request_payload='{"data": false}',
                 button_text="resume"))),
         fl.SplitItem(proportion=1, content=fl.ServiceCallPanel(
             title="step one control period", config=fl.ServiceCallConfig(
-                service_name="/esail_simulator/step", request_payload="{}",
+                service_name="/esail/esail_simulator/step", request_payload="{}",
                 button_text="step"))),
         fl.SplitItem(proportion=1, content=fl.ServiceCallPanel(
             title="reset", config=fl.ServiceCallConfig(
-                service_name="/esail_simulator/reset", request_payload="{}",
+                service_name="/esail/esail_simulator/reset", request_payload="{}",
                 button_text="reset"))),
         fl.SplitItem(proportion=1, content=fl.PublishPanel(
             title="jam tether J", config=fl.PublishConfig(

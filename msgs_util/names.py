@@ -9,28 +9,32 @@ from __future__ import annotations
 SIMULATOR_NODE = "esail_simulator"
 CONTROLLER_NODE = "esail_controller"
 RECORDER_NODE = "esail_recorder"
+#: Namespace of the service's nodes unless ``-r __ns:=/NAME`` (``esail launch
+#: --namespace NAME``) says otherwise; every topic and service below but /clock,
+#: /diagnostics (and /tf) is relative to it, so /esail/hub/odom by default.
+DEFAULT_NAMESPACE = "/esail"
 
 # Frames
 FRAME_HELIOCENTRIC = "heliocentric"
 FRAME_BODY = "esail_body"
 
-# Topics published by the simulator
+# Topics published by the simulator (relative: in the nodes' namespace)
 CLOCK = "/clock"
-HUB_ODOM = "/esail/hub/odom"
-TETHER_POINTS = "/esail/tethers/points"
-TETHER_REELS = "/esail/tethers/reels"
-TETHER_LIBRATION = "/esail/tethers/libration"
-REMOTE_UNITS = "/esail/remote_units"
-MARKERS = "/esail/markers"
+HUB_ODOM = "hub/odom"
+TETHER_POINTS = "tethers/points"
+TETHER_REELS = "tethers/reels"
+TETHER_LIBRATION = "tethers/libration"
+REMOTE_UNITS = "remote_units"
+MARKERS = "markers"
 DIAGNOSTICS = "/diagnostics"
-FAULT_STATUS = "/esail/fault/status"
+FAULT_STATUS = "fault/status"
 
 # Topics published by the controller
-CMD_TORQUE = "/esail/cmd/torque"
-CMD_THRUST = "/esail/cmd/thrust"
+CMD_TORQUE = "cmd/torque"
+CMD_THRUST = "cmd/thrust"
 
 # Topics published by anyone
-FAULT_JAM = "/esail/fault/jam"
+FAULT_JAM = "fault/jam"
 
 # Services on the simulator (private names, relative to the node)
 SRV_PAUSE = "~/pause"
@@ -38,7 +42,36 @@ SRV_STEP = "~/step"
 SRV_RESET = "~/reset"
 #: The recorder's start handshake (std_srvs/SetBool; data: a controller belongs to the run).
 SRV_RECORDER_READY = "~/ready"
-RECORDER_READY_SERVICE = f"/{RECORDER_NODE}/ready"
+#: ... as the simulator calls it: the recorder of its own namespace
+RECORDER_READY_SERVICE = f"{RECORDER_NODE}/ready"
+
+
+def namespace_of(name: str) -> str:
+    """A namespace as ROS writes it: '/' or '/a/b' (from 'a/b', '/a/b/', '' ...)."""
+    parts = [p for p in str(name).split("/") if p]
+    return "/" + "/".join(parts)
+
+
+def resolve(name: str, namespace: str = DEFAULT_NAMESPACE) -> str:
+    """The absolute name of topic or service ``name`` in ``namespace`` (an absolute
+    ``name`` is itself): ``resolve(HUB_ODOM)`` is '/esail/hub/odom'."""
+    if name.startswith("/"):
+        return name
+    ns = namespace_of(namespace)
+    return f"{ns.rstrip('/')}/{name}"
+
+
+def hardware_id(namespace: str) -> str:
+    """hardware_id of the diagnostic statuses of the service in ``namespace``: the
+    namespace without its leading '/' ('esail'), which tells services apart on the shared
+    /diagnostics."""
+    return namespace_of(namespace).strip("/") or DIAG_HARDWARE_ID
+
+
+def node_service(node: str, service: str, namespace: str = DEFAULT_NAMESPACE) -> str:
+    """Absolute name of the private service ``service`` of ``node`` ('pause', 'reset'...)."""
+    return resolve(f"{node}/{service}", namespace)
+
 
 #: Topics the simulator publishes, the controller publishes, anyone publishes (the jam).
 SIMULATOR_TOPICS: tuple[str, ...] = (CLOCK, HUB_ODOM, TETHER_POINTS, TETHER_REELS,
@@ -74,8 +107,6 @@ RATE_TOPICS: tuple[str, ...] = (
 #: Topics the simulator publishes at every control tick (the controller's input).
 TICK_TOPICS: tuple[str, ...] = (CLOCK, HUB_ODOM)
 
-#: Name prefixes of the topics the recorder records.
-RECORDED_PREFIXES: tuple[str, ...] = ("/esail/", DIAGNOSTICS, CLOCK)
 
 #: Diagnostic status names on /diagnostics, one per task (docs/service.md): the
 #: simulator's stepping (run state, Newton, pace), its command door, the fault (jam)
@@ -104,6 +135,9 @@ def remote_unit_joint_name(j: int) -> str:
     return f"remote_unit_{j + 1}"
 
 
-def is_recorded(topic: str) -> bool:
-    """Whether the recorder records ``topic`` (every /esail topic, /diagnostics, /clock)."""
-    return topic.startswith("/esail/") or topic in (DIAGNOSTICS, CLOCK)
+def is_recorded(topic: str, namespace: str = DEFAULT_NAMESPACE) -> bool:
+    """Whether the recorder of ``namespace`` records absolute ``topic``: every topic in
+    that namespace, /diagnostics and /clock."""
+    ns = namespace_of(namespace)
+    return (ns != "/" and topic.startswith(ns + "/")) or topic in (DIAGNOSTICS, CLOCK) or (
+        ns == "/" and topic in {resolve(t, ns) for t in TOPIC_TYPES})

@@ -403,7 +403,9 @@ def load_parameter_file(case_or_path: str | Path) -> ModelParameters:
 
 
 def load_node_parameters(case_or_path: str | Path, node_name: str) -> dict:
-    """The node's own section of a parameter file (plain dict, not validated here)."""
+    """The node's own section of a parameter file (plain dict, not validated here): the
+    ``/**/node_name`` section (any namespace, the case files' key) updated by a bare
+    ``node_name`` section."""
     path = resolve_parameter_file(case_or_path)
     data = _read_yaml(path)
-    return dict(_section(data, node_name, path))
+    return {**_section(data, f"/**/{node_name}", path), **_section(data, node_name, path)}

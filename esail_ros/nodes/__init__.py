@@ -53,11 +53,10 @@ def _scalar(text: str) -> object:
     return text.strip("'\"")
 
 
-def p_overrides_from_argv(argv: Sequence[str], node_name: str) -> dict[str, object]:
-    """The ``-p [NODE:]name:=value`` of the command line (after ``--ros-args``) that apply
-    to ``node_name`` (unqualified, or qualified with its name), the last one of each name
-    winning; values read as rcl reads them (a ``[...]`` list element by element)."""
-    out: dict[str, object] = {}
+def _p_args(argv: Sequence[str]) -> list[tuple[str, str, str]]:
+    """(node, name, value text) of every ``-p [node:]name:=value`` after ``--ros-args``
+    (node '' when not qualified)."""
+    out = []
     in_ros = False
     args = list(argv)
     for i, a in enumerate(args):
@@ -68,14 +67,105 @@ def p_overrides_from_argv(argv: Sequence[str], node_name: str) -> dict[str, obje
         elif in_ros and a in ("-p", "--param") and i + 1 < len(args) and ":=" in args[i + 1]:
             key, value = args[i + 1].split(":=", 1)
             node, _, name = key.rpartition(":")
-            if node and node.lstrip("/") not in (node_name, "**"):
-                continue
-            text = value.strip()
-            if text.startswith("[") and text.endswith("]"):
-                out[name] = [_scalar(x.strip()) for x in text[1:-1].split(",") if x.strip()]
-            else:
-                out[name] = _scalar(text)
+            out.append((node, name, value.strip()))
     return out
+
+
+def _value_text(text: str) -> object:
+    if text.startswith("[") and text.endswith("]"):
+        return [_scalar(x.strip()) for x in text[1:-1].split(",") if x.strip()]
+    return _scalar(text)
+
+
+def p_overrides_from_argv(argv: Sequence[str], node_name: str) -> dict[str, object]:
+    """The ``-p [NODE:]name:=value`` of the command line (after ``--ros-args``) that apply
+    to ``node_name`` (unqualified, or qualified with its name), the last one of each name
+    winning; values read as rcl reads them (a ``[...]`` list element by element)."""
+    return {name: _value_text(text) for node, name, text in _p_args(argv)
+            if not node or node.lstrip("/") in (node_name, "**")}
+
+
+def namespace_from_argv(argv: Sequence[str], default: str) -> str:
+    """The node namespace the command line gives (``-r __ns:=/NAME`` after
+    ``--ros-args``), else ``default``."""
+    ns = default
+    in_ros = False
+    args = list(argv)
+    for i, a in enumerate(args):
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a in ("-r", "--remap") and i + 1 < len(args):
+            key, _, value = args[i + 1].partition(":=")
+            if key in ("__ns", "__namespace") and value:
+                ns = value
+    return ns
+
+
+def _plain(value: object) -> object:
+    """A value read by PyYAML as rcl reads it: '1e-5' is a number for rcl; a list of
+    numbers with any float in it is a double array."""
+    if isinstance(value, str):
+        return _scalar(value) if not isinstance(_scalar(value), bool) else value
+    if isinstance(value, list):
+        items = [_plain(x) for x in value]
+        if any(isinstance(x, float) for x in items) and all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) for x in items):
+            return [float(x) for x in items]
+        return items
+    return value
+
+
+def bare_name_overrides(argv: Sequence[str], node_name: str,
+                        default_namespace: str) -> tuple[dict[str, object], list[str]]:
+    """Values for ``node_name`` that rcl would drop once the node has a namespace, and
+    notes saying where they came from.
+
+    rcl matches a parameter-file section ``esail_simulator:`` and ``-p
+    esail_simulator:name:=value`` only to a node of that name in the root namespace;
+    ours run in ``/esail`` (or ``-r __ns:=``). Such values are therefore applied here, as
+    the node's own (the later file, then the -p, winning); the portable key of a file
+    is ``/**/esail_simulator``. Empty in the root namespace (rcl applies them itself).
+    """
+    import yaml
+
+    if namespace_from_argv(argv, default_namespace).strip("/") == "":
+        return {}, []
+    values: dict[str, object] = {}
+    notes: list[str] = []
+    for path in params_files_from_argv(argv):
+        try:
+            data = yaml.safe_load(Path(path).read_text())
+        except (OSError, yaml.YAMLError):
+            continue  # rcl has refused it already, or will say why
+        section = data.get(node_name) if isinstance(data, dict) else None
+        params = section.get("ros__parameters") if isinstance(section, dict) else None
+        if isinstance(params, dict) and params:
+            values.update({k: _plain(v) for k, v in params.items()})
+            notes.append(f"section '{node_name}' of {path}")
+    qualified = [(name, text) for node, name, text in _p_args(argv) if node == node_name]
+    for name, text in qualified:
+        values[name] = _plain(_value_text(text))
+    if qualified:
+        notes.append(f"-p {node_name}:…")
+    return values, notes
+
+
+def log_bare_name_notes(node, notes: Sequence[str]) -> None:
+    """Say which bare-name values `bare_name_overrides` applied to ``node``."""
+    if notes:
+        node.get_logger().info(
+            f"applied to {node.get_fully_qualified_name()} as its own parameters: "
+            + ", ".join(notes) + " (rcl matches a bare node name only in the root "
+            f"namespace; the portable file key is '/**/{node.get_name()}')")
+
+
+def ros_parameters(values: dict[str, object]) -> list:
+    """rclpy Parameters of plain values (for a Node's ``parameter_overrides``)."""
+    from rclpy.parameter import Parameter
+
+    return [Parameter(name, value=value) for name, value in values.items()]
 
 
 def case_label(params_path: str | None, case: str = "") -> str:

@@ -17,7 +17,14 @@ import numpy as np
 from msgs_util import conversions as conv
 from msgs_util import names, qos
 
-from . import declare_model_parameters, declare_node_parameters, run_node
+from . import (
+    bare_name_overrides,
+    declare_model_parameters,
+    declare_node_parameters,
+    log_bare_name_notes,
+    ros_parameters,
+    run_node,
+)
 
 NODE_PARAMETERS: dict[str, object] = {
     "executor": "events",
@@ -46,8 +53,12 @@ def make_node(argv: Sequence[str]):
 
     class ControllerNode(Node):
         def __init__(self) -> None:
-            super().__init__(names.CONTROLLER_NODE, parameter_overrides=[
+            bare, notes = bare_name_overrides(argv, names.CONTROLLER_NODE,
+                                              names.DEFAULT_NAMESPACE)
+            super().__init__(names.CONTROLLER_NODE, namespace=names.DEFAULT_NAMESPACE,
+                             parameter_overrides=ros_parameters(bare) + [
                 Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+            log_bare_name_notes(self, notes)
             declare_node_parameters(self, NODE_PARAMETERS)
             self.params = declare_model_parameters(self, argv, MODEL_FIELDS)
             self.law = SampledPD(self.params)

@@ -33,7 +33,13 @@ from collections.abc import Sequence
 
 from msgs_util import names, qos, schemas, tf
 
-from . import declare_node_parameters, run_node
+from . import (
+    bare_name_overrides,
+    declare_node_parameters,
+    log_bare_name_notes,
+    ros_parameters,
+    run_node,
+)
 from .recorder import cdr_stamp_ns
 
 NODE_NAME = "esail_foxglove"
@@ -94,7 +100,10 @@ def make_node(argv: Sequence[str]):
 
     class FoxgloveBridge(Node):
         def __init__(self) -> None:
-            super().__init__(NODE_NAME)
+            bare, notes = bare_name_overrides(argv, NODE_NAME, names.DEFAULT_NAMESPACE)
+            super().__init__(NODE_NAME, namespace=names.DEFAULT_NAMESPACE,
+                             parameter_overrides=ros_parameters(bare))
+            log_bare_name_notes(self, notes)
             v = declare_node_parameters(self, NODE_PARAMETERS)
             port = int(v["port"])
             if not 0 <= port <= 65535:
@@ -111,9 +120,11 @@ def make_node(argv: Sequence[str]):
             self.channels: dict[str, Channel] = {}
             for topic, type_name in names.TOPIC_TYPES.items():
                 encoding, text = schemas.schema_definition(type_name)
+                # channels carry the absolute names, as a recording of the service does
                 self.channels[topic] = Channel(
-                    topic, schema=Schema(name=schemas.schema_name(type_name), encoding=encoding,
-                                         data=text.encode()),
+                    self.resolve_topic_name(topic), schema=Schema(
+                        name=schemas.schema_name(type_name), encoding=encoding,
+                        data=text.encode()),
                     message_encoding=schemas.MESSAGE_ENCODING, context=self.fox_context)
             self.tf_channel = Channel(
                 tf.TF_TOPIC, schema=Schema(name=tf.TF_MESSAGE_TYPE,
@@ -134,7 +145,7 @@ def make_node(argv: Sequence[str]):
             self.sim_services = {}
             services = []
             for short, srv_type in SIMULATOR_SERVICES:
-                ros_name = f"/{names.SIMULATOR_NODE}/{short}"
+                ros_name = self.resolve_service_name(f"{names.SIMULATOR_NODE}/{short}")
                 cls = getattr(std_srvs, srv_type)
                 self.sim_services[ros_name] = (self.create_client(cls, ros_name), cls)
                 req_text, resp_text = service_schema_texts(srv_type)
@@ -215,7 +226,7 @@ def make_node(argv: Sequence[str]):
         def on_message_data(self, client, client_channel_id: int, data: bytes) -> None:
             topic, encoding = self.client_channels.get((client.id, client_channel_id),
                                                         ("", ""))
-            if topic != names.FAULT_JAM:
+            if topic != self.resolve_topic_name(names.FAULT_JAM):
                 self.get_logger().warning(
                     f"client {client.id} published on {topic or 'an unknown channel'}: only "
                     f"{names.FAULT_JAM} is accepted, message dropped")

@@ -68,7 +68,15 @@ from mcap.writer import CompressionType, Writer
 
 from msgs_util import names, qos, schemas
 
-from . import case_label, declare_node_parameters, params_files_from_argv, run_node
+from . import (
+    bare_name_overrides,
+    case_label,
+    declare_node_parameters,
+    log_bare_name_notes,
+    params_files_from_argv,
+    ros_parameters,
+    run_node,
+)
 
 NODE_PARAMETERS: dict[str, object] = {
     "output": "",
@@ -294,7 +302,11 @@ def make_node(argv: Sequence[str]):
 
     class RecorderNode(Node):
         def __init__(self) -> None:
-            super().__init__(names.RECORDER_NODE)
+            bare, notes = bare_name_overrides(argv, names.RECORDER_NODE,
+                                              names.DEFAULT_NAMESPACE)
+            super().__init__(names.RECORDER_NODE, namespace=names.DEFAULT_NAMESPACE,
+                             parameter_overrides=ros_parameters(bare))
+            log_bare_name_notes(self, notes)
             self._values = declare_node_parameters(self, NODE_PARAMETERS)
             g = self._param
             files = params_files_from_argv(argv)
@@ -320,12 +332,15 @@ def make_node(argv: Sequence[str]):
             self._stamped: dict[str, bool] = {}
             #: simulation time of receipt: the latest /clock received, ns
             self.sim_time_ns = 0
-            for topic, type_name in names.TOPIC_TYPES.items():
-                if names.is_recorded(topic):
+            # every name here is absolute (resolved in this node's namespace), as the
+            # graph and the recording's channels name them
+            for rel, type_name in names.TOPIC_TYPES.items():
+                topic = self.resolve_topic_name(rel)
+                if names.is_recorded(topic, self.get_namespace()):
                     offered = self._offered(topic)
                     self._subscribe(topic, type_name,
                                     qos.subscription_profile(offered, qos.RECORDER_DEPTH)
-                                    if offered else qos.recorder_profile(topic))
+                                    if offered else qos.recorder_profile(rel))
             # wall-clock timers: they must run before the first /clock, also when
             # use_sim_time is set for every node ('/**')
             wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -355,17 +370,20 @@ def make_node(argv: Sequence[str]):
             commands. Empty when ready.
             """
             missing = []
-            for topic in names.SIMULATOR_TOPICS + names.CONTROLLER_TOPICS + (names.FAULT_JAM,):
+            ns = self.get_namespace()
+            for rel in names.SIMULATOR_TOPICS + names.CONTROLLER_TOPICS + (names.FAULT_JAM,):
+                topic = self.resolve_topic_name(rel)
                 sub = self._subs.get(topic)
                 if sub is None:
                     continue  # not recordable here (warned at start)
                 # a publisher of another type is another DDS topic: it never matches
                 infos = [i for i in self.get_publishers_info_by_topic(topic)
                          if i.topic_type == self._types[topic]]
-                nodes = {i.node_name for i in infos}
-                if topic in names.SIMULATOR_TOPICS and names.SIMULATOR_NODE not in nodes:
+                # the service's nodes: by name, in this namespace (not another service's)
+                nodes = {i.node_name for i in infos if i.node_namespace == ns}
+                if rel in names.SIMULATOR_TOPICS and names.SIMULATOR_NODE not in nodes:
                     missing.append(f"{topic}: no publisher {names.SIMULATOR_NODE}")
-                if (with_controller and topic in names.CONTROLLER_TOPICS
+                if (with_controller and rel in names.CONTROLLER_TOPICS
                         and names.CONTROLLER_NODE not in nodes):
                     missing.append(f"{topic}: no publisher {names.CONTROLLER_NODE}")
                 if not qos.accepts(self._sub_qos[topic], [i.qos_profile for i in infos]):
@@ -412,7 +430,7 @@ def make_node(argv: Sequence[str]):
                     del self._retiring[topic]
                     self._recent.pop(topic, None)
             for topic, types in self.get_topic_names_and_types():
-                if not names.is_recorded(topic) or not types:
+                if not names.is_recorded(topic, self.get_namespace()) or not types:
                     continue
                 sub = self._subs.get(topic, False)
                 if sub is None:
@@ -489,7 +507,8 @@ def make_node(argv: Sequence[str]):
             message = (f"recording to {values['file']}" if not refused
                        else f"recording, but not {values['not_recorded']}")
             self._diag_pub.publish(conv.diagnostic_array(self.sim_time_ns * 1e-9, [
-                conv.diagnostic_status(names.DIAG_RECORDER, level, message, values)]))
+                conv.diagnostic_status(names.DIAG_RECORDER, level, message, values,
+                                       hardware_id=names.hardware_id(self.get_namespace()))]))
 
         def _register(self, topic: str) -> None:
             type_name = self._types[topic]

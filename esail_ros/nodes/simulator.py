@@ -56,10 +56,13 @@ from msgs_util import conversions as conv
 from msgs_util import names, qos
 
 from . import (
+    bare_name_overrides,
     case_label,
     declare_model_parameters,
     declare_node_parameters,
+    log_bare_name_notes,
     params_files_from_argv,
+    ros_parameters,
     run_node,
 )
 
@@ -100,7 +103,10 @@ class SimulatorNode(Node):
     """
 
     def __init__(self, argv: Sequence[str]) -> None:
-        super().__init__(names.SIMULATOR_NODE)
+        bare, notes = bare_name_overrides(argv, names.SIMULATOR_NODE, names.DEFAULT_NAMESPACE)
+        super().__init__(names.SIMULATOR_NODE, namespace=names.DEFAULT_NAMESPACE,
+                         parameter_overrides=ros_parameters(bare))
+        log_bare_name_notes(self, notes)
         self._ignore_use_sim_time()
         self._values = declare_node_parameters(self, NODE_PARAMETERS)
         g = self._param
@@ -165,8 +171,9 @@ class SimulatorNode(Node):
         self._ready_call = None
         self._ready_asked_wall = 0.0
         self.start_gate = core.StartGate(self.created_wall, SUBSCRIBER_WAIT_REPORT_S)
-        #: hardware_id of this node's diagnostic statuses
-        self.hardware_id = names.DIAG_HARDWARE_ID
+        #: hardware_id of this node's diagnostic statuses: its namespace, which tells
+        #: services sharing /diagnostics apart ('esail' by default)
+        self.hardware_id = names.hardware_id(self.get_namespace())
         # every timer of this node counts wall time: it is the source of /clock, and its
         # watchdog and start gate must run before the first /clock (a ROS-time timer under
         # use_sim_time would never fire)

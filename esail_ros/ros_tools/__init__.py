@@ -56,8 +56,9 @@ def ensure_local_discovery() -> None:
         loopback_env(os.environ)
 
 
-def start_node(name: str):
-    """rclpy.init (no rclpy signal handlers) and a node; returns (node, executor)."""
+def start_node(name: str, namespace: str = "/"):
+    """rclpy.init (no rclpy signal handlers) and a node in ``namespace`` (relative topic
+    names resolve in it); returns (node, executor)."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
@@ -65,7 +66,7 @@ def start_node(name: str):
 
     ensure_local_discovery()
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node(name, start_parameter_services=False)
+    node = rclpy.create_node(name, namespace=namespace, start_parameter_services=False)
     executor = make_executor("events")
     executor.add_node(node)
     return node, executor

@@ -1,4 +1,5 @@
-"""``esail jam J``: publish the fault that jams tether J (1-based) on /esail/fault/jam.
+"""``esail jam J``: publish the fault that jams tether J (1-based) on /esail/fault/jam
+(``--namespace NAME``: /NAME/fault/jam, the service of ``esail launch --namespace NAME``).
 
 Waits for a subscriber (the simulator), publishes once (reliable), and reports
 what the simulator answered on /esail/fault/status and /diagnostics.
@@ -23,7 +24,8 @@ def recorder_matched(node, pub) -> bool:
     from msgs_util import names
 
     subs = node.get_subscriptions_info_by_topic(names.FAULT_JAM)
-    return (any(i.node_name == names.RECORDER_NODE for i in subs)
+    return (any(i.node_name == names.RECORDER_NODE and i.node_namespace == node.get_namespace()
+                for i in subs)
             and pub.get_subscription_count() >= len(subs))
 
 
@@ -33,6 +35,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="esail jam", description=__doc__.splitlines()[0])
     ap.add_argument("tether", type=int, help="tether number J, 1-based")
     ap.add_argument("--wait", type=float, default=5.0, help="wait for the simulator, s")
+    ap.add_argument("--namespace", default="esail",
+                    help="namespace of the service (esail launch --namespace; default esail)")
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
     if not 1 <= args.tether <= 255:  # 1-based, sent as std_msgs/UInt8
         print(f"esail jam: tether {args.tether}: must be 1..255 (1-based, sent as std_msgs/UInt8)",
@@ -49,7 +53,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from msgs_util import conversions as conv
     from msgs_util import names, qos
 
-    node, executor = start_node("esail_jam")
+    node, executor = start_node("esail_jam", names.namespace_of(args.namespace))
     try:
         pub = node.create_publisher(UInt8, names.FAULT_JAM, qos.FAULT_JAM_TOOL)
         answer: dict[str, object] = {}
@@ -60,7 +64,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             if len(data) >= args.tether >= 1 and data[args.tether - 1]:
                 answer["jammed"] = True
 
+        hw = names.hardware_id(args.namespace)
+
         def on_diag(msg) -> None:
+            if any(s.hardware_id != hw for s in msg.status):
+                return  # another service of the domain (or its recorder)
             answer["diagnostics_seen"] = True
             st = conv.diagnostic_values(msg).get(names.DIAG_FAULT)
             if st and st.get("tether") == str(args.tether) and st.get("accepted") == "false":

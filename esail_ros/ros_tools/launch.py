@@ -78,14 +78,17 @@ def child_env(domain_id: int | None = None, network: bool = False) -> dict[str, 
     return env
 
 
-def node_command(node: str, params_file: str, overrides: Sequence[str] = ()) -> list[str]:
+def node_command(node: str, params_file: str, overrides: Sequence[str] = (),
+                 namespace: str = names.DEFAULT_NAMESPACE) -> list[str]:
     """Command line of one node: ``python -m esail_ros.nodes.NODE --ros-args ...``.
 
     ``overrides`` are ``name:=value``; they are qualified with the node's name
-    (``-p esail_NODE:name:=value``) so that they win over the file's node section.
+    (``-p esail_NODE:name:=value``) so that they win over the file's node section (the
+    node applies them itself under a namespace, `esail_ros.nodes.bare_name_overrides`).
+    The node runs in ``namespace`` (``-r __ns:=``).
     """
     cmd = [sys.executable, "-m", f"esail_ros.nodes.{node}", "--ros-args",
-           "--params-file", params_file]
+           "-r", f"__ns:={names.namespace_of(namespace)}", "--params-file", params_file]
     for o in overrides:
         cmd += ["-p", f"esail_{node}:{o}"]
     return cmd
@@ -94,8 +97,11 @@ def node_command(node: str, params_file: str, overrides: Sequence[str] = ()) -> 
 class _Progress:
     """A line of progress from /diagnostics (t, state, real-time factor)."""
 
-    def __init__(self, end_s: float, tty: bool, quiet: bool = False) -> None:
+    def __init__(self, end_s: float, tty: bool, quiet: bool = False,
+                 hardware_id: str = names.DIAG_HARDWARE_ID) -> None:
         self.end_s, self.tty, self.quiet = end_s, tty, quiet
+        #: this run's statuses (the namespace): /diagnostics is shared by a domain
+        self.hardware_id = hardware_id
         self.values: dict[str, str] = {}
         self.node = self.executor = None
         self._last_print = 0.0
@@ -111,6 +117,8 @@ class _Progress:
         self.node, self.executor = start_node("esail_launch")
 
         def on_diag(msg) -> None:
+            if any(s.hardware_id != self.hardware_id for s in msg.status):
+                return  # another service of the domain
             st = conv.diagnostic_values(msg).get(names.DIAG_RUN)
             if st:
                 self.values = st
@@ -256,6 +264,10 @@ def check_options(args: argparse.Namespace) -> str | None:
             return f"ROS_DOMAIN_ID={text}: must be an integer 0..{MAX_DOMAIN_ID}"
     if not 0 <= args.port <= 65535:
         return f"--port {args.port}: must be 0..65535"
+    ns = str(getattr(args, "namespace", "esail"))
+    if not re.fullmatch(r"/?([A-Za-z_][A-Za-z0-9_]*)(/[A-Za-z_][A-Za-z0-9_]*)*", ns):
+        return (f"--namespace {ns!r}: must be ROS name tokens (a letter or _, then letters, "
+                "digits, _) separated by /")
     return None
 
 
@@ -310,6 +322,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="also run the Foxglove WebSocket bridge (docs/foxglove.md)")
     ap.add_argument("--port", type=int, default=8765, help="Foxglove bridge port (0: any)")
     ap.add_argument("--host", default="127.0.0.1", help="Foxglove bridge bind address")
+    ap.add_argument("--namespace", default=names.DEFAULT_NAMESPACE.strip("/"),
+                    help="ROS namespace of the nodes and their topics (default esail)")
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
     bad = check_options(args)
     if bad is not None:
@@ -385,7 +399,8 @@ def _launch(args: argparse.Namespace, params_file: str, params,
            for s in (signal.SIGINT, signal.SIGTERM)}
     procs: dict[str, subprocess.Popen] = {}
     logs = {}
-    progress = _Progress(end_s, sys.stdout.isatty(), args.quiet)
+    progress = _Progress(end_s, sys.stdout.isatty(), args.quiet,
+                         names.hardware_id(args.namespace))
     failed: list[str] = []
     try:
         for name in NODES:
@@ -394,7 +409,7 @@ def _launch(args: argparse.Namespace, params_file: str, params,
                 continue
             logs[name] = (log_dir / f"{name}.log").open("w")
             procs[name] = subprocess.Popen(
-                node_command(name, params_file, overrides[name]), env=env,
+                node_command(name, params_file, overrides[name], args.namespace), env=env,
                 stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True,
                 preexec_fn=_die_with_parent, pass_fds=keep_fds)
             time.sleep(0.3 if name == "recorder" else 0.0)

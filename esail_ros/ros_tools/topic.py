@@ -194,12 +194,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait", type=float, default=5.0, help="wait for a publisher, s")
     p.add_argument("--timeout", type=float, default=0.0,
                    help="give up after this many seconds (0: never)")
+    p.add_argument("--namespace", default="esail",
+                   help="a relative TOPIC is in this namespace (default esail)")
     p.set_defaults(func=cmd_echo)
     p = sub.add_parser("hz", help="print the receive rate of a topic (wall clock)")
     p.add_argument("topic")
     p.add_argument("--window", type=int, default=10000, help="messages in the window")
     p.add_argument("--duration", type=float, default=0.0, help="stop after S seconds (0: never)")
     p.add_argument("--wait", type=float, default=5.0, help="wait for a publisher, s")
+    p.add_argument("--namespace", default="esail",
+                   help="a relative TOPIC is in this namespace (default esail)")
     p.set_defaults(func=cmd_hz)
     return ap
 
@@ -207,6 +211,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """``esail topic ...``; ``argv`` are the arguments after ``topic``. Returns the exit code."""
     args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    if hasattr(args, "topic"):
+        from msgs_util import names
+
+        # 'tethers/reels' is the service's topic in --namespace, as its nodes name it
+        args.topic = names.resolve(args.topic, args.namespace)
     return int(args.func(args))
 
 

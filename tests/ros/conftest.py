@@ -16,6 +16,7 @@ import pytest
 import yaml
 
 from esail_ros.ros_tools import loopback_env
+from msgs_util import names
 
 from ..conftest import ROS_DOMAIN, child_env
 
@@ -30,13 +31,23 @@ ROOT = Path(__file__).resolve().parents[2]
 ros_env = child_env
 
 
+def rel(topic: str) -> str:
+    """A recorded (absolute) topic name as `msgs_util.names` writes it: relative to the
+    service's namespace ('/esail/hub/odom' -> 'hub/odom'), /clock and /diagnostics as
+    they are."""
+    prefix = names.DEFAULT_NAMESPACE + "/"
+    return topic[len(prefix):] if topic.startswith(prefix) else topic
+
+
 def short_params(tmp_path: Path, name: str = "case_E_short", shared: dict | None = None,
                  nodes: dict | None = None, case: str = "E") -> Path:
     """A copy of config/case_<case>.yaml with changed shared / node values."""
     data = yaml.safe_load((ROOT / "config" / f"case_{case}.yaml").read_text())
     data.setdefault("/**", {}).setdefault("ros__parameters", {}).update(shared or {})
     for node, values in (nodes or {}).items():
-        data.setdefault(node, {}).setdefault("ros__parameters", {}).update(values)
+        # the case files' key: the node in any namespace (rcl matches it itself)
+        key = node if node.startswith("/") else f"/**/{node}"
+        data.setdefault(key, {}).setdefault("ros__parameters", {}).update(values)
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -109,7 +120,8 @@ class RosPeer:
         from rclpy.signals import SignalHandlerOptions
 
         rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node("esail_test_peer")
+        # in the service's namespace: its relative topic names resolve as the nodes' do
+        self.node = rclpy.create_node("esail_test_peer", namespace=names.DEFAULT_NAMESPACE)
         self.executor = EventsExecutor()
         self.executor.add_node(self.node)
 

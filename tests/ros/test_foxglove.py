@@ -30,7 +30,7 @@ from websockets.asyncio.client import connect
 
 from msgs_util import names, schemas, tf
 
-from .conftest import needs_core, ros_env, short_params
+from .conftest import needs_core, rel, ros_env, short_params
 
 pytestmark = needs_core
 # foxglove-sdk has wheels for Python >= 3.11 only (pyproject.toml)
@@ -76,7 +76,7 @@ class FoxgloveClient:
                 if m["op"] == "serverInfo":
                     self.server_info = m
                 elif m["op"] == "advertise":
-                    self.channels.update({c["topic"]: c for c in m["channels"]})
+                    self.channels.update({rel(c["topic"]): c for c in m["channels"]})
                 elif m["op"] == "advertiseServices":
                     self.services.update({s["name"]: s for s in m["services"]})
                 elif m["op"] == "serviceCallFailure":
@@ -138,7 +138,7 @@ def _recorded(bag: Path) -> dict[str, dict[int, list[bytes]]]:
     out: dict[str, dict[int, list[bytes]]] = {}
     with bag.open("rb") as f:
         for _schema, ch, msg in make_reader(f).iter_messages():
-            out.setdefault(ch.topic, {}).setdefault(msg.publish_time, []).append(msg.data)
+            out.setdefault(rel(ch.topic), {}).setdefault(msg.publish_time, []).append(msg.data)
     return out
 
 
@@ -203,7 +203,7 @@ def test_live_view_advertises_forwards_the_recording_and_controls_the_simulator(
                 assert ch["schemaName"] == type_name
                 assert ch["schema"] == schemas.schema_text(type_name), topic
             assert c.channels[tf.TF_TOPIC]["schemaName"] == tf.TF_MESSAGE_TYPE
-            assert set(c.services) == {f"/{names.SIMULATOR_NODE}/{s}"
+            assert set(c.services) == {f"{names.DEFAULT_NAMESPACE}/{names.SIMULATOR_NODE}/{s}"
                                        for s in ("pause", "step", "reset")}
             subs = {1: names.TETHER_POINTS, 2: names.HUB_ODOM, 3: tf.TF_TOPIC,
                     4: names.FAULT_STATUS}
@@ -214,7 +214,7 @@ def test_live_view_advertises_forwards_the_recording_and_controls_the_simulator(
             assert c.times_ns == sorted(c.times_ns) and len(set(c.times_ns)) > 10
             await c.until(lambda: len(c.messages.get(1, [])) >= 5, 30, "point clouds")
 
-            base = f"/{names.SIMULATOR_NODE}"
+            base = f"{names.DEFAULT_NAMESPACE}/{names.SIMULATOR_NODE}"
             answer = await c.call(f"{base}/pause", 1, SetBool.Request(data=True),
                                   SetBool.Response)
             assert answer.success, answer.message
@@ -229,7 +229,7 @@ def test_live_view_advertises_forwards_the_recording_and_controls_the_simulator(
 
             # jam tether 2 through a client channel, as the layout's Publish panel does
             await ws.send(json.dumps({"op": "advertise", "channels": [{
-                "id": 1, "topic": names.FAULT_JAM, "encoding": "cdr",
+                "id": 1, "topic": names.resolve(names.FAULT_JAM), "encoding": "cdr",
                 "schemaName": "std_msgs/msg/UInt8"}]}))
             await asyncio.sleep(0.3)
             await ws.send(struct.pack("<BI", CLIENT_OP_MESSAGE_DATA, 1)
@@ -319,7 +319,7 @@ def test_a_client_that_stops_reading_never_stalls_the_launched_service(tmp_path)
             while set(channels) < set(names.TOPIC_TYPES):
                 m = json.loads(await asyncio.wait_for(ws.recv(), 30))
                 if m["op"] == "advertise":
-                    channels.update({c["topic"]: c for c in m["channels"]})
+                    channels.update({rel(c["topic"]): c for c in m["channels"]})
             await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
                 {"id": i, "channelId": c["id"]} for i, c in enumerate(channels.values())]}))
             # read nothing more: the TCP window fills, the server must drop, not wait

@@ -27,7 +27,7 @@ def _values(peer, node: str, param_names: list[str]) -> dict:
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
 
-    client = peer.node.create_client(GetParameters, f"/{node}/get_parameters")
+    client = peer.node.create_client(GetParameters, names.node_service(node, "get_parameters"))
     answer = _call(peer, client, GetParameters.Request(names=param_names))
     return {n: parameter_value_to_python(v) for n, v in zip(param_names, answer.values,
                                                             strict=True)}
@@ -69,12 +69,12 @@ def test_declared_model_follows_rcl_order_node_only_files_and_p(tmp_path, procs,
         assert (list(got[name]) if isinstance(value, list) else got[name]) == want, name
     assert type(got["hub_mass_kg"]) is float and type(got["stages"]) is int
     listed = _call(peer, peer.node.create_client(
-        ListParameters, f"/{names.SIMULATOR_NODE}/list_parameters"),
+        ListParameters, names.node_service(names.SIMULATOR_NODE, "list_parameters")),
         ListParameters.Request()).result.names
     assert set(file_values) <= set(listed)
 
     described = _call(peer, peer.node.create_client(
-        DescribeParameters, f"/{names.SIMULATOR_NODE}/describe_parameters"),
+        DescribeParameters, names.node_service(names.SIMULATOR_NODE, "describe_parameters")),
         DescribeParameters.Request(names=["hub_mass_kg", "stages", "initial_omega_deg_s",
                                           "jam_tether"])).descriptors
     mass, stages, omega, jam = described
@@ -95,7 +95,7 @@ def test_declared_model_follows_rcl_order_node_only_files_and_p(tmp_path, procs,
     ctl = _values(peer, names.CONTROLLER_NODE, ["hub_mass_kg", "thrust_n", "tether_count"])
     assert ctl == {"hub_mass_kg": 500.0, "thrust_n": 0.005, "tether_count": 4}
     listed = _call(peer, peer.node.create_client(
-        ListParameters, f"/{names.CONTROLLER_NODE}/list_parameters"),
+        ListParameters, names.node_service(names.CONTROLLER_NODE, "list_parameters")),
         ListParameters.Request()).result.names
     assert "hub_mass_kg" in listed and "dt_s" not in listed and "youngs_modulus_pa" not in listed
 
@@ -104,7 +104,8 @@ def test_declared_model_follows_rcl_order_node_only_files_and_p(tmp_path, procs,
     from rcl_interfaces.msg import ParameterValue
     from rcl_interfaces.srv import SetParameters
 
-    setter = peer.node.create_client(SetParameters, f"/{names.SIMULATOR_NODE}/set_parameters")
+    setter = peer.node.create_client(
+        SetParameters, names.node_service(names.SIMULATOR_NODE, "set_parameters"))
     change = ParameterMsg(name="hub_mass_kg", value=ParameterValue(
         type=ParameterType.PARAMETER_DOUBLE, double_value=300.0))
     result = _call(peer, setter, SetParameters.Request(parameters=[change])).results[0]

@@ -19,7 +19,7 @@ from mcap_ros2.decoder import DecoderFactory
 from msgs_util import conversions as conv
 from msgs_util import names, qos
 
-from .conftest import ros_env
+from .conftest import rel, ros_env
 
 
 def _wait_matched(peer, pubs, seconds=20.0) -> None:
@@ -77,9 +77,9 @@ def test_recorder_sigterm_leaves_a_valid_file(tmp_path, procs, peer):
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
         assert summary is not None and reader.get_header().profile == "ros2"
-        topics = {c.topic: c for c in summary.channels.values()}
+        topics = {rel(c.topic): c for c in summary.channels.values()}
         # /diagnostics: the recorder's own status (recorder/recording)
-        assert set(topics) == {names.HUB_ODOM, names.CLOCK, names.FAULT_STATUS, "/esail/extra",
+        assert set(topics) == {names.HUB_ODOM, names.CLOCK, names.FAULT_STATUS, "extra",
                                names.DIAGNOSTICS}
         schemas_by_id = summary.schemas
         assert schemas_by_id[topics[names.HUB_ODOM].schema_id].name == "nav_msgs/msg/Odometry"
@@ -87,9 +87,9 @@ def test_recorder_sigterm_leaves_a_valid_file(tmp_path, procs, peer):
         assert all("offered_qos_profiles" in c.metadata for c in topics.values())
         got: dict[str, list] = {}
         for _, ch, msg, dec in reader.iter_decoded_messages():
-            got.setdefault(ch.topic, []).append((msg.log_time, msg.publish_time, dec))
+            got.setdefault(rel(ch.topic), []).append((msg.log_time, msg.publish_time, dec))
     assert len(got[names.HUB_ODOM]) == 40 and len(got[names.CLOCK]) == 40
-    assert len(got["/esail/extra"]) >= 30  # found by the graph scan, a little later
+    assert len(got["extra"]) >= 30  # found by the graph scan, a little later
     assert [list(d.data) for _, _, d in got[names.FAULT_STATUS]] == [[0, 1, 0, 0]]  # latched
     odom = got[names.HUB_ODOM]
     assert [p for _, p, _ in odom] == [50_000_000 * k for k in range(40)]  # header stamps
@@ -127,7 +127,7 @@ def test_recorder_sigkill_leaves_a_readable_prefix(tmp_path, procs, peer):
                 schemas_by_id[rec.id] = rec
             elif isinstance(rec, Channel):
                 channels[rec.id] = rec
-            elif isinstance(rec, Message) and channels[rec.channel_id].topic == names.HUB_ODOM:
+            elif isinstance(rec, Message) and rel(channels[rec.channel_id].topic) == names.HUB_ODOM:
                 ch = channels[rec.channel_id]
                 decode = factory.decoder_for(ch.message_encoding, schemas_by_id[ch.schema_id])
                 odom.append(decode(rec.data))
@@ -180,10 +180,10 @@ def test_recorder_adapts_to_best_effort_publisher_and_keeps_one_time_base(tmp_pa
     with bag.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
-        channels = {c.topic: c for c in summary.channels.values()}
+        channels = {rel(c.topic): c for c in summary.channels.values()}
         got: dict[str, list] = {}
         for _, ch, msg, dec in reader.iter_decoded_messages():
-            got.setdefault(ch.topic, []).append((msg.log_time, msg.publish_time, dec))
+            got.setdefault(rel(ch.topic), []).append((msg.log_time, msg.publish_time, dec))
         records = list(reader.iter_metadata())
     sent = [t0_ns + 50_000_000 * k for k in range(count)]
     # every best-effort torque message, in order
@@ -202,7 +202,8 @@ def test_recorder_adapts_to_best_effort_publisher_and_keeps_one_time_base(tmp_pa
     bag_meta = [yaml.safe_load(r.metadata["serialized_metadata"])
                 for r in records if r.name == "rosbag2"]
     assert len(bag_meta) == 2 and bag_meta[-1]["version"] == 9
-    final = {t["topic_metadata"]["name"]: t for t in bag_meta[-1]["topics_with_message_count"]}
+    final = {rel(t["topic_metadata"]["name"]): t
+             for t in bag_meta[-1]["topics_with_message_count"]}
     assert final[names.CMD_TORQUE]["message_count"] == count
     assert final[names.CMD_TORQUE]["topic_metadata"]["offered_qos_profiles"] == offered
     assert bag_meta[-1]["starting_time"]["nanoseconds_since_epoch"] == min(
@@ -324,5 +325,5 @@ def test_resubscribing_loses_and_repeats_nothing_of_a_running_stream(tmp_path, p
     with bag.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         got = [dec.wrench.torque.z for _, ch, _, dec in reader.iter_decoded_messages()
-               if ch.topic == names.CMD_TORQUE]
+               if rel(ch.topic) == names.CMD_TORQUE]
     assert got == [float(k) for k in range(count + 100)]

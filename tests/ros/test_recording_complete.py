@@ -24,7 +24,7 @@ from mcap_ros2.decoder import DecoderFactory
 from msgs_util import conversions as conv
 from msgs_util import names
 
-from .conftest import needs_core, short_params
+from .conftest import needs_core, rel, short_params
 
 pytestmark = needs_core
 
@@ -75,11 +75,12 @@ def _per_tick_messages(bag) -> dict[str, list[tuple[int, bytes]]]:
                                                                     names.CMD_THRUST)}
     with bag.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for _schema, ch, msg, dec in reader.iter_decoded_messages(topics=list(out)):
-            if ch.topic == names.CLOCK:
-                out[ch.topic].append((conv.stamp_ns(dec.clock), msg.data))
+        for _schema, ch, msg, dec in reader.iter_decoded_messages(
+                topics=[names.resolve(t) for t in out]):
+            if rel(ch.topic) == names.CLOCK:
+                out[rel(ch.topic)].append((conv.stamp_ns(dec.clock), msg.data))
             elif dec.header.frame_id != STRANGER_FRAME:
-                out[ch.topic].append((conv.stamp_ns(dec.header.stamp), msg.data))
+                out[rel(ch.topic)].append((conv.stamp_ns(dec.header.stamp), msg.data))
     return out
 
 
@@ -151,5 +152,5 @@ def test_the_first_jam_sent_with_the_tool_is_in_the_recording(tmp_path, procs, p
     with bag.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         jams = [dec.data for _s, _c, _m, dec in
-                reader.iter_decoded_messages(topics=[names.FAULT_JAM])]
+                reader.iter_decoded_messages(topics=[names.resolve(names.FAULT_JAM)])]
     assert jams == sent

@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 
 from msgs_util import names, schemas
 
-from .conftest import needs_core, ros_env, short_params
+from .conftest import needs_core, rel, ros_env, short_params
 
 
 def _by_topic_and_stamp(bag: Path) -> dict[str, Counter]:
@@ -27,9 +27,11 @@ def _by_topic_and_stamp(bag: Path) -> dict[str, Counter]:
     out: dict[str, Counter] = {}
     with bag.open("rb") as f:
         for schema, ch, msg in make_reader(f).iter_messages():
+            if rel(ch.topic) == names.DIAGNOSTICS and names.DIAG_RECORDER.encode() in msg.data:
+                continue  # a recorder's own status: each recording has its recorder's
             stamped = schemas.header_stamp_offset(schema.name) is not None
             key = (msg.publish_time if stamped else None, msg.data)
-            out.setdefault(ch.topic, Counter())[key] += 1
+            out.setdefault(rel(ch.topic), Counter())[key] += 1
     return out
 
 

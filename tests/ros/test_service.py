@@ -20,7 +20,7 @@ from mcap_ros2.decoder import DecoderFactory
 from msgs_util import conversions as conv
 from msgs_util import names, qos
 
-from .conftest import needs_core, ros_env, short_params
+from .conftest import needs_core, rel, ros_env, short_params
 
 pytestmark = needs_core
 
@@ -81,7 +81,7 @@ def _recording(bag):
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
         for schema, ch, msg, dec in reader.iter_decoded_messages():
-            out.setdefault(ch.topic, []).append((schema.name, msg.log_time, msg.publish_time,
+            out.setdefault(rel(ch.topic), []).append((schema.name, msg.log_time, msg.publish_time,
                                                  dec))
     return summary, out
 
@@ -218,7 +218,7 @@ def _simulator_clients(peer):
     """Clients of the simulator's ~/pause, ~/step and ~/reset."""
     from std_srvs.srv import SetBool, Trigger
 
-    base = f"/{names.SIMULATOR_NODE}"
+    base = f"{names.DEFAULT_NAMESPACE}/{names.SIMULATOR_NODE}"
     return (peer.node.create_client(SetBool, f"{base}/pause"),
             peer.node.create_client(Trigger, f"{base}/step"),
             peer.node.create_client(Trigger, f"{base}/reset"))
@@ -333,7 +333,7 @@ def test_pause_step_reset_services(tmp_path, procs, peer):
     procs.node("simulator", "simulator", params_file, "publish_rate_hz:=100")
     watch.wait_t(0.1)
     n = peer.node
-    base = f"/{names.SIMULATOR_NODE}"
+    base = f"{names.DEFAULT_NAMESPACE}/{names.SIMULATOR_NODE}"
     pause, step, reset = _simulator_clients(peer)
     call = functools.partial(_call, peer)
 

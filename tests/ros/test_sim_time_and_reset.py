@@ -14,7 +14,7 @@ from mcap_ros2.decoder import DecoderFactory
 from msgs_util import conversions as conv
 from msgs_util import names, qos
 
-from .conftest import needs_core, short_params
+from .conftest import needs_core, rel, short_params
 
 pytestmark = needs_core
 
@@ -24,7 +24,7 @@ def _messages(path) -> dict[str, list[tuple[int, object]]]:
     with path.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for _, ch, msg, dec in reader.iter_decoded_messages(log_time_order=False):
-            out.setdefault(ch.topic, []).append((msg.log_time, dec))
+            out.setdefault(rel(ch.topic), []).append((msg.log_time, dec))
     return out
 
 
@@ -62,16 +62,16 @@ def test_use_sim_time_everywhere_then_reset_starts_the_next_file(tmp_path, procs
     assert peer.spin(120, lambda: t_s() >= 0.2), procs.log("simulator") + procs.log("recorder")
     assert "use_sim_time ignored" in procs.log("simulator")
     got = _call(peer, peer.node.create_client(
-        GetParameters, f"/{names.SIMULATOR_NODE}/get_parameters"),
+        GetParameters, names.node_service(names.SIMULATOR_NODE, "get_parameters")),
         GetParameters.Request(names=["use_sim_time"])).values[0].bool_value
     assert got is False
     ctl = _call(peer, peer.node.create_client(
-        GetParameters, f"/{names.CONTROLLER_NODE}/get_parameters"),
+        GetParameters, names.node_service(names.CONTROLLER_NODE, "get_parameters")),
         GetParameters.Request(names=["use_sim_time"])).values[0].bool_value
     assert ctl is True
 
     t_before = t_s()
-    reset = peer.node.create_client(Trigger, f"/{names.SIMULATOR_NODE}/reset")
+    reset = peer.node.create_client(Trigger, names.node_service(names.SIMULATOR_NODE, "reset"))
     assert _call(peer, reset, Trigger.Request()).success
     n_before = len(reels)
     assert peer.spin(60, lambda: len(reels) > n_before and 0.1 <= t_s() < t_before)
