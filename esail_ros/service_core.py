@@ -106,10 +106,11 @@ def missing_for_start(graph: Mapping[str, TopicGraph], *, published: Sequence[st
     The service's own nodes are known by name in the simulator's namespace, so a
     stranger (any other node on the domain, subscribing or publishing on our topics) is
     never taken for them: the recorder must subscribe to every ``published`` topic and
-    to the ``commands``; in lockstep the controller (if named) must subscribe to its
-    ``controller_inputs`` and publish the ``commands``. Every subscriber whose QoS
-    accepts ours must be matched by our publisher (messages before the match would not
-    reach it).
+    to the ``commands``; in lockstep the controller must subscribe to its
+    ``controller_inputs`` and publish the ``commands`` (``controller`` "": any node of
+    the namespace publishing the commands, a controller of any name; None: none). Every
+    subscriber whose QoS accepts ours must be matched by our publisher (messages before
+    the match would not reach it).
     """
     missing = []
     for topic in published:
@@ -118,7 +119,7 @@ def missing_for_start(graph: Mapping[str, TopicGraph], *, published: Sequence[st
         nodes = _nodes(g.subscribers, kind, namespace)
         if recorder not in nodes:
             missing.append(f"{topic} (subscriber {recorder})")
-        if (lockstep and controller is not None and topic in controller_inputs
+        if (lockstep and controller and topic in controller_inputs
                 and controller not in nodes):
             missing.append(f"{topic} (subscriber {controller})")
         compatible = sum(e.compatible for e in g.subscribers if e.topic_type == kind)
@@ -130,10 +131,84 @@ def missing_for_start(graph: Mapping[str, TopicGraph], *, published: Sequence[st
         kind = topic_types[topic]
         if recorder not in _nodes(g.subscribers, kind, namespace):
             missing.append(f"{topic} (subscriber {recorder})")
-        if (lockstep and controller is not None
-                and controller not in _nodes(g.publishers, kind, namespace)):
-            missing.append(f"{topic} (publisher {controller})")
+        if lockstep and controller is not None:
+            publishers = _nodes(g.publishers, kind, namespace) - {recorder}
+            if controller == "" and not publishers:
+                missing.append(f"{topic} (a publisher: the controller)")
+            elif controller and controller not in publishers:
+                missing.append(f"{topic} (publisher {controller})")
     return missing
+
+
+@dataclass
+class GraphTopic:
+    """One topic of the whole graph (absolute name), for the diagnosis of the commands."""
+
+    name: str
+    publishers: list[Endpoint] = field(default_factory=list)
+    subscribers: list[Endpoint] = field(default_factory=list)
+    #: per publisher (same order): its QoS in words, for the message
+    publisher_qos: list[str] = field(default_factory=list)
+
+
+def _fqn(e: Endpoint) -> str:
+    return f"{e.node_namespace.rstrip('/')}/{e.node_name}"
+
+
+def command_wiring_problems(topics: Sequence[GraphTopic], *,
+                            commands: Mapping[str, tuple[str, str]],
+                            state: tuple[str, str, str], wanted_qos: str,
+                            ignore_nodes: Sequence[str] = ()) -> list[str]:
+    """Why commands may not reach the simulator, read from the graph; one line each.
+
+    ``commands``: our command topics, absolute name -> (relative name, type); ``state``:
+    our odometry (absolute, relative, type). Found: a publisher on a command topic whose
+    QoS our subscription does not accept (``Endpoint.compatible`` false: QoS mismatch) or
+    of another type; a node that subscribes to our state and publishes a command type
+    under another name (name mismatch); a command-typed topic of our command's relative
+    name in another namespace; a state subscriber only in another namespace.
+    ``ignore_nodes``: full names of the service's nodes that are no controller (the
+    recorder, the simulator).
+    """
+    by_name = {t.name: t for t in topics}
+    problems: list[str] = []
+    for name, (_, kind) in commands.items():
+        t = by_name.get(name, GraphTopic(name))
+        qos_words = t.publisher_qos or [""] * len(t.publishers)
+        for e, q in zip(t.publishers, qos_words, strict=True):
+            if e.topic_type != kind:
+                problems.append(f"{name}: {_fqn(e)} publishes {e.topic_type}, expected {kind} "
+                                "(type mismatch)")
+            elif not e.compatible:
+                problems.append(f"{name}: {_fqn(e)} offers {q}, the simulator subscribes "
+                                f"{wanted_qos} (QoS mismatch: nothing is delivered)")
+    state_abs, state_rel, state_type = state
+    st = by_name.get(state_abs, GraphTopic(state_abs))
+    answering = {_fqn(e) for e in st.subscribers
+                 if e.topic_type == state_type and _fqn(e) not in ignore_nodes}
+    for t in topics:
+        if t.name in commands:
+            continue
+        for e in t.publishers:
+            ours = [(n, rel) for n, (rel, k) in commands.items() if k == e.topic_type]
+            if not ours:
+                continue
+            if _fqn(e) in answering:
+                problems.append(f"{_fqn(e)} answers {state_abs} on {t.name}, not "
+                                f"{' or '.join(n for n, _ in ours)} (name mismatch)")
+            else:
+                for n, rel in ours:
+                    if t.name.endswith("/" + rel):
+                        problems.append(f"{_fqn(e)} publishes {t.name}, not this service's "
+                                        f"{n} (another namespace?)")
+    if not answering:
+        elsewhere = sorted({f"{_fqn(e)} on {t.name}" for t in topics
+                            if t.name != state_abs and t.name.endswith("/" + state_rel)
+                            for e in t.subscribers if e.topic_type == state_type})
+        problems.append(f"no controller subscribes to {state_abs}"
+                        + (f" (subscribers elsewhere: {', '.join(elsewhere)})" if elsewhere
+                           else ""))
+    return problems
 
 
 class StartGate:

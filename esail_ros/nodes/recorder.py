@@ -366,8 +366,8 @@ def make_node(argv: Sequence[str]):
             On every topic of the service, each publisher in the graph (strangers too)
             must be matched by this node's subscription, with a QoS that accepts it,
             and the service's own publishers must be among them, known by node name: the
-            simulator on its topics and, if ``with_controller``, the controller on the
-            commands. Empty when ready.
+            simulator on its topics and, if ``with_controller``, a controller (a node of
+            this namespace) on the commands. Empty when ready.
             """
             missing = []
             ns = self.get_namespace()
@@ -383,9 +383,11 @@ def make_node(argv: Sequence[str]):
                 nodes = {i.node_name for i in infos if i.node_namespace == ns}
                 if rel in names.SIMULATOR_TOPICS and names.SIMULATOR_NODE not in nodes:
                     missing.append(f"{topic}: no publisher {names.SIMULATOR_NODE}")
+                # the controller: any node of the namespace (esail launch --controller CMD
+                # runs one of any name; the simulator's start gate knows which it waits for)
                 if (with_controller and rel in names.CONTROLLER_TOPICS
-                        and names.CONTROLLER_NODE not in nodes):
-                    missing.append(f"{topic}: no publisher {names.CONTROLLER_NODE}")
+                        and not nodes - {names.RECORDER_NODE}):
+                    missing.append(f"{topic}: no publisher (the controller)")
                 if not qos.accepts(self._sub_qos[topic], [i.qos_profile for i in infos]):
                     missing.append(f"{topic}: a publisher waits for a QoS switch")
                 matched = sub.get_publisher_count()

@@ -92,6 +92,9 @@ NODE_PARAMETERS: dict[str, object] = {
     "clock_rate_hz": 0.0,
     "max_torque_nm": DEFAULT_MAX_TORQUE_NM,
     "max_thrust_n": DEFAULT_MAX_THRUST_N,
+    #: the controller the start gate waits for (by node name, in this namespace); "": any
+    #: node publishing both commands (`esail launch --controller none|CMD`)
+    "controller_node": names.CONTROLLER_NODE,
 }
 
 
@@ -122,6 +125,7 @@ class SimulatorNode(Node):
         self.clock_rate_hz = float(g("clock_rate_hz"))
         self.max_torque_nm = float(g("max_torque_nm"))
         self.max_thrust_n = float(g("max_thrust_n"))
+        self.controller_node = str(g("controller_node"))
         self.created_wall = time.monotonic()
         self._check_node_parameters()
         # the model: every field a declared, read-only parameter (docs/service.md)
@@ -345,6 +349,13 @@ class SimulatorNode(Node):
             last_command_age_s=self.watch.last_command_age_s(now),
             stall=self._refusal_stall(), gate=self.gate, refusal_kinds=REFUSAL_KINDS,
             max_torque_nm=self.max_torque_nm, max_thrust_n=self.max_thrust_n)
+        if self._commands_late():
+            # while commands are late, the status says what in the graph may be the cause
+            problems = self._wiring_problems()
+            if problems:
+                cmd_values["wiring"] = "; ".join(problems)
+                message = f"{message}; {cmd_values['wiring']}"
+                level = max(level, WARN)
         statuses.append((names.DIAG_COMMANDS, level, message, cmd_values))
         statuses.append((names.DIAG_FAULT, *core.fault_status(s.jammed, s.t_s)))
         statuses = core.with_events(statuses, self.events)
@@ -352,6 +363,12 @@ class SimulatorNode(Node):
         self.pub[names.DIAGNOSTICS].publish(conv.diagnostic_array(s.t_s, [
             conv.diagnostic_status(*st, hardware_id=self.hardware_id) for st in statuses]))
         self.diag_due.sent(now, self._diag_key())
+
+    def _commands_late(self) -> bool:
+        """Lockstep, running, and commands late past the timeout (none yet, or stopped)."""
+        w = self.watch
+        return (self.lockstep and self.run.started and self.run.stop_reason is None
+                and (w.timed_out or (w.no_controller_reported and not w.commands_seen)))
 
     def _stall_suffix(self) -> str:
         stall = self._refusal_stall()
@@ -555,7 +572,38 @@ class SimulatorNode(Node):
             topic_types=names.TOPIC_TYPES, controller_inputs=(names.HUB_ODOM,
                                                               names.FAULT_STATUS),
             lockstep=self.lockstep, recorder=names.RECORDER_NODE,
-            controller=names.CONTROLLER_NODE, namespace=self.get_namespace())
+            controller=self.controller_node, namespace=self.get_namespace())
+
+    def _wiring_problems(self) -> list[str]:
+        """Why the commands may not arrive, from the whole graph (a QoS, a name, a
+        namespace that does not fit; `service_core.command_wiring_problems`)."""
+        wanted = qos.COMMAND
+        kinds = {names.TOPIC_TYPES[t] for t in (names.HUB_ODOM,) + names.CONTROLLER_TOPICS}
+        commands = {self.resolve_topic_name(t): (t, names.TOPIC_TYPES[t])
+                    for t in names.CONTROLLER_TOPICS}
+        topics = []
+        for name, types in self.get_topic_names_and_types():
+            if not kinds.intersection(types):
+                continue
+            pubs = self.get_publishers_info_by_topic(name)
+            topics.append(core.GraphTopic(
+                name,
+                publishers=[core.Endpoint(i.node_name, i.node_namespace, i.topic_type,
+                                          qos.accepts(wanted, [i.qos_profile])) for i in pubs],
+                subscribers=[core.Endpoint(i.node_name, i.node_namespace, i.topic_type)
+                             for i in self.get_subscriptions_info_by_topic(name)],
+                publisher_qos=[_qos_words(i.qos_profile) for i in pubs]))
+        ns = self.get_namespace().rstrip("/")
+        return core.command_wiring_problems(
+            topics, commands=commands,
+            state=(self.resolve_topic_name(names.HUB_ODOM), names.HUB_ODOM,
+                   names.TOPIC_TYPES[names.HUB_ODOM]),
+            wanted_qos=_qos_words(wanted),
+            ignore_nodes=[f"{ns}/{names.RECORDER_NODE}", self.get_fully_qualified_name()])
+
+    def _wiring_suffix(self) -> str:
+        problems = self._wiring_problems()
+        return ("; " + "; ".join(problems)) if problems else ""
 
     def _recorder_ready(self) -> bool:
         """Ask the recorder (~/ready, asynchronously) whether its subscriptions
@@ -607,7 +655,7 @@ class SimulatorNode(Node):
             self._event(names.DIAG_COMMANDS, WARN,
                         f"no command received {waited:.2f} s after the first state "
                         f"(command_timeout_s = {self.command_timeout_s}): waiting for "
-                        "a controller" + self._stall_suffix())
+                        "a controller" + self._stall_suffix() + self._wiring_suffix())
             return
         self.stepper.discard()  # its commands will not come
         action = ("holding the last commands" if self.on_timeout == "hold"
@@ -615,7 +663,7 @@ class SimulatorNode(Node):
         self._event(names.DIAG_COMMANDS, WARN,
                     f"no commands for {waited:.2f} s at t = {self.sim.t_s:.6g} s "
                     f"(command_timeout_s = {self.command_timeout_s}): {action}"
-                    + self._stall_suffix())
+                    + self._stall_suffix() + self._wiring_suffix())
         if self.lockstep and self.on_timeout == "hold":
             self._hold_ticker.reset()
 
@@ -703,6 +751,11 @@ class SimulatorNode(Node):
             except Exception:  # noqa: BLE001 - best effort at exit
                 pass
 
+
+
+def _qos_words(profile) -> str:
+    """'reliable, volatile' of a QoS profile (for the messages)."""
+    return f"{profile.reliability.name.lower()}, {profile.durability.name.lower()}"
 
 
 def make_node(argv: Sequence[str]) -> SimulatorNode:

@@ -19,6 +19,7 @@ import argparse
 import math
 import os
 import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -92,6 +93,15 @@ def node_command(node: str, params_file: str, overrides: Sequence[str] = (),
     for o in overrides:
         cmd += ["-p", f"esail_{node}:{o}"]
     return cmd
+
+
+def controller_command(command: str, params_file: str,
+                       namespace: str = names.DEFAULT_NAMESPACE) -> list[str]:
+    """The command line of ``esail launch --controller "CMD ..."``: CMD's words, then
+    ``--ros-args -r __ns:=/NAME --params-file FILE``, so that an rclpy node handing its
+    ``sys.argv`` to ``rclpy.init`` runs in the service's namespace and reads the case."""
+    return [*shlex.split(command), "--ros-args", "-r",
+            f"__ns:={names.namespace_of(namespace)}", "--params-file", params_file]
 
 
 class _Progress:
@@ -262,6 +272,14 @@ def check_options(args: argparse.Namespace) -> str | None:
         text = os.environ["ROS_DOMAIN_ID"].strip()
         if not (text.isdigit() and 0 <= int(text) <= MAX_DOMAIN_ID):
             return f"ROS_DOMAIN_ID={text}: must be an integer 0..{MAX_DOMAIN_ID}"
+    controller = str(getattr(args, "controller", "builtin"))
+    if controller not in ("builtin", "none"):
+        try:
+            words = shlex.split(controller)
+        except ValueError as exc:
+            return f"--controller {controller!r}: {exc}"
+        if not words:
+            return "--controller '': use builtin, none or a command"
     if not 0 <= args.port <= 65535:
         return f"--port {args.port}: must be 0..65535"
     ns = str(getattr(args, "namespace", "esail"))
@@ -324,6 +342,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--host", default="127.0.0.1", help="Foxglove bridge bind address")
     ap.add_argument("--namespace", default=names.DEFAULT_NAMESPACE.strip("/"),
                     help="ROS namespace of the nodes and their topics (default esail)")
+    ap.add_argument("--controller", default="builtin",
+                    help="builtin (the sampled PD node), none (yours, started by you), or a "
+                         "command to run as the controller, e.g. \"python my_ctl.py\" "
+                         "(docs/ros-integration.md, Writing a controller)")
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
     bad = check_options(args)
     if bad is not None:
@@ -377,6 +399,8 @@ def _launch(args: argparse.Namespace, params_file: str, params,
     log_dir.mkdir(parents=True, exist_ok=True)
 
     sim_over = ["wait_for_subscribers:=true" if not args.no_record else "lockstep:=true"]
+    if args.controller != "builtin":
+        sim_over.append("controller_node:=''")  # any node publishing both commands
     if args.duration > 0:
         sim_over.append(f"duration_s:={args.duration}")
     if args.free_run:
@@ -407,9 +431,14 @@ def _launch(args: argparse.Namespace, params_file: str, params,
             if (name == "recorder" and args.no_record) or (name == "foxglove"
                                                             and not args.foxglove):
                 continue
+            if name == "controller" and args.controller == "none":
+                continue
             logs[name] = (log_dir / f"{name}.log").open("w")
+            command = (controller_command(args.controller, params_file, args.namespace)
+                       if name == "controller" and args.controller != "builtin"
+                       else node_command(name, params_file, overrides[name], args.namespace))
             procs[name] = subprocess.Popen(
-                node_command(name, params_file, overrides[name], args.namespace), env=env,
+                command, env=env,
                 stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True,
                 preexec_fn=_die_with_parent, pass_fds=keep_fds)
             time.sleep(0.3 if name == "recorder" else 0.0)

@@ -202,3 +202,71 @@ def test_command_status_levels_and_refusal_counts():
     assert level == core.WARN
     assert message.startswith("no commands for 3.00 s (timeout 2.0 s): holding the last")
     assert message.endswith(stall)
+
+
+ODOM_T, WRENCH_T, JOINTS_T = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/WrenchStamped",
+                              "sensor_msgs/msg/JointState")
+COMMANDS = {"/esail/cmd/torque": ("cmd/torque", WRENCH_T),
+            "/esail/cmd/thrust": ("cmd/thrust", JOINTS_T)}
+STATE = ("/esail/hub/odom", "hub/odom", ODOM_T)
+
+
+def wiring(topics) -> list[str]:
+    return core.command_wiring_problems(topics, commands=COMMANDS, state=STATE,
+                                        wanted_qos="reliable",
+                                        ignore_nodes=["/esail/esail_recorder"])
+
+
+def test_wiring_of_a_good_controller_has_no_problem():
+    ctl = core.Endpoint("my_ctl", "/esail", ODOM_T)
+    topics = [core.GraphTopic("/esail/hub/odom", subscribers=[ctl]),
+              core.GraphTopic("/esail/cmd/torque", publishers=[
+                  core.Endpoint("my_ctl", "/esail", WRENCH_T)], publisher_qos=["reliable"]),
+              core.GraphTopic("/esail/cmd/thrust", publishers=[
+                  core.Endpoint("my_ctl", "/esail", JOINTS_T)], publisher_qos=["reliable"])]
+    assert wiring(topics) == []
+
+
+def test_wiring_names_a_qos_mismatch_a_name_mismatch_and_another_namespace():
+    odom_subs = [core.Endpoint("my_ctl", "/esail", ODOM_T),
+                 core.Endpoint("esail_recorder", "/esail", ODOM_T)]
+    topics = [core.GraphTopic("/esail/hub/odom", subscribers=odom_subs),
+              core.GraphTopic("/esail/cmd/torque", publishers=[
+                  core.Endpoint("my_ctl", "/esail", WRENCH_T, compatible=False)],
+                  publisher_qos=["best_effort"]),
+              core.GraphTopic("/esail/cmd/thrusts", publishers=[
+                  core.Endpoint("my_ctl", "/esail", JOINTS_T)]),
+              core.GraphTopic("/other/cmd/thrust", publishers=[
+                  core.Endpoint("far_ctl", "/other", JOINTS_T)])]
+    got = wiring(topics)
+    assert got == [
+        "/esail/cmd/torque: /esail/my_ctl offers best_effort, the simulator subscribes "
+        "reliable (QoS mismatch: nothing is delivered)",
+        "/esail/my_ctl answers /esail/hub/odom on /esail/cmd/thrusts, not /esail/cmd/thrust "
+        "(name mismatch)",
+        "/other/far_ctl publishes /other/cmd/thrust, not this service's /esail/cmd/thrust "
+        "(another namespace?)"]
+
+
+def test_wiring_says_when_only_another_namespace_listens():
+    topics = [core.GraphTopic("/esail/hub/odom", subscribers=[
+                  core.Endpoint("esail_recorder", "/esail", ODOM_T)]),
+              core.GraphTopic("/sat/hub/odom", subscribers=[
+                  core.Endpoint("my_ctl", "/sat", ODOM_T)])]
+    assert wiring(topics) == ["no controller subscribes to /esail/hub/odom (subscribers "
+                              "elsewhere: /sat/my_ctl on /sat/hub/odom)"]
+
+
+def test_start_gate_with_a_controller_of_any_name_waits_for_the_commands():
+    def gate(graph) -> list[str]:
+        return core.missing_for_start(graph, published=("/a", "/odom"), commands=("/cmd",),
+                                      topic_types=TYPES, controller_inputs=("/odom",),
+                                      lockstep=True, recorder=REC, controller="")
+
+    g = full_graph()
+    g["/cmd"].publishers = [ep("my_own_controller", "/cmd")]
+    g["/odom"].subscribers = [ep(REC, "/odom")]
+    g["/odom"].matched = 1
+    assert gate(g) == []
+    g["/cmd"].publishers = [ep(REC, "/cmd")]  # the recorder is no controller
+    assert gate(g) == ["/cmd (a publisher: the controller)"]
