@@ -473,6 +473,8 @@ SERIES_ATOL = {
 
 #: Series that come from the commands (absent in a recording's first sample).
 COMMAND_SERIES = ("control_torque_body_nm", "thrust_n")
+#: Series a recording reads from /diagnostics
+DIAGNOSTIC_SERIES = ("newton_iterations", "residual", "constraint_violation_m")
 
 
 def _common(t_a_s: np.ndarray, t_b_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -484,12 +486,16 @@ def _common(t_a_s: np.ndarray, t_b_s: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def assert_same_series(
-    rec, bat, series_atol=SERIES_ATOL, position_rtol=2e-7, command_fraction=0.99
+    rec, bat, series_atol=SERIES_ATOL, position_rtol=2e-7, command_fraction=0.99,
+    diagnostics_every_sample=True,
 ) -> None:
     """Every series of the recording equals the batch's on common stamps.
 
     The recording may hold more samples (every control period) than the
     batch result (every output interval): only common stamps are compared.
+    ``diagnostics_every_sample`` false: the `DIAGNOSTIC_SERIES` are compared where the
+    recording has them (the live service sends /diagnostics about once a second of wall
+    time, and at its start and stop).
     """
     i_rec, i_bat = _common(rec.t_s, bat.t_s)
     assert i_rec.size >= 0.9 * min(rec.sample_count, bat.sample_count) and i_rec.size >= 10
@@ -506,6 +512,10 @@ def assert_same_series(
             assert have.sum() >= command_fraction * (a.shape[0] - 1), (
                 f"{name}: {have.sum()} of {a.shape[0]}"
             )
+            a, b = a[have], b[have]
+        if name in DIAGNOSTIC_SERIES and not diagnostics_every_sample:
+            have = np.isfinite(a)
+            assert have.sum() >= 2, f"{name}: {have.sum()} samples"
             a, b = a[have], b[have]
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=atol, err_msg=name)
     assert rec.jammed[i_rec].tolist() == bat.jammed[i_bat].tolist()

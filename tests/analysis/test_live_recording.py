@@ -68,10 +68,11 @@ def _short_params_file(tmp_path: Path, bag: Path) -> Path:
     shared = data.setdefault("/**", {}).setdefault("ros__parameters", {})
     shared["end_time_s"] = LIVE_DURATION_S
     shared["dt_s"] = SHORT_DT_S
-    sim = data.setdefault("esail_simulator", {}).setdefault("ros__parameters", {})
+    # the case files' node keys: the node in any namespace
+    sim = data.setdefault("/**/esail_simulator", {}).setdefault("ros__parameters", {})
     sim["publish_rate_hz"] = 1.0 / float(shared.get("control_period_s", 0.01))
     sim["wait_for_subscribers"] = True  # the recording starts at t = 0
-    recorder = data.setdefault("esail_recorder", {}).setdefault("ros__parameters", {})
+    recorder = data.setdefault("/**/esail_recorder", {}).setdefault("ros__parameters", {})
     recorder["output"] = str(bag)
     path = tmp_path / "case_E_live.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -165,10 +166,25 @@ def test_live_recording_equals_batch(tmp_path):
     # sample with the command held over the period that ends there).
     missing = np.flatnonzero(~np.isfinite(rec.control_torque_body_nm).all(axis=1))
     assert missing.tolist() in ([], [0]), rec.t_s[missing]
-    assert_same_series(rec, bat, series_atol=LIVE_ATOL, position_rtol=1e-12, command_fraction=0.5)
+    # /diagnostics (Newton figures) come about once a second of wall time, not per tick
+    assert_same_series(rec, bat, series_atol=LIVE_ATOL, position_rtol=1e-12,
+                       command_fraction=0.5, diagnostics_every_sample=False)
 
-    # the recorder's own file cut as by a crash: read up to the cut, with a warning
-    cut = truncate_copy(bag, tmp_path / "crashed.mcap", 0.6)
+    # the recorder's own file cut as by a crash: read up to the cut, with a warning. The
+    # cut goes through the middle of the last chunk holding reels, so that it falls among
+    # the samples (a fixed fraction of the bytes may fall after them: the recorder's own
+    # status keeps coming after the run, in small chunks)
+    from mcap.reader import make_reader
+
+    with bag.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    reels_id = next(c.id for c in summary.channels.values()
+                    if c.topic == "/esail/tethers/reels")
+    with_reels = [c for c in summary.chunk_indexes if reels_id in c.message_index_offsets]
+    assert len(with_reels) >= 2, "the run fits one chunk: nothing to cut between"
+    last = max(with_reels, key=lambda c: c.chunk_start_offset)
+    middle = last.chunk_start_offset + last.chunk_length // 2
+    cut = truncate_copy(bag, tmp_path / "crashed.mcap", middle / bag.stat().st_size)
     with pytest.warns(RecordingTruncatedWarning, match="crashed.mcap"):
         part = read_recording(cut)
     assert 0 < part.sample_count < rec.sample_count
