@@ -27,10 +27,12 @@ from . import names
 NS_PER_S = 1_000_000_000
 
 #: PointCloud2 layout of /esail/tethers/points: (name, numpy dtype, PointField datatype).
+#: Positions FLOAT32, as RViz and Foxglove's point-cloud displays expect (7 digits: 1e-5 m
+#: at 160 m); the tension, an extra field, keeps FLOAT64.
 POINT_FIELDS: tuple[tuple[str, str, int], ...] = (
-    ("x", "<f8", PointField.FLOAT64),
-    ("y", "<f8", PointField.FLOAT64),
-    ("z", "<f8", PointField.FLOAT64),
+    ("x", "<f4", PointField.FLOAT32),
+    ("y", "<f4", PointField.FLOAT32),
+    ("z", "<f4", PointField.FLOAT32),
     ("tether", "<u4", PointField.UINT32),
     ("node", "<u4", PointField.UINT32),
     ("tension", "<f8", PointField.FLOAT64),

@@ -166,8 +166,9 @@ def test_live_recording_equals_batch(tmp_path):
     # sample with the command held over the period that ends there).
     missing = np.flatnonzero(~np.isfinite(rec.control_torque_body_nm).all(axis=1))
     assert missing.tolist() in ([], [0]), rec.t_s[missing]
-    # /diagnostics (Newton figures) come about once a second of wall time, not per tick
-    assert_same_series(rec, bat, series_atol=LIVE_ATOL, position_rtol=1e-12,
+    # /diagnostics (Newton figures) come about once a second of wall time, not per tick;
+    # node positions travel as float32 (the cloud's x, y, z): 2^-24 relative
+    assert_same_series(rec, bat, series_atol=LIVE_ATOL, position_rtol=1.2e-7,
                        command_fraction=0.5, diagnostics_every_sample=False)
 
     # the recorder's own file cut as by a crash: read up to the cut, with a warning. The

@@ -15,6 +15,7 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import PointField
 
 from esail_ros.nodes.recorder import Ros2McapWriter, cdr_stamp_ns
 from msgs_util import conversions as conv
@@ -237,7 +238,10 @@ def test_point_cloud_fields_and_round_trip():
     assert msg.header.frame_id == names.FRAME_BODY
     back = deserialize_message(serialize_message(msg), type(msg))
     arr = conv.point_cloud_to_array(back)
-    np.testing.assert_array_equal(np.column_stack([arr["x"], arr["y"], arr["z"]]), pos)
+    assert [f.datatype for f in msg.fields[:3]] == [PointField.FLOAT32] * 3  # RViz's kind
+    # positions rounded to float32 (nearest), nothing more
+    np.testing.assert_array_equal(np.column_stack([arr["x"], arr["y"], arr["z"]]),
+                                  pos.astype(np.float32))
     np.testing.assert_array_equal(arr["tether"], tether + 1)  # tether_J, 1-based
     np.testing.assert_array_equal(arr["node"], node)
     np.testing.assert_array_equal(arr["tension"], tension)

@@ -173,7 +173,9 @@ def test_lockstep_run_equals_sampled_batch_and_recording_is_complete(tmp_path, p
     for cloud in clouds:
         s = ref[_stamp_of(cloud)]
         arr = conv.point_cloud_to_array(cloud)
-        _close(np.column_stack([arr["x"], arr["y"], arr["z"]]), s.node_position_body_m)
+        # positions are float32 on the wire (RViz's kind): 2^-24 relative
+        _close(np.column_stack([arr["x"], arr["y"], arr["z"]]), s.node_position_body_m,
+               rtol=2.0**-23)
         _close(arr["tension"], s.node_tension_n)
     assert (snaps[-1].deployed_length_m > snaps[0].deployed_length_m).all()  # deploying
     # /diagnostics: one status per task, once per array; about 1 Hz of wall time plus the
