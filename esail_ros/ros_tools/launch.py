@@ -95,6 +95,17 @@ def node_command(node: str, params_file: str, overrides: Sequence[str] = (),
     return cmd
 
 
+def composed_command(params_file: str, overrides: dict[str, Sequence[str]],
+                     namespace: str = names.DEFAULT_NAMESPACE) -> list[str]:
+    """Command line of ``esail launch --composed``: `esail_ros.nodes.composed` with every
+    node's overrides, each qualified with its node's name."""
+    cmd = node_command("composed", params_file, (), namespace)
+    for node in ("simulator", "controller", "recorder"):
+        for o in overrides.get(node, ()):
+            cmd += ["-p", f"esail_{node}:{o}"]
+    return cmd
+
+
 def controller_command(command: str, params_file: str,
                        namespace: str = names.DEFAULT_NAMESPACE) -> list[str]:
     """The command line of ``esail launch --controller "CMD ..."``: CMD's words, then
@@ -272,6 +283,10 @@ def check_options(args: argparse.Namespace) -> str | None:
         text = os.environ["ROS_DOMAIN_ID"].strip()
         if not (text.isdigit() and 0 <= int(text) <= MAX_DOMAIN_ID):
             return f"ROS_DOMAIN_ID={text}: must be an integer 0..{MAX_DOMAIN_ID}"
+    if getattr(args, "composed", False) and (args.no_record or args.foxglove or str(
+            getattr(args, "controller", "builtin")) != "builtin"):
+        return ("--composed runs the recorder and the builtin controller in the "
+                "simulator's process: not with --no-record, --foxglove or --controller")
     controller = str(getattr(args, "controller", "builtin"))
     if controller not in ("builtin", "none"):
         try:
@@ -342,6 +357,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--host", default="127.0.0.1", help="Foxglove bridge bind address")
     ap.add_argument("--namespace", default=names.DEFAULT_NAMESPACE.strip("/"),
                     help="ROS namespace of the nodes and their topics (default esail)")
+    ap.add_argument("--composed", action="store_true",
+                    help="recorder, controller and simulator as nodes of one process")
     ap.add_argument("--controller", default="builtin",
                     help="builtin (the sampled PD node), none (yours, started by you), or a "
                          "command to run as the controller, e.g. \"python my_ctl.py\" "
@@ -427,7 +444,15 @@ def _launch(args: argparse.Namespace, params_file: str, params,
                          names.hardware_id(args.namespace))
     failed: list[str] = []
     try:
-        for name in NODES:
+        if args.composed:
+            # one process: its log is simulator.log (the simulator's stop line is read
+            # there), the three nodes' overrides qualified with their names
+            logs["simulator"] = (log_dir / "simulator.log").open("w")
+            procs["simulator"] = subprocess.Popen(
+                composed_command(params_file, overrides, args.namespace), env=env,
+                stdout=logs["simulator"], stderr=subprocess.STDOUT, start_new_session=True,
+                preexec_fn=_die_with_parent, pass_fds=keep_fds)
+        for name in () if args.composed else NODES:
             if (name == "recorder" and args.no_record) or (name == "foxglove"
                                                             and not args.foxglove):
                 continue
