@@ -41,6 +41,133 @@ def params_files_from_argv(argv: Sequence[str]) -> list[str]:
     return out
 
 
+def _scalar(text: str) -> object:
+    """A ``-p`` value as rcl reads it: integer, float, boolean, else a string."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    if text.lower() in ("true", "false", "on", "off", "yes", "no"):
+        return text.lower() in ("true", "on", "yes")
+    return text.strip("'\"")
+
+
+def _p_args(argv: Sequence[str]) -> list[tuple[str, str, str]]:
+    """(node, name, value text) of every ``-p [node:]name:=value`` after ``--ros-args``
+    (node '' when not qualified)."""
+    out = []
+    in_ros = False
+    args = list(argv)
+    for i, a in enumerate(args):
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a in ("-p", "--param") and i + 1 < len(args) and ":=" in args[i + 1]:
+            key, value = args[i + 1].split(":=", 1)
+            node, _, name = key.rpartition(":")
+            out.append((node, name, value.strip()))
+    return out
+
+
+def _value_text(text: str) -> object:
+    if text.startswith("[") and text.endswith("]"):
+        return [_scalar(x.strip()) for x in text[1:-1].split(",") if x.strip()]
+    return _scalar(text)
+
+
+def p_overrides_from_argv(argv: Sequence[str], node_name: str) -> dict[str, object]:
+    """The ``-p [NODE:]name:=value`` of the command line (after ``--ros-args``) that apply
+    to ``node_name`` (unqualified, or qualified with its name), the last one of each name
+    winning; values read as rcl reads them (a ``[...]`` list element by element)."""
+    return {name: _value_text(text) for node, name, text in _p_args(argv)
+            if not node or node.lstrip("/") in (node_name, "**")}
+
+
+def namespace_from_argv(argv: Sequence[str], default: str) -> str:
+    """The node namespace the command line gives (``-r __ns:=/NAME`` after
+    ``--ros-args``), else ``default``."""
+    ns = default
+    in_ros = False
+    args = list(argv)
+    for i, a in enumerate(args):
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a in ("-r", "--remap") and i + 1 < len(args):
+            key, _, value = args[i + 1].partition(":=")
+            if key in ("__ns", "__namespace") and value:
+                ns = value
+    return ns
+
+
+def _plain(value: object) -> object:
+    """A value read by PyYAML as rcl reads it: '1e-5' is a number for rcl; a list of
+    numbers with any float in it is a double array."""
+    if isinstance(value, str):
+        return _scalar(value) if not isinstance(_scalar(value), bool) else value
+    if isinstance(value, list):
+        items = [_plain(x) for x in value]
+        if any(isinstance(x, float) for x in items) and all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) for x in items):
+            return [float(x) for x in items]
+        return items
+    return value
+
+
+def bare_name_overrides(argv: Sequence[str], node_name: str,
+                        default_namespace: str) -> tuple[dict[str, object], list[str]]:
+    """Values for ``node_name`` that rcl would drop once the node has a namespace, and
+    notes saying where they came from.
+
+    rcl matches a parameter-file section ``esail_simulator:`` and ``-p
+    esail_simulator:name:=value`` only to a node of that name in the root namespace;
+    ours run in ``/esail`` (or ``-r __ns:=``). Such values are therefore applied here, as
+    the node's own (the later file, then the -p, winning); the portable key of a file
+    is ``/**/esail_simulator``. Empty in the root namespace (rcl applies them itself).
+    """
+    import yaml
+
+    if namespace_from_argv(argv, default_namespace).strip("/") == "":
+        return {}, []
+    values: dict[str, object] = {}
+    notes: list[str] = []
+    for path in params_files_from_argv(argv):
+        try:
+            data = yaml.safe_load(Path(path).read_text())
+        except (OSError, yaml.YAMLError):
+            continue  # rcl has refused it already, or will say why
+        section = data.get(node_name) if isinstance(data, dict) else None
+        params = section.get("ros__parameters") if isinstance(section, dict) else None
+        if isinstance(params, dict) and params:
+            values.update({k: _plain(v) for k, v in params.items()})
+            notes.append(f"section '{node_name}' of {path}")
+    qualified = [(name, text) for node, name, text in _p_args(argv) if node == node_name]
+    for name, text in qualified:
+        values[name] = _plain(_value_text(text))
+    if qualified:
+        notes.append(f"-p {node_name}:…")
+    return values, notes
+
+
+def log_bare_name_notes(node, notes: Sequence[str]) -> None:
+    """Say which bare-name values `bare_name_overrides` applied to ``node``."""
+    if notes:
+        node.get_logger().info(
+            f"applied to {node.get_fully_qualified_name()} as its own parameters: "
+            + ", ".join(notes) + " (rcl matches a bare node name only in the root "
+            f"namespace; the portable file key is '/**/{node.get_name()}')")
+
+
+def ros_parameters(values: dict[str, object]) -> list:
+    """rclpy Parameters of plain values (for a Node's ``parameter_overrides``)."""
+    from rclpy.parameter import Parameter
+
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
 def case_label(params_path: str | None, case: str = "") -> str:
     """A short label of the run: 'case_E' from a file stem, or from the case letter."""
     if params_path:
@@ -85,6 +212,87 @@ def declare_node_parameters(node, defaults: dict[str, object]) -> dict[str, obje
 
     node.add_on_set_parameters_callback(refuse_changes)
     return values
+
+
+def _ros_value(value: object) -> object:
+    """A field's value as a ROS parameter value (a tuple is a double array)."""
+    return [float(x) for x in value] if isinstance(value, tuple) else value
+
+
+def _descriptor(name: str, value: object, tether_count: int):
+    """Read-only, typed descriptor of model field ``name`` with its description and range."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+    from esail_ros.model.parameters import DESCRIPTIONS, parameter_range
+
+    d = ParameterDescriptor(description=DESCRIPTIONS.get(name, ""), read_only=True)
+    bounds = parameter_range(name, tether_count)
+    if bounds is not None and not isinstance(value, bool):
+        lower, upper, exclusive = bounds
+        if isinstance(value, int):
+            d.integer_range = [IntegerRange(from_value=int(lower), to_value=int(upper), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lower),
+                                                         to_value=float(upper), step=0.0)]
+        if exclusive:
+            d.additional_constraints = f"> {lower:g}"
+    return d
+
+
+def declare_model_parameters(node, argv: Sequence[str], fields: Sequence[str] | None = None):
+    """Declare the model's fields (all, or ``fields``) as read-only parameters of
+    ``node`` and return the ModelParameters built from their values.
+
+    The values are what rcl resolved for this node from every ``--params-file`` (its
+    ``/**`` section and its own) and ``-p``, in rcl's order; a field given nowhere takes
+    the default of the case named by the ``case`` parameter (`base_parameters`). A
+    wrong type or value raises `ParameterError` naming the parameter; an integer is
+    taken for a float (``-p hub_mass_kg:=500``). Each parameter is first declared
+    dynamically typed, to read whatever was given, then again with its type, its
+    description and its range, holding the validated value.
+    """
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    from esail_ros.model.parameters import (
+        ParameterError,
+        base_parameters,
+        check_type,
+        field_names,
+        parameters_from_dict,
+    )
+
+    def given(name: str, default: object) -> object:
+        node.declare_parameter(name, _ros_value(default),
+                               ParameterDescriptor(dynamic_typing=True))
+        value = node.get_parameter(name).value
+        node.undeclare_parameter(name)
+        # rclpy gives arrays as array.array or numpy: a list, for the loader's checks
+        return list(value) if hasattr(value, "__len__") and not isinstance(value, str) \
+            else value
+
+    # rcl keeps a value of another type given earlier (a file's double under a later
+    # -p string) and rclpy then reads the earlier one: the override would be lost
+    # silently, so a -p of the wrong type is refused here, naming it
+    for name, value in p_overrides_from_argv(argv, node.get_name()).items():
+        if name in field_names():
+            check_type(name, value)
+    wanted = list(field_names() if fields is None else fields)
+    if "case" not in wanted:
+        wanted.insert(0, "case")
+    case = given("case", "")
+    if not isinstance(case, str):
+        raise ParameterError(f"parameter 'case' = {case!r} of {node.get_name()}: must be a "
+                             "string")
+    base = base_parameters(case)
+    raw = {name: given(name, getattr(base, name)) for name in wanted if name != "case"}
+    raw["case"] = base.case
+    source = f"the parameters of {node.get_name()}"
+    params = parameters_from_dict(raw, source=source, base=base)
+    for name in wanted:
+        value = _ros_value(getattr(params, name))
+        node.declare_parameter(name, value, _descriptor(name, value, params.tether_count),
+                               ignore_override=True)
+    return params
 
 
 class StopFlag:

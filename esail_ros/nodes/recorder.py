@@ -64,7 +64,15 @@ from msgs_util import names, qos, schemas
 from msgs_util.mcap_writer import Ros2McapWriter
 from msgs_util.wire import cdr_stamp_ns
 
-from . import case_label, declare_node_parameters, params_files_from_argv, run_node
+from . import (
+    bare_name_overrides,
+    case_label,
+    declare_node_parameters,
+    log_bare_name_notes,
+    params_files_from_argv,
+    ros_parameters,
+    run_node,
+)
 
 NODE_PARAMETERS: dict[str, object] = {
     "output": "",
@@ -97,6 +105,7 @@ TIME_BASE = {
 
 def make_node(argv: Sequence[str]):
     """Build the recorder node (rclpy must be initialised); it opens the output file."""
+    from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_srvs.srv import SetBool
@@ -105,7 +114,11 @@ def make_node(argv: Sequence[str]):
 
     class RecorderNode(Node):
         def __init__(self) -> None:
-            super().__init__(names.RECORDER_NODE)
+            bare, notes = bare_name_overrides(argv, names.RECORDER_NODE,
+                                              names.DEFAULT_NAMESPACE)
+            super().__init__(names.RECORDER_NODE, namespace=names.DEFAULT_NAMESPACE,
+                             parameter_overrides=ros_parameters(bare))
+            log_bare_name_notes(self, notes)
             self._values = declare_node_parameters(self, NODE_PARAMETERS)
             g = self._param
             files = params_files_from_argv(argv)
@@ -114,9 +127,13 @@ def make_node(argv: Sequence[str]):
                 if not float(g(name)) > 0:
                     raise ValueError(f"parameter '{name}' = {g(name)!r} of "
                                      f"{names.RECORDER_NODE}: must be > 0")
-            self.writer = Ros2McapWriter(out, int(g("chunk_size_bytes")), str(g("compression")),
-                                         extra_metadata=TIME_BASE)
+            self._writer_args = (int(g("chunk_size_bytes")), str(g("compression")))
+            self.writer = Ros2McapWriter(out, *self._writer_args, extra_metadata=TIME_BASE)
             self.output = Path(out)
+            #: every file of this recording: one per run, a ~/reset starts the next
+            self.outputs = [self.output]
+            #: messages per topic in the files finished before the current one
+            self.earlier_counts: dict[str, int] = {}
             self._subs: dict[str, object] = {}
             self._sub_qos: dict[str, object] = {}
             #: topic -> [replaced subscription, scans left] while the new one settles
@@ -127,14 +144,27 @@ def make_node(argv: Sequence[str]):
             self._stamped: dict[str, bool] = {}
             #: simulation time of receipt: the latest /clock received, ns
             self.sim_time_ns = 0
-            for topic, type_name in names.TOPIC_TYPES.items():
-                if names.is_recorded(topic):
+            # every name here is absolute (resolved in this node's namespace), as the
+            # graph and the recording's channels name them
+            for rel, type_name in names.TOPIC_TYPES.items():
+                topic = self.resolve_topic_name(rel)
+                if names.is_recorded(topic, self.get_namespace()):
                     offered = self._offered(topic)
                     self._subscribe(topic, type_name,
                                     qos.subscription_profile(offered, qos.RECORDER_DEPTH)
-                                    if offered else qos.recorder_profile(topic))
-            self.create_timer(float(g("rescan_period_s")), self.rescan)
-            self.create_timer(float(g("flush_period_s")), self.writer.flush)
+                                    if offered else qos.recorder_profile(rel))
+            # wall-clock timers: they must run before the first /clock, also when
+            # use_sim_time is set for every node ('/**')
+            wall = Clock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(float(g("rescan_period_s")), self.rescan, clock=wall)
+            self.create_timer(float(g("flush_period_s")), lambda: self.writer.flush(),
+                              clock=wall)
+            from diagnostic_msgs.msg import DiagnosticArray
+
+            self._diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS,
+                                                   qos.STATE)
+            self.create_timer(names.DIAGNOSTICS_PERIOD_S, self.publish_diagnostics,
+                              clock=wall)
             self.rescan()
             self.create_service(SetBool, names.SRV_RECORDER_READY, self._srv_ready)
             self.get_logger().info(f"recording to {self.output}")
@@ -148,23 +178,28 @@ def make_node(argv: Sequence[str]):
             On every topic of the service, each publisher in the graph (strangers too)
             must be matched by this node's subscription, with a QoS that accepts it,
             and the service's own publishers must be among them, known by node name: the
-            simulator on its topics and, if ``with_controller``, the controller on the
-            commands. Empty when ready.
+            simulator on its topics and, if ``with_controller``, a controller (a node of
+            this namespace) on the commands. Empty when ready.
             """
             missing = []
-            for topic in names.SIMULATOR_TOPICS + names.CONTROLLER_TOPICS + (names.FAULT_JAM,):
+            ns = self.get_namespace()
+            for rel in names.SIMULATOR_TOPICS + names.CONTROLLER_TOPICS + (names.FAULT_JAM,):
+                topic = self.resolve_topic_name(rel)
                 sub = self._subs.get(topic)
                 if sub is None:
                     continue  # not recordable here (warned at start)
                 # a publisher of another type is another DDS topic: it never matches
                 infos = [i for i in self.get_publishers_info_by_topic(topic)
                          if i.topic_type == self._types[topic]]
-                nodes = {i.node_name for i in infos}
-                if topic in names.SIMULATOR_TOPICS and names.SIMULATOR_NODE not in nodes:
+                # the service's nodes: by name, in this namespace (not another service's)
+                nodes = {i.node_name for i in infos if i.node_namespace == ns}
+                if rel in names.SIMULATOR_TOPICS and names.SIMULATOR_NODE not in nodes:
                     missing.append(f"{topic}: no publisher {names.SIMULATOR_NODE}")
-                if (with_controller and topic in names.CONTROLLER_TOPICS
-                        and names.CONTROLLER_NODE not in nodes):
-                    missing.append(f"{topic}: no publisher {names.CONTROLLER_NODE}")
+                # the controller: any node of the namespace (esail launch --controller CMD
+                # runs one of any name; the simulator's start gate knows which it waits for)
+                if (with_controller and rel in names.CONTROLLER_TOPICS
+                        and not nodes - {names.RECORDER_NODE}):
+                    missing.append(f"{topic}: no publisher (the controller)")
                 if not qos.accepts(self._sub_qos[topic], [i.qos_profile for i in infos]):
                     missing.append(f"{topic}: a publisher waits for a QoS switch")
                 matched = sub.get_publisher_count()
@@ -209,7 +244,7 @@ def make_node(argv: Sequence[str]):
                     del self._retiring[topic]
                     self._recent.pop(topic, None)
             for topic, types in self.get_topic_names_and_types():
-                if not names.is_recorded(topic) or not types:
+                if not names.is_recorded(topic, self.get_namespace()) or not types:
                     continue
                 sub = self._subs.get(topic, False)
                 if sub is None:
@@ -251,6 +286,44 @@ def make_node(argv: Sequence[str]):
                 self.writer.update_offered_qos(
                     topic, qos.offered_qos_profiles_yaml(self._offered(topic)))
 
+        def _next_file(self, clock_ns: int) -> None:
+            """Simulation time went back (a ~/reset of the simulator): finish this file
+            and record the new run to the next one, ``<stem>_reset<N><suffix>``, so that
+            each file holds one run on one time base."""
+            old = self.writer
+            path = self.output.with_name(
+                f"{self.output.stem}_reset{len(self.outputs)}{self.output.suffix}")
+            self.writer = Ros2McapWriter(path, *self._writer_args, extra_metadata=dict(
+                TIME_BASE, run_index=str(len(self.outputs)),
+                previous_file=self.outputs[-1].name))
+            self.outputs.append(path)
+            old.finish()
+            for topic, n in old.message_counts.items():
+                self.earlier_counts[topic] = self.earlier_counts.get(topic, 0) + n
+            self.get_logger().info(
+                f"simulation time went back from {self.sim_time_ns * 1e-9:.6g} s to "
+                f"{clock_ns * 1e-9:.6g} s (a reset): recording to {path}")
+            self.sim_time_ns = clock_ns
+            self.publish_diagnostics()
+
+        def publish_diagnostics(self) -> None:
+            """The recorder's status on /diagnostics (about 1 Hz, and at a new file):
+            the file, what it holds; WARN if a topic of the service cannot be recorded."""
+            refused = sorted(t for t, sub in self._subs.items() if sub is None)
+            counts = self.writer.message_counts
+            values = {"file": str(self.writer.path or self.output),
+                      "files": len(self.outputs), "messages": sum(counts.values()),
+                      "topics": len(counts),
+                      "sim_time_s": self.sim_time_ns * 1e-9}
+            if refused:
+                values["not_recorded"] = ", ".join(refused)
+            level = 1 if refused else 0
+            message = (f"recording to {values['file']}" if not refused
+                       else f"recording, but not {values['not_recorded']}")
+            self._diag_pub.publish(conv.diagnostic_array(self.sim_time_ns * 1e-9, [
+                conv.diagnostic_status(names.DIAG_RECORDER, level, message, values,
+                                       hardware_id=names.hardware_id(self.get_namespace()))]))
+
         def _register(self, topic: str) -> None:
             type_name = self._types[topic]
             infos = self.get_publishers_info_by_topic(topic)
@@ -265,6 +338,8 @@ def make_node(argv: Sequence[str]):
             if topic == names.CLOCK:
                 clock_ns = cdr_stamp_ns(data)
                 if clock_ns is not None:
+                    if clock_ns < self.sim_time_ns:
+                        self._next_file(clock_ns)
                     self.sim_time_ns = clock_ns
             recent = self._recent.get(topic)
             if recent is not None:
@@ -289,9 +364,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     def report(node, _stop) -> int:
         node.writer.finish()
-        counts = node.writer.message_counts
+        counts = dict(node.earlier_counts)
+        for topic, n in node.writer.message_counts.items():
+            counts[topic] = counts.get(topic, 0) + n
         print(f"esail-recorder: {sum(counts.values())} messages on {len(counts)} topics in "
-              f"{time.monotonic() - t0:.1f} s -> {node.output}", flush=True)
+              f"{time.monotonic() - t0:.1f} s -> "
+              + ", ".join(str(p) for p in node.outputs), flush=True)
         return 0
 
     return run_node("esail-recorder", argv, make_node, (ValueError, OSError),
