@@ -235,6 +235,19 @@ def read_recording(
     return run
 
 
+def service_topic(recorded: str) -> str | None:
+    """The service's name (msgs_util.names) of a recorded topic, or None if the analysis
+    does not read it. The service's topics are relative to its namespace (/esail by
+    default, any with ``esail launch --namespace``): /esail/tethers/reels and
+    /sail_b/tethers/reels are both tethers/reels; /diagnostics stays absolute."""
+    if recorded in _TOPICS_READ:
+        return recorded
+    for name in _TOPICS_READ:
+        if not name.startswith("/") and recorded.endswith("/" + name):
+            return name
+    return None
+
+
 def _decode_topics(
     records: _SequentialRecords, cloud_interval_ns: int
 ) -> tuple[dict[str, _Samples], dict[str, str], set[str], dict[str, str]]:
@@ -266,9 +279,9 @@ def _decode_topics(
             metadata.update(record.metadata)
         elif isinstance(record, Message):
             channel = channels.get(record.channel_id)
-            if channel is None or channel.topic not in _TOPICS_READ:
+            topic = service_topic(channel.topic) if channel is not None else None
+            if topic is None:
                 continue
-            topic = channel.topic
             decoder = decoders.get(record.channel_id)
             if decoder is None:
                 try:

@@ -410,7 +410,7 @@ SERIES_ATOL = {
 #: Series that come from the commands (absent in a recording's first sample).
 COMMAND_SERIES = ("control_torque_body_nm", "thrust_n")
 #: Series a recording reads from /diagnostics
-DIAGNOSTIC_SERIES = ("newton_iterations", "residual", "constraint_violation_m")
+DIAGNOSTIC_SERIES = ("newton_iterations", "residual", "constraint_violation_m", "element_count")
 
 
 def _common(t_a_s: np.ndarray, t_b_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
