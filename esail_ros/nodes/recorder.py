@@ -54,21 +54,25 @@ is readable sequentially (the first ``rosbag2`` record is already there).
 
 from __future__ import annotations
 
-import os
-import struct
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
-from typing import IO
-
-import yaml
-from mcap.writer import CompressionType, Writer
 
 from msgs_util import names, qos, schemas
+from msgs_util.mcap_writer import Ros2McapWriter
+from msgs_util.wire import cdr_stamp_ns
 
-from . import case_label, declare_node_parameters, params_files_from_argv, run_node
+from . import (
+    bare_name_overrides,
+    case_label,
+    declare_node_parameters,
+    log_bare_name_notes,
+    params_files_from_argv,
+    ros_parameters,
+    run_node,
+)
 
 NODE_PARAMETERS: dict[str, object] = {
     "output": "",
@@ -78,195 +82,11 @@ NODE_PARAMETERS: dict[str, object] = {
     "compression": "zstd",
     "executor": "events",
 }
-LIBRARY = "esail_ros recorder"
 #: Rescans during which a replaced subscription is kept beside its successor (so that
 #: nothing is lost while the new one is matched), with duplicates dropped.
 RESUBSCRIBE_OVERLAP_SCANS = 2
 #: Messages per topic remembered to drop the copies the two subscriptions both receive.
 DEDUPE_WINDOW = 20000
-#: The ROS distribution written into the bag metadata (``ROS_DISTRO`` if set).
-ROS_DISTRO = "jazzy"
-#: rosbag2's "not started yet" starting time (``nanoseconds::max()``).
-_NEVER_NS = 2**63 - 1
-_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                "none": CompressionType.NONE}
-
-
-class Ros2McapWriter:
-    """MCAP writer with rosbag2's ros2 profile, by composition over `mcap.writer.Writer`.
-
-    Caches schema and channel ids; a context manager; `finish()` is safe to call twice.
-    Writes the ``rosbag2`` metadata record (``serialized_metadata``) when opened and
-    when finished, as rosbag2's sequential writer does.
-
-    Parameters
-    ----------
-    output : path of the file (parent directories are created) or a binary stream.
-    chunk_size_bytes : uncompressed size at which a chunk is closed.
-    compression : 'zstd' | 'lz4' | 'none'.
-    ros_distro : written into the bag metadata; default ``$ROS_DISTRO`` or `ROS_DISTRO`.
-    custom_data : rosbag2's ``custom_data`` key/values of the bag metadata.
-    extra_metadata : key/values of an ``esail_ros`` metadata record written at the end
-        (the writer adds ``wall_first_message_ns`` and ``wall_last_message_ns``).
-    """
-
-    def __init__(self, output: str | Path | IO[bytes], chunk_size_bytes: int = 262144,
-                 compression: str = "zstd", ros_distro: str | None = None,
-                 custom_data: Mapping[str, str] | None = None,
-                 extra_metadata: Mapping[str, str] | None = None) -> None:
-        if compression not in _COMPRESSION:
-            raise ValueError(f"compression {compression!r}: use one of {sorted(_COMPRESSION)}")
-        if isinstance(output, str | Path):
-            path = Path(output)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self._stream: IO[bytes] = path.open("wb")
-            self._owns_stream = True
-            self.path: Path | None = path
-        else:
-            self._stream, self._owns_stream, self.path = output, False, None
-        self._writer = Writer(self._stream, chunk_size=int(chunk_size_bytes),
-                              compression=_COMPRESSION[compression])
-        self._writer.start(profile="ros2", library=LIBRARY)
-        self.ros_distro = ros_distro or os.environ.get("ROS_DISTRO") or ROS_DISTRO
-        self.custom_data = dict(custom_data or {})
-        self.extra_metadata = dict(extra_metadata or {})
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
-        self._topics: dict[str, dict] = {}
-        self._sequence: dict[int, int] = {}
-        self.message_counts: dict[str, int] = {}
-        self._first_log_ns = _NEVER_NS
-        self._last_log_ns = 0
-        self._wall_first_ns: int | None = None
-        self._wall_last_ns: int | None = None
-        self.finished = False
-        self._write_bag_metadata()
-
-    def __enter__(self) -> Ros2McapWriter:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.finish()
-
-    def channel_id(self, topic: str) -> int | None:
-        """Channel id of ``topic`` if registered."""
-        return self._channels.get(topic)
-
-    def add_channel(self, topic: str, type_name: str, offered_qos_yaml: str = "[]",
-                    type_hash: str = "") -> int:
-        """Register (once) the schema of ``type_name`` and a channel for ``topic``.
-
-        ``offered_qos_yaml`` is the channel's ``offered_qos_profiles`` text
-        (`msgs_util.qos.offered_qos_profiles_yaml`); ``type_hash`` its
-        ``topic_type_hash`` (written, possibly empty, as rosbag2 does).
-        """
-        if topic in self._channels:
-            return self._channels[topic]
-        sname = schemas.schema_name(type_name)
-        if sname not in self._schemas:
-            encoding, text = schemas.schema_definition(type_name)
-            self._schemas[sname] = self._writer.register_schema(
-                name=sname, encoding=encoding, data=text.encode())
-        metadata = {"offered_qos_profiles": offered_qos_yaml, "topic_type_hash": type_hash}
-        cid = self._writer.register_channel(
-            topic=topic, message_encoding=schemas.MESSAGE_ENCODING,
-            schema_id=self._schemas[sname], metadata=metadata)
-        profiles = yaml.safe_load(offered_qos_yaml) if offered_qos_yaml else []
-        self._topics[topic] = {"name": topic, "type": sname,
-                               "serialization_format": schemas.MESSAGE_ENCODING,
-                               "offered_qos_profiles": profiles or [],
-                               "type_description_hash": type_hash}
-        self._channels[topic] = cid
-        self._sequence[cid] = 0
-        self.message_counts[topic] = 0
-        return cid
-
-    def update_offered_qos(self, topic: str, offered_qos_yaml: str) -> None:
-        """Offered QoS of a registered topic for the final ``rosbag2`` record.
-
-        The channel's own metadata is written once, with the channel; the bag
-        metadata written at the end lists the profiles given here.
-        """
-        if topic in self._topics:
-            self._topics[topic]["offered_qos_profiles"] = yaml.safe_load(offered_qos_yaml) or []
-
-    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
-        """Add one serialized message to the registered channel of ``topic``."""
-        cid = self._channels[topic]
-        self._sequence[cid] += 1
-        log_time_ns = int(log_time_ns)
-        self._writer.add_message(channel_id=cid, log_time=log_time_ns, data=bytes(data),
-                                 publish_time=int(publish_time_ns),
-                                 sequence=self._sequence[cid])
-        self.message_counts[topic] += 1
-        self._first_log_ns = min(self._first_log_ns, log_time_ns)
-        self._last_log_ns = max(self._last_log_ns, log_time_ns)
-        wall = time.time_ns()
-        if self._wall_first_ns is None:
-            self._wall_first_ns = wall
-        self._wall_last_ns = wall
-
-    def bag_metadata(self) -> dict:
-        """rosbag2's bag metadata (version 9) of the file so far, as a YAML-ready dict."""
-        count = sum(self.message_counts.values())
-        start = self._first_log_ns if count else _NEVER_NS
-        duration = self._last_log_ns - self._first_log_ns if count else 0
-        name = self.path.name if self.path is not None else ""
-        return {
-            "version": qos.METADATA_VERSION,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": count,
-            "topics_with_message_count": [
-                {"topic_metadata": meta, "message_count": self.message_counts[topic]}
-                for topic, meta in self._topics.items()],
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [name],
-            "files": [{"path": name,
-                       "starting_time": {"nanoseconds_since_epoch": start},
-                       "duration": {"nanoseconds": duration},
-                       "message_count": count}],
-            "custom_data": dict(self.custom_data) or None,
-            "ros_distro": self.ros_distro,
-        }
-
-    def _write_bag_metadata(self) -> None:
-        self._writer.add_metadata(
-            "rosbag2", {"serialized_metadata": qos.rosbag2_yaml(self.bag_metadata())})
-
-    def flush(self) -> None:
-        """Close the open chunk and flush it to the file (readable after a kill)."""
-        if not self.finished:
-            self._writer.flush()
-
-    def finish(self) -> None:
-        """Write the final metadata, the summary and index, and close; safe to call twice."""
-        if self.finished:
-            return
-        self.finished = True
-        try:
-            self._write_bag_metadata()
-            extra = dict(self.extra_metadata)
-            if self._wall_first_ns is not None:
-                extra["wall_first_message_ns"] = str(self._wall_first_ns)
-                extra["wall_last_message_ns"] = str(self._wall_last_ns)
-            if extra:
-                self._writer.add_metadata("esail_ros", extra)
-            self._writer.finish()
-        finally:
-            if self._owns_stream:
-                self._stream.close()
-
-
-def cdr_stamp_ns(data: bytes) -> int | None:
-    """Stamp (ns) at the start of a CDR payload whose type begins with a Header or Time."""
-    if len(data) < 12:
-        return None
-    fmt = "<iI" if data[1] & 1 else ">iI"
-    sec, nsec = struct.unpack_from(fmt, data, 4)
-    return sec * 1_000_000_000 + nsec
 
 
 def default_output(params_path: str | None) -> Path:
@@ -285,6 +105,7 @@ TIME_BASE = {
 
 def make_node(argv: Sequence[str]):
     """Build the recorder node (rclpy must be initialised); it opens the output file."""
+    from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_srvs.srv import SetBool
@@ -293,7 +114,11 @@ def make_node(argv: Sequence[str]):
 
     class RecorderNode(Node):
         def __init__(self) -> None:
-            super().__init__(names.RECORDER_NODE)
+            bare, notes = bare_name_overrides(argv, names.RECORDER_NODE,
+                                              names.DEFAULT_NAMESPACE)
+            super().__init__(names.RECORDER_NODE, namespace=names.DEFAULT_NAMESPACE,
+                             parameter_overrides=ros_parameters(bare))
+            log_bare_name_notes(self, notes)
             self._values = declare_node_parameters(self, NODE_PARAMETERS)
             g = self._param
             files = params_files_from_argv(argv)
@@ -302,9 +127,13 @@ def make_node(argv: Sequence[str]):
                 if not float(g(name)) > 0:
                     raise ValueError(f"parameter '{name}' = {g(name)!r} of "
                                      f"{names.RECORDER_NODE}: must be > 0")
-            self.writer = Ros2McapWriter(out, int(g("chunk_size_bytes")), str(g("compression")),
-                                         extra_metadata=TIME_BASE)
+            self._writer_args = (int(g("chunk_size_bytes")), str(g("compression")))
+            self.writer = Ros2McapWriter(out, *self._writer_args, extra_metadata=TIME_BASE)
             self.output = Path(out)
+            #: every file of this recording: one per run, a ~/reset starts the next
+            self.outputs = [self.output]
+            #: messages per topic in the files finished before the current one
+            self.earlier_counts: dict[str, int] = {}
             self._subs: dict[str, object] = {}
             self._sub_qos: dict[str, object] = {}
             #: topic -> [replaced subscription, scans left] while the new one settles
@@ -315,14 +144,27 @@ def make_node(argv: Sequence[str]):
             self._stamped: dict[str, bool] = {}
             #: simulation time of receipt: the latest /clock received, ns
             self.sim_time_ns = 0
-            for topic, type_name in names.TOPIC_TYPES.items():
-                if names.is_recorded(topic):
+            # every name here is absolute (resolved in this node's namespace), as the
+            # graph and the recording's channels name them
+            for rel, type_name in names.TOPIC_TYPES.items():
+                topic = self.resolve_topic_name(rel)
+                if names.is_recorded(topic, self.get_namespace()):
                     offered = self._offered(topic)
                     self._subscribe(topic, type_name,
                                     qos.subscription_profile(offered, qos.RECORDER_DEPTH)
-                                    if offered else qos.recorder_profile(topic))
-            self.create_timer(float(g("rescan_period_s")), self.rescan)
-            self.create_timer(float(g("flush_period_s")), self.writer.flush)
+                                    if offered else qos.recorder_profile(rel))
+            # wall-clock timers: they must run before the first /clock, also when
+            # use_sim_time is set for every node ('/**')
+            wall = Clock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(float(g("rescan_period_s")), self.rescan, clock=wall)
+            self.create_timer(float(g("flush_period_s")), lambda: self.writer.flush(),
+                              clock=wall)
+            from diagnostic_msgs.msg import DiagnosticArray
+
+            self._diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS,
+                                                   qos.STATE)
+            self.create_timer(names.DIAGNOSTICS_PERIOD_S, self.publish_diagnostics,
+                              clock=wall)
             self.rescan()
             self.create_service(SetBool, names.SRV_RECORDER_READY, self._srv_ready)
             self.get_logger().info(f"recording to {self.output}")
@@ -336,23 +178,28 @@ def make_node(argv: Sequence[str]):
             On every topic of the service, each publisher in the graph (strangers too)
             must be matched by this node's subscription, with a QoS that accepts it,
             and the service's own publishers must be among them, known by node name: the
-            simulator on its topics and, if ``with_controller``, the controller on the
-            commands. Empty when ready.
+            simulator on its topics and, if ``with_controller``, a controller (a node of
+            this namespace) on the commands. Empty when ready.
             """
             missing = []
-            for topic in names.SIMULATOR_TOPICS + names.CONTROLLER_TOPICS + (names.FAULT_JAM,):
+            ns = self.get_namespace()
+            for rel in names.SIMULATOR_TOPICS + names.CONTROLLER_TOPICS + (names.FAULT_JAM,):
+                topic = self.resolve_topic_name(rel)
                 sub = self._subs.get(topic)
                 if sub is None:
                     continue  # not recordable here (warned at start)
                 # a publisher of another type is another DDS topic: it never matches
                 infos = [i for i in self.get_publishers_info_by_topic(topic)
                          if i.topic_type == self._types[topic]]
-                nodes = {i.node_name for i in infos}
-                if topic in names.SIMULATOR_TOPICS and names.SIMULATOR_NODE not in nodes:
+                # the service's nodes: by name, in this namespace (not another service's)
+                nodes = {i.node_name for i in infos if i.node_namespace == ns}
+                if rel in names.SIMULATOR_TOPICS and names.SIMULATOR_NODE not in nodes:
                     missing.append(f"{topic}: no publisher {names.SIMULATOR_NODE}")
-                if (with_controller and topic in names.CONTROLLER_TOPICS
-                        and names.CONTROLLER_NODE not in nodes):
-                    missing.append(f"{topic}: no publisher {names.CONTROLLER_NODE}")
+                # the controller: any node of the namespace (esail launch --controller CMD
+                # runs one of any name; the simulator's start gate knows which it waits for)
+                if (with_controller and rel in names.CONTROLLER_TOPICS
+                        and not nodes - {names.RECORDER_NODE}):
+                    missing.append(f"{topic}: no publisher (the controller)")
                 if not qos.accepts(self._sub_qos[topic], [i.qos_profile for i in infos]):
                     missing.append(f"{topic}: a publisher waits for a QoS switch")
                 matched = sub.get_publisher_count()
@@ -397,7 +244,7 @@ def make_node(argv: Sequence[str]):
                     del self._retiring[topic]
                     self._recent.pop(topic, None)
             for topic, types in self.get_topic_names_and_types():
-                if not names.is_recorded(topic) or not types:
+                if not names.is_recorded(topic, self.get_namespace()) or not types:
                     continue
                 sub = self._subs.get(topic, False)
                 if sub is None:
@@ -439,6 +286,44 @@ def make_node(argv: Sequence[str]):
                 self.writer.update_offered_qos(
                     topic, qos.offered_qos_profiles_yaml(self._offered(topic)))
 
+        def _next_file(self, clock_ns: int) -> None:
+            """Simulation time went back (a ~/reset of the simulator): finish this file
+            and record the new run to the next one, ``<stem>_reset<N><suffix>``, so that
+            each file holds one run on one time base."""
+            old = self.writer
+            path = self.output.with_name(
+                f"{self.output.stem}_reset{len(self.outputs)}{self.output.suffix}")
+            self.writer = Ros2McapWriter(path, *self._writer_args, extra_metadata=dict(
+                TIME_BASE, run_index=str(len(self.outputs)),
+                previous_file=self.outputs[-1].name))
+            self.outputs.append(path)
+            old.finish()
+            for topic, n in old.message_counts.items():
+                self.earlier_counts[topic] = self.earlier_counts.get(topic, 0) + n
+            self.get_logger().info(
+                f"simulation time went back from {self.sim_time_ns * 1e-9:.6g} s to "
+                f"{clock_ns * 1e-9:.6g} s (a reset): recording to {path}")
+            self.sim_time_ns = clock_ns
+            self.publish_diagnostics()
+
+        def publish_diagnostics(self) -> None:
+            """The recorder's status on /diagnostics (about 1 Hz, and at a new file):
+            the file, what it holds; WARN if a topic of the service cannot be recorded."""
+            refused = sorted(t for t, sub in self._subs.items() if sub is None)
+            counts = self.writer.message_counts
+            values = {"file": str(self.writer.path or self.output),
+                      "files": len(self.outputs), "messages": sum(counts.values()),
+                      "topics": len(counts),
+                      "sim_time_s": self.sim_time_ns * 1e-9}
+            if refused:
+                values["not_recorded"] = ", ".join(refused)
+            level = 1 if refused else 0
+            message = (f"recording to {values['file']}" if not refused
+                       else f"recording, but not {values['not_recorded']}")
+            self._diag_pub.publish(conv.diagnostic_array(self.sim_time_ns * 1e-9, [
+                conv.diagnostic_status(names.DIAG_RECORDER, level, message, values,
+                                       hardware_id=names.hardware_id(self.get_namespace()))]))
+
         def _register(self, topic: str) -> None:
             type_name = self._types[topic]
             infos = self.get_publishers_info_by_topic(topic)
@@ -453,6 +338,8 @@ def make_node(argv: Sequence[str]):
             if topic == names.CLOCK:
                 clock_ns = cdr_stamp_ns(data)
                 if clock_ns is not None:
+                    if clock_ns < self.sim_time_ns:
+                        self._next_file(clock_ns)
                     self.sim_time_ns = clock_ns
             recent = self._recent.get(topic)
             if recent is not None:
@@ -477,9 +364,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     def report(node, _stop) -> int:
         node.writer.finish()
-        counts = node.writer.message_counts
+        counts = dict(node.earlier_counts)
+        for topic, n in node.writer.message_counts.items():
+            counts[topic] = counts.get(topic, 0) + n
         print(f"esail-recorder: {sum(counts.values())} messages on {len(counts)} topics in "
-              f"{time.monotonic() - t0:.1f} s -> {node.output}", flush=True)
+              f"{time.monotonic() - t0:.1f} s -> "
+              + ", ".join(str(p) for p in node.outputs), flush=True)
         return 0
 
     return run_node("esail-recorder", argv, make_node, (ValueError, OSError),

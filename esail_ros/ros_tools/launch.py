@@ -19,6 +19,7 @@ import argparse
 import math
 import os
 import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -78,24 +79,50 @@ def child_env(domain_id: int | None = None, network: bool = False) -> dict[str, 
     return env
 
 
-def node_command(node: str, params_file: str, overrides: Sequence[str] = ()) -> list[str]:
+def node_command(node: str, params_file: str, overrides: Sequence[str] = (),
+                 namespace: str = names.DEFAULT_NAMESPACE) -> list[str]:
     """Command line of one node: ``python -m esail_ros.nodes.NODE --ros-args ...``.
 
     ``overrides`` are ``name:=value``; they are qualified with the node's name
-    (``-p esail_NODE:name:=value``) so that they win over the file's node section.
+    (``-p esail_NODE:name:=value``) so that they win over the file's node section (the
+    node applies them itself under a namespace, `esail_ros.nodes.bare_name_overrides`).
+    The node runs in ``namespace`` (``-r __ns:=``).
     """
     cmd = [sys.executable, "-m", f"esail_ros.nodes.{node}", "--ros-args",
-           "--params-file", params_file]
+           "-r", f"__ns:={names.namespace_of(namespace)}", "--params-file", params_file]
     for o in overrides:
         cmd += ["-p", f"esail_{node}:{o}"]
     return cmd
 
 
+def composed_command(params_file: str, overrides: dict[str, Sequence[str]],
+                     namespace: str = names.DEFAULT_NAMESPACE) -> list[str]:
+    """Command line of ``esail launch --composed``: `esail_ros.nodes.composed` with every
+    node's overrides, each qualified with its node's name."""
+    cmd = node_command("composed", params_file, (), namespace)
+    for node in ("simulator", "controller", "recorder"):
+        for o in overrides.get(node, ()):
+            cmd += ["-p", f"esail_{node}:{o}"]
+    return cmd
+
+
+def controller_command(command: str, params_file: str,
+                       namespace: str = names.DEFAULT_NAMESPACE) -> list[str]:
+    """The command line of ``esail launch --controller "CMD ..."``: CMD's words, then
+    ``--ros-args -r __ns:=/NAME --params-file FILE``, so that an rclpy node handing its
+    ``sys.argv`` to ``rclpy.init`` runs in the service's namespace and reads the case."""
+    return [*shlex.split(command), "--ros-args", "-r",
+            f"__ns:={names.namespace_of(namespace)}", "--params-file", params_file]
+
+
 class _Progress:
     """A line of progress from /diagnostics (t, state, real-time factor)."""
 
-    def __init__(self, end_s: float, tty: bool, quiet: bool = False) -> None:
+    def __init__(self, end_s: float, tty: bool, quiet: bool = False,
+                 hardware_id: str = names.DIAG_HARDWARE_ID) -> None:
         self.end_s, self.tty, self.quiet = end_s, tty, quiet
+        #: this run's statuses (the namespace): /diagnostics is shared by a domain
+        self.hardware_id = hardware_id
         self.values: dict[str, str] = {}
         self.node = self.executor = None
         self._last_print = 0.0
@@ -111,6 +138,8 @@ class _Progress:
         self.node, self.executor = start_node("esail_launch")
 
         def on_diag(msg) -> None:
+            if any(s.hardware_id != self.hardware_id for s in msg.status):
+                return  # another service of the domain
             st = conv.diagnostic_values(msg).get(names.DIAG_RUN)
             if st:
                 self.values = st
@@ -254,8 +283,24 @@ def check_options(args: argparse.Namespace) -> str | None:
         text = os.environ["ROS_DOMAIN_ID"].strip()
         if not (text.isdigit() and 0 <= int(text) <= MAX_DOMAIN_ID):
             return f"ROS_DOMAIN_ID={text}: must be an integer 0..{MAX_DOMAIN_ID}"
+    if getattr(args, "composed", False) and (args.no_record or args.foxglove or str(
+            getattr(args, "controller", "builtin")) != "builtin"):
+        return ("--composed runs the recorder and the builtin controller in the "
+                "simulator's process: not with --no-record, --foxglove or --controller")
+    controller = str(getattr(args, "controller", "builtin"))
+    if controller not in ("builtin", "none"):
+        try:
+            words = shlex.split(controller)
+        except ValueError as exc:
+            return f"--controller {controller!r}: {exc}"
+        if not words:
+            return "--controller '': use builtin, none or a command"
     if not 0 <= args.port <= 65535:
         return f"--port {args.port}: must be 0..65535"
+    ns = str(getattr(args, "namespace", "esail"))
+    if not re.fullmatch(r"/?([A-Za-z_][A-Za-z0-9_]*)(/[A-Za-z_][A-Za-z0-9_]*)*", ns):
+        return (f"--namespace {ns!r}: must be ROS name tokens (a letter or _, then letters, "
+                "digits, _) separated by /")
     return None
 
 
@@ -310,6 +355,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="also run the Foxglove WebSocket bridge (docs/foxglove.md)")
     ap.add_argument("--port", type=int, default=8765, help="Foxglove bridge port (0: any)")
     ap.add_argument("--host", default="127.0.0.1", help="Foxglove bridge bind address")
+    ap.add_argument("--namespace", default=names.DEFAULT_NAMESPACE.strip("/"),
+                    help="ROS namespace of the nodes and their topics (default esail)")
+    ap.add_argument("--composed", action="store_true",
+                    help="recorder, controller and simulator as nodes of one process")
+    ap.add_argument("--controller", default="builtin",
+                    help="builtin (the sampled PD node), none (yours, started by you), or a "
+                         "command to run as the controller, e.g. \"python my_ctl.py\" "
+                         "(docs/ros-integration.md, Writing a controller)")
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
     bad = check_options(args)
     if bad is not None:
@@ -363,6 +416,8 @@ def _launch(args: argparse.Namespace, params_file: str, params,
     log_dir.mkdir(parents=True, exist_ok=True)
 
     sim_over = ["wait_for_subscribers:=true" if not args.no_record else "lockstep:=true"]
+    if args.controller != "builtin":
+        sim_over.append("controller_node:=''")  # any node publishing both commands
     if args.duration > 0:
         sim_over.append(f"duration_s:={args.duration}")
     if args.free_run:
@@ -385,16 +440,30 @@ def _launch(args: argparse.Namespace, params_file: str, params,
            for s in (signal.SIGINT, signal.SIGTERM)}
     procs: dict[str, subprocess.Popen] = {}
     logs = {}
-    progress = _Progress(end_s, sys.stdout.isatty(), args.quiet)
+    progress = _Progress(end_s, sys.stdout.isatty(), args.quiet,
+                         names.hardware_id(args.namespace))
     failed: list[str] = []
     try:
-        for name in NODES:
+        if args.composed:
+            # one process: its log is simulator.log (the simulator's stop line is read
+            # there), the three nodes' overrides qualified with their names
+            logs["simulator"] = (log_dir / "simulator.log").open("w")
+            procs["simulator"] = subprocess.Popen(
+                composed_command(params_file, overrides, args.namespace), env=env,
+                stdout=logs["simulator"], stderr=subprocess.STDOUT, start_new_session=True,
+                preexec_fn=_die_with_parent, pass_fds=keep_fds)
+        for name in () if args.composed else NODES:
             if (name == "recorder" and args.no_record) or (name == "foxglove"
                                                             and not args.foxglove):
                 continue
+            if name == "controller" and args.controller == "none":
+                continue
             logs[name] = (log_dir / f"{name}.log").open("w")
+            command = (controller_command(args.controller, params_file, args.namespace)
+                       if name == "controller" and args.controller != "builtin"
+                       else node_command(name, params_file, overrides[name], args.namespace))
             procs[name] = subprocess.Popen(
-                node_command(name, params_file, overrides[name]), env=env,
+                command, env=env,
                 stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True,
                 preexec_fn=_die_with_parent, pass_fds=keep_fds)
             time.sleep(0.3 if name == "recorder" else 0.0)

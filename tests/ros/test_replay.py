@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 
 from msgs_util import names, schemas
 
-from .conftest import needs_core, ros_env, short_params
+from .conftest import needs_core, rel, ros_env, short_params
 
 
 def _by_topic_and_stamp(bag: Path) -> dict[str, Counter]:
@@ -27,9 +27,11 @@ def _by_topic_and_stamp(bag: Path) -> dict[str, Counter]:
     out: dict[str, Counter] = {}
     with bag.open("rb") as f:
         for schema, ch, msg in make_reader(f).iter_messages():
+            if rel(ch.topic) == names.DIAGNOSTICS and names.DIAG_RECORDER.encode() in msg.data:
+                continue  # a recorder's own status: each recording has its recorder's
             stamped = schemas.header_stamp_offset(schema.name) is not None
             key = (msg.publish_time if stamped else None, msg.data)
-            out.setdefault(ch.topic, Counter())[key] += 1
+            out.setdefault(rel(ch.topic), Counter())[key] += 1
     return out
 
 
@@ -70,7 +72,7 @@ def test_replay_pauses_and_refuses_bad_input(tmp_path, peer):
     from rosgraph_msgs.msg import Clock
     from std_srvs.srv import SetBool
 
-    from esail_ros.nodes.recorder import Ros2McapWriter
+    from msgs_util.mcap_writer import Ros2McapWriter
 
     # a recording without /clock: the replay makes its own
     bag = tmp_path / "tiny.mcap"
