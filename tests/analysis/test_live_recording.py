@@ -35,6 +35,7 @@ from esail_ros.analysis.reader import (
     read_recording,
 )
 from esail_ros.ros_tools import loopback_env
+from msgs_util import names
 from tests.conftest import ROS_DOMAIN
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -180,7 +181,7 @@ def test_live_recording_equals_batch(tmp_path):
     with bag.open("rb") as f:
         summary = make_reader(f).get_summary()
     reels_id = next(c.id for c in summary.channels.values()
-                    if c.topic == "/esail/tethers/reels")
+                    if c.topic == names.resolve(names.TETHER_REELS))
     with_reels = [c for c in summary.chunk_indexes if reels_id in c.message_index_offsets]
     assert len(with_reels) >= 2, "the run fits one chunk: nothing to cut between"
     last = max(with_reels, key=lambda c: c.chunk_start_offset)
@@ -188,8 +189,18 @@ def test_live_recording_equals_batch(tmp_path):
     cut = truncate_copy(bag, tmp_path / "crashed.mcap", middle / bag.stat().st_size)
     with pytest.warns(RecordingTruncatedWarning, match="crashed.mcap"):
         part = read_recording(cut)
-    assert 0 < part.sample_count < rec.sample_count
-    np.testing.assert_array_equal(part.t_s, rec.t_s[: part.sample_count])
-    np.testing.assert_array_equal(
-        part.libration_in_plane_rad, rec.libration_in_plane_rad[: part.sample_count]
-    )
+    n = part.sample_count
+    assert 0 < n < rec.sample_count
+    np.testing.assert_array_equal(part.t_s, rec.t_s[:n])
+    # The cut now falls among the samples: the messages of the tick at the cut may be
+    # split between the last whole chunk and the lost one (each topic is written as it
+    # arrives), so the last samples may lack a topic. Only there: every earlier sample is
+    # the full recording's, and every value that was read is.
+    for name in ("libration_in_plane_rad", "deployed_length_m", "hub_omega_radps"):
+        got, want = getattr(part, name), getattr(rec, name)[:n]
+        lost = (~np.isfinite(got) & np.isfinite(want)).reshape(n, -1).any(axis=1)
+        rows = np.flatnonzero(lost)
+        assert rows.tolist() == list(range(n - rows.size, n)) and rows.size <= 2, (name, rows)
+        np.testing.assert_array_equal(got[: n - rows.size], want[: n - rows.size], name)
+        kept = np.isfinite(got)
+        np.testing.assert_array_equal(got[kept], want[kept], name)
