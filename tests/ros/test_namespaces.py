@@ -71,7 +71,12 @@ def test_two_namespaced_services_on_one_domain_do_not_cross(tmp_path, procs, pee
 
     # count: one torque per state of its own service, none from the other (a controller
     # answering both would double a service's commands and stamp some with the other's
-    # ticks); states re-sent while waiting may add a few
+    # ticks); states re-sent while waiting may add a few. The services stop first and what
+    # is in flight is delivered (all reliable): a torque may reach this node before the
+    # state it answers does, so while they run the last answer may have no state yet
+    for ns in speeds:
+        procs.stop(f"simulator_{ns}")
+    peer.spin(1.0)
     for ns in speeds:
         states = [conv.stamp_ns(m.header.stamp) for m in seen[ns]["odom"]]
         answers = [conv.stamp_ns(m.header.stamp) for m in seen[ns]["torque"]]
