@@ -127,10 +127,12 @@ class RosPeer:
 
     def spin(self, seconds: float, until=None) -> bool:
         deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
+        while (left := deadline - time.monotonic()) > 0:
             if until is not None and until():
                 return True
-            self.executor.spin_once(timeout_sec=0.05)
+            # never past the deadline: spin(0.01) between two publishes is 10 ms, not
+            # the 50 ms of one idle spin_once
+            self.executor.spin_once(timeout_sec=min(0.05, left))
         return bool(until is not None and until())
 
     def close(self) -> None:

@@ -294,19 +294,27 @@ def test_resubscribing_loses_and_repeats_nothing_of_a_running_stream(tmp_path, p
     procs.start("recorder", "esail_ros.nodes.recorder", "--ros-args", "-p", f"output:={bag}",
                 "-p", "rescan_period_s:=0.2")
     _wait_matched(peer, [reliable])
-    count, joined_at = 300, 60
-    late = None
-    for k in range(count):
+    switched = "cannot match appeared: subscribing again best_effort"
+    joined_at, after_switch = 60, 100
+    late, k, k_switched = None, 0, None
+    # the stream runs on (100 Hz) until the recorder has switched and 100 messages more,
+    # so that the switch happens while it runs, however late the recorder sees the joiner
+    deadline = time.monotonic() + 60.0
+    while k_switched is None or k < k_switched + after_switch:
+        assert time.monotonic() < deadline, procs.log("recorder")
         if k == joined_at:  # a third party joins best effort: the recorder must switch
             late = n.create_publisher(WrenchStamped, names.CMD_TORQUE,
                                       QoSProfile(depth=10,
                                                  reliability=ReliabilityPolicy.BEST_EFFORT))
+        if late is not None and k_switched is None and switched in procs.log("recorder"):
+            k_switched = k
         cmd = WrenchStamped()
         cmd.header.stamp.sec = k
         cmd.wrench.torque.z = float(k)
         reliable.publish(cmd)
         peer.spin(0.01)
-    assert late is not None
+        k += 1
+    count = k
     peer.spin(1.0)
     # the best-effort publisher leaves: the recorder goes back to reliable, losing nothing
     n.destroy_publisher(late)
@@ -320,7 +328,7 @@ def test_resubscribing_loses_and_repeats_nothing_of_a_running_stream(tmp_path, p
         peer.spin(0.01)
     peer.spin(1.5)
     assert procs.stop("recorder", signal.SIGTERM) == 0, procs.log("recorder")
-    assert "cannot match appeared: subscribing again best_effort" in procs.log("recorder")
+    assert switched in procs.log("recorder")
     assert "reliable again: subscribing again reliable" in procs.log("recorder")
     with bag.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
