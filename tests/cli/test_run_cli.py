@@ -101,13 +101,14 @@ def test_interrupted_run_writes_result_so_far(tmp_path, sig):
                                  str(out)], cwd=tmp_path, env=cli_env(),
                                 stdout=subprocess.PIPE, stderr=err, text=True)
         try:
-            # about 5 s of wall time, and at least until the progress bar shows stepping
-            # (numba's cache is loaded first; that can take longer on a loaded machine)
+            # until the progress bar shows stepping (numba's cache is loaded first; that
+            # can take longer on a loaded machine), and a second more: the signal comes
+            # mid-run, with output samples written (a fixed 5 s cost 10 s of the suite)
             started = time.monotonic()
             deadline = started + 240.0
             while time.monotonic() < deadline and proc.poll() is None:
                 stepped = [float(x) for x in _PROGRESS.findall(err_path.read_text())]
-                if stepped and max(stepped) > 0 and time.monotonic() - started >= 5.0:
+                if stepped and max(stepped) > 0 and time.monotonic() - started >= 1.0:
                     break
                 time.sleep(0.2)
             assert proc.poll() is None, "the run ended before it was interrupted"
