@@ -19,14 +19,22 @@ from . import spin_for, start_node
 RECORDER_DISCOVERY_S = 3.5
 
 
+def matched(node, pub, node_name: str) -> bool:
+    """The service's node ``node_name`` (of this namespace) subscribes to /esail/fault/jam
+    and every subscriber known is matched."""
+    from msgs_util import names
+
+    subs = node.get_subscriptions_info_by_topic(names.FAULT_JAM)
+    return (any(i.node_name == node_name and i.node_namespace == node.get_namespace()
+                for i in subs)
+            and pub.get_subscription_count() >= len(subs))
+
+
 def recorder_matched(node, pub) -> bool:
     """The recorder subscribes to /esail/fault/jam and every subscriber known is matched."""
     from msgs_util import names
 
-    subs = node.get_subscriptions_info_by_topic(names.FAULT_JAM)
-    return (any(i.node_name == names.RECORDER_NODE and i.node_namespace == node.get_namespace()
-                for i in subs)
-            and pub.get_subscription_count() >= len(subs))
+    return matched(node, pub, names.RECORDER_NODE)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -76,7 +84,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         node.create_subscription(UInt8MultiArray, names.FAULT_STATUS, on_status, qos.FAULT_STATUS)
         node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, qos.STATE)
-        if not spin_for(executor, args.wait, lambda: pub.get_subscription_count() > 0):
+        # The simulator's subscription is volatile: a jam published before it is matched
+        # is never delivered to it (only the transient-local recorder would get it), so
+        # wait for the simulator itself, not any subscriber (the recorder matched first
+        # under load: "sent, but no confirmation")
+        if not spin_for(executor, args.wait,
+                        lambda: matched(node, pub, names.SIMULATOR_NODE)):
             print(f"esail jam: nothing subscribes to {names.FAULT_JAM} (is the simulator "
                   "running on this ROS_DOMAIN_ID?)", file=sys.stderr)
             return 1
