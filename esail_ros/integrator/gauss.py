@@ -32,7 +32,6 @@ from ..model.kernels import (
     STATUS_OK,
     STATUS_WRAP,
     Controls,
-    KernelSetup,
     KernelState,
     Workspace,
     allocate_workspace,
@@ -193,7 +192,6 @@ def _accept(tab, state, dt):
         hub[3 + k] += dV
         hub[6 + k] += dth
         hub[9 + k] += dom
-    return hub
 
 
 @njit(cache=True)
@@ -376,8 +374,3 @@ def kernel_state(state) -> KernelState:
     """The KernelState view of a tether.SystemState (same arrays, no copies)."""
     return KernelState(state.hub, state.x, state.v, state.p, state.pdot, state.node_start,
                        state.node_count, state.p1_initial, state.Ua, state.Uh)
-
-
-__all__ = ["STEP_STATS", "KernelSetup", "NewtonMemory", "PeriodPlan", "StepWork",
-           "advance_periods", "advance_steps", "allocate_memory", "allocate_step_work",
-           "copy_memory", "kernel_state", "libration_exceeds", "new_stats"]

@@ -37,14 +37,6 @@ def tidal_tensor_into(G, X, mu):
 
 
 @njit(cache=True)
-def tidal_tensor(X, mu):
-    """∂g/∂X as a new (3, 3) array (see tidal_tensor_into)."""
-    G = np.zeros((3, 3))
-    tidal_tensor_into(G, X, mu)
-    return G
-
-
-@njit(cache=True)
 def gravity_gradient_torque_body(euler, Xs, H, mu):
     """Gravity-gradient torque on the hub, body frame (N m): 3μ/R³ ĉ × (H ĉ), a tuple."""
     if mu == 0.0:
