@@ -1,6 +1,6 @@
 """`esail`: batch runs, launching the ROS service, live inspection, analysis.
 
-    esail run CASE_OR_YAML [--duration S] [--dt S] [--control MODE] [--out PATH]
+    esail run CASE_OR_YAML [--duration S] [--dt S] [--control MODE] [--set NAME=V] [--out PATH]
     esail launch CASE_OR_YAML ...        the three nodes as processes (esail_ros.ros_tools)
     esail topic list | echo TOPIC | hz TOPIC
     esail jam J
@@ -31,13 +31,27 @@ def _run(argv: list[str]) -> int:
     ap.add_argument("--duration", type=float, default=None, help="simulated time, s")
     ap.add_argument("--dt", type=float, default=None, help="integration step, s")
     ap.add_argument("--control", choices=["continuous", "sampled", "off"], default=None)
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="a model parameter for this run (several allowed), e.g. "
+                         "thrust_law=feedback")
     ap.add_argument("--out", default=None,
                     help="result file (.npz; a .json summary goes beside), or an existing "
                          "directory for case_<X>.npz in it (default bags/case_<X>.npz)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     from .run_guard import OutputPathError, interruption_flag, result_path
+    from .sweep.spec import SweepInputError, parse_set
 
+    overrides = {}
+    try:
+        for text in args.set:
+            name, values = parse_set(text)
+            if len(values) != 1 or name in overrides:
+                raise SweepInputError(f"--set: {text!r}: one value per parameter")
+            overrides[name] = values[0]
+    except SweepInputError as exc:
+        print(f"esail run: {exc}", file=sys.stderr)
+        return 2
     stem = args.case.upper() if len(args.case) == 1 else Path(args.case).stem
     try:  # before the physics is even imported: a bad --out costs nothing
         out = result_path(args.out or f"bags/case_{stem}.npz", stem)
@@ -51,7 +65,8 @@ def _run(argv: list[str]) -> int:
         try:
             result = run_case(args.case, duration_s=args.duration, dt_s=args.dt,
                               control=args.control, out_path=out,
-                              progress=not args.no_progress, stop=interrupted)
+                              progress=not args.no_progress, stop=interrupted,
+                              **overrides)
         except (ParameterError, OutputPathError) as exc:
             print(f"esail run: {exc}", file=sys.stderr)
             return 2

@@ -16,7 +16,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .control.laws import SampledPD, continuous_pd, jam_schedule, thrust_command_n
+from .control.laws import (
+    SampledPD,
+    continuous_pd,
+    feedback_thrust_law,
+    jam_schedule,
+    thrust_command_n,
+)
+from .control.thrust import feedback_thrust_from_state
 from .integrator.gauss import (
     CONTROL_HELD,
     CONTROL_SAMPLED,
@@ -36,6 +43,7 @@ from .model import kernels
 from .model.frames import rotation_b2g
 from .model.kernels import Controls, KernelSetup, ModelConstants, NewtonSettings, StageTableau
 from .model.outputs import (
+    TetherOutputs,
     hub_inertia_kg_m2,
     hub_mass_kg,
     hub_quaternion_xyzw,
@@ -108,6 +116,7 @@ class Simulation:
         self.dt_s = params.control_period_s / self.steps_per_period
         self._continuous_law = continuous_pd(params)
         self._sampled_law = SampledPD(params)
+        self._thrust_law = feedback_thrust_law(params)
         self._frames = anchor_frames(params)
         self._anchor = params.anchor_positions_body_m
         A = self.tableau.A
@@ -134,7 +143,8 @@ class Simulation:
         )
         self._plan = PeriodPlan(
             control_mode=CONTROL_SAMPLED if control == "sampled" else CONTROL_HELD,
-            sampled_law=self._sampled_law, steps_per_period=self.steps_per_period,
+            sampled_law=self._sampled_law, thrust_law=self._thrust_law,
+            steps_per_period=self.steps_per_period,
             dt_s=self.dt_s, control_period_s=self.control_period_s,
             end_time_s=float(params.end_time_s))
         self._Ls = params.standard_lengths_m
@@ -151,7 +161,7 @@ class Simulation:
         self.stop_reason: str | None = None
         self.divisions = 0
         self.last_torque_body_nm = np.zeros(3)
-        self.last_thrust_n = thrust_command_n(self.params, self.jammed)
+        self.last_thrust_n = self.case_thrust_n()
         #: Newton statistics of the run and of the last control period (STEP_STATS)
         self.stats = new_stats()
         self._period_stats = new_stats()
@@ -239,7 +249,7 @@ class Simulation:
                 st.t_s, st.hub[6:9], st.hub[9:12], st.hub[0:3])
         if thrust_n is None:
             thrust_n = (self.last_thrust_n if self.control == "external"
-                        else thrust_command_n(self.params, self.jammed))
+                        else self.case_thrust_n())
         if torque_body_nm is None:
             torque_body_nm = (self.last_torque_body_nm if self.control == "external"
                               else np.zeros(3))
@@ -274,13 +284,15 @@ class Simulation:
         return done_total
 
     def _compiled_periods(self, n_periods: int) -> int:
-        thrust = thrust_command_n(self.params, self.jammed)  # zero for a jammed tether
+        # zero for a jammed tether; the feedback law overwrites it at each period's start
+        thrust = thrust_command_n(self.params, self.jammed)
         st = self.state
         if self.before_kernel is not None:
             self.before_kernel()
         status, periods, steps_in, t, torque = advance_periods(
-            self.setup, self._plan, kernel_state(st), thrust, st.t_s, self._period_index,
-            n_periods, self._memory, self._work, self.stats, self._period_stats)
+            self.setup, self._plan, kernel_state(st), thrust, self.jammed, st.t_s,
+            self._period_index, n_periods, self._memory, self._work, self.stats,
+            self._period_stats)
         st.t_s = t
         self.last_thrust_n = thrust
         self.last_torque_body_nm = torque.copy() if self.control == "sampled" else np.zeros(3)
@@ -396,7 +408,23 @@ class Simulation:
         add_stats(self._period_stats, stats)
         return status, done
 
+    def case_thrust_n(self) -> np.ndarray:
+        """Thrust per tether (N) the case's own law commands now: `thrust_n` (constant
+        law) or the feedback law on the current state (docs/model.md §17); zero for a
+        jammed tether."""
+        if not self._thrust_law.feedback:
+            return thrust_command_n(self.params, self.jammed)
+        st = self.state
+        return feedback_thrust_from_state(self._thrust_law, self.setup.model, st.hub, st.x,
+                                          st.v, st.p, st.pdot, st.node_start,
+                                          st.node_count, self.jammed)
+
     # ------------------------------------------------------------------ outputs
+    def tether_outputs(self) -> TetherOutputs:
+        """Libration, lengths and tensions of the current state (what the state topics
+        carry; `snapshot` holds the same values)."""
+        return tether_outputs(self.params, self.state, self._frames)
+
     def control_torque_now(self) -> np.ndarray:
         """The control torque acting now (body, N m): the PD law in continuous mode."""
         st = self.state
@@ -416,7 +444,7 @@ class Simulation:
         """Outputs of the current state (see Snapshot)."""
         st = self.state
         p = self.params
-        out = tether_outputs(p, st, self._frames)
+        out = self.tether_outputs()
         node_tether = np.repeat(np.arange(st.tether_count), st.node_count)
         node_index = np.concatenate([np.arange(c) for c in st.node_count])
         node_tension = np.empty(st.x.shape[0])

@@ -24,6 +24,7 @@ import numpy as np
 from numba import njit
 
 from ..control.pd import PDLaw, pd_control_torque
+from ..control.thrust import FeedbackThrust, feedback_thrust_from_state
 from ..model.dense import cross3, mtv3, mv3, sub3
 from ..model.frames import rotation_b2g
 from ..model.kernels import (
@@ -314,10 +315,12 @@ CONTROL_CONTINUOUS = 2  # the PD law inside the stage equations
 class PeriodPlan(NamedTuple):
     """How advance_periods splits time: whole control periods of steps_per_period steps
     of dt_s, period k ending exactly at k · control_period_s; the run ends at
-    end_time_s."""
+    end_time_s. With thrust_law.feedback the thrust is that law's, sampled at each
+    period's start."""
 
     control_mode: int
     sampled_law: PDLaw
+    thrust_law: FeedbackThrust
     steps_per_period: int
     dt_s: float
     control_period_s: float
@@ -325,10 +328,12 @@ class PeriodPlan(NamedTuple):
 
 
 @njit(cache=True, nogil=True)
-def advance_periods(setup, plan, state, thrust_n, t, period_index, n_periods, memory,
-                    work, stats, period_stats):
+def advance_periods(setup, plan, state, thrust_n, jammed, t, period_index, n_periods,
+                    memory, work, stats, period_stats):
     """Run up to n_periods whole control periods from time t (s), the end of period
-    `period_index` (periods counted from 1).
+    `period_index` (periods counted from 1). thrust_n (m,) is held; with the feedback
+    thrust law it is overwritten at each period's start by the law's thrust (zero for
+    the tethers `jammed`), so it holds the last period's on return.
 
     Returns (status, periods_done, steps_into_the_last_period, t, torque of the last
     period). status STATUS_OK: all periods done; STATUS_END: the end time reached;
@@ -341,6 +346,10 @@ def advance_periods(setup, plan, state, thrust_n, t, period_index, n_periods, me
         if plan.control_mode == CONTROL_SAMPLED:
             torque = pd_control_torque(plan.sampled_law, t, state.hub[6:9], state.hub[9:12],
                                        state.hub[0:3])
+        if plan.thrust_law.feedback:
+            thrust_n[:] = feedback_thrust_from_state(
+                plan.thrust_law, setup.model, state.hub, state.x, state.v, state.p,
+                state.pdot, state.node_start, state.node_count, jammed)
         period_stats[0].steps = 0
         period_stats[0].newton_iterations = 0
         period_stats[0].newton_iterations_max = 0

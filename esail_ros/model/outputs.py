@@ -54,7 +54,7 @@ def material_velocity(state: SystemState, j: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def _tether_kinematics(hub, x, v, p, node_start, node_count, frames, ea):
+def tether_kinematics(hub, x, v, p, node_start, node_count, frames, ea):
     """Per-tether libration (Eq. 37-38) and rates, remote-unit spin rate about Z_b,
     deployed length and element tensions, for all tethers (compiled: called at every
     output and every ROS publish)."""
@@ -104,7 +104,7 @@ def tether_outputs(params: ModelParameters, state: SystemState,
     """
     if frames is None:
         frames = anchor_frames(params)
-    out, tension = _tether_kinematics(state.hub, state.x, state.v, state.p, state.node_start,
+    out, tension = tether_kinematics(state.hub, state.x, state.v, state.p, state.node_start,
                                       state.node_count, frames, params.ea_n)
     counts = state.node_count - 1
     splits = np.cumsum(counts)[:-1]

@@ -18,6 +18,7 @@ import yaml
 
 ASTRONOMICAL_UNIT_M = 1.495978707e11
 CASE_LETTERS = "ABCDEFGHIJ"
+THRUST_LAWS = ("constant", "feedback")
 def _config_dir() -> Path:
     """The case files: beside the package in a source checkout or an editable install,
     else where a regular install puts them (setup.py: <prefix>/share/esail_ros/config,
@@ -75,6 +76,11 @@ class ModelParameters:
     # deployment, thrust, element division
     deploy_speed_m_s: float = 0.2
     thrust_n: float = 0.005
+    # thrust law: "constant" (thrust_n) or "feedback" (docs/model.md §17)
+    thrust_law: str = "constant"
+    max_feedback_thrust_n: float = 0.01
+    feedback_natural_frequency_rad_s: float = 0.02
+    feedback_damping_ratio: float = 1.0
     multiple_elements: bool = True
     standard_element_length_m: float = 20.0
     division_factor: float = 1.65
@@ -174,6 +180,7 @@ _POSITIVE = {
     "sun_mu_m3_s2", "initial_distance_m", "control_period_s", "standard_element_length_m",
     "dt_s", "end_time_s", "newton_tolerance", "output_interval_s", "snapshot_interval_s",
     "sampled_natural_frequency_rad_s", "sampled_damping_ratio", "wrap_angle_deg",
+    "max_feedback_thrust_n", "feedback_natural_frequency_rad_s", "feedback_damping_ratio",
 }
 _NON_NEGATIVE = {"deploy_speed_m_s", "thrust_n", "continuous_kp", "continuous_kd",
                  "element_length_step", "jam_time_s", "max_step_halvings"}
@@ -205,7 +212,14 @@ DESCRIPTIONS: dict[str, str] = {
     "sampled_natural_frequency_rad_s": "sampled PD: natural frequency w_n (K_P = I w_n^2)",
     "sampled_damping_ratio": "sampled PD: damping ratio zeta (K_D = 2 zeta I w_n)",
     "deploy_speed_m_s": "reel-out speed of every tether",
-    "thrust_n": "tangential thrust per remote unit (along +Y')",
+    "thrust_n": "tangential thrust per remote unit (along +Y'), constant thrust law",
+    "thrust_law": "thrust of the remote units: constant (thrust_n) | feedback "
+                  "(Coriolis feed-forward + PD on the libration)",
+    "max_feedback_thrust_n": "feedback thrust law: largest thrust per remote unit",
+    "feedback_natural_frequency_rad_s": "feedback thrust law: natural frequency w_n of "
+                                        "the controlled libration",
+    "feedback_damping_ratio": "feedback thrust law: damping ratio zeta of the controlled "
+                              "libration",
     "multiple_elements": "divide a tether into more elements as it grows",
     "standard_element_length_m": "standard element length L_s of tether 1",
     "division_factor": "an element divides at division_factor * L_s (> 1)",
@@ -282,6 +296,8 @@ def validate(p: ModelParameters) -> None:
         _fail("stages", p.stages, "Gauss-Legendre stages must be 1, 2 or 3")
     if p.control not in ("continuous", "sampled", "off"):
         _fail("control", p.control, "must be 'continuous', 'sampled' or 'off'")
+    if p.thrust_law not in THRUST_LAWS:
+        _fail("thrust_law", p.thrust_law, "must be 'constant' or 'feedback'")
     if p.division_factor <= 1.0:
         _fail("division_factor", p.division_factor, "must be > 1 (L_max > L_s)")
     if p.jacobian_reuse_steps < 1:

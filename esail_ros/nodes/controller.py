@@ -3,8 +3,10 @@
 Runs with ``use_sim_time``. For every /esail/hub/odom it receives it computes the
 sampled PD torque and the thrust per tether with the same pure functions as the
 batch run (`esail_ros.control.laws`) and publishes them stamped with the state's
-stamp, which is what the simulator waits for in lockstep. A tether reported
-jammed on /esail/fault/status gets zero thrust.
+stamp, which is what the simulator waits for in lockstep. With ``thrust_law:
+feedback`` it answers a tick once it has the odometry, /esail/tethers/libration and
+/esail/tethers/reels of that stamp (the simulator then sends all three every tick). A
+tether reported jammed on /esail/fault/status gets zero thrust.
 """
 
 from __future__ import annotations
@@ -36,8 +38,13 @@ MODEL_FIELDS: tuple[str, ...] = (
     "case", "hub_mass_kg", "hub_radius_m", "hub_height_m", "tether_count",
     "initial_euler_rad", "desired_omega_deg_s", "sun_gravity", "sun_mu_m3_s2",
     "control_period_s", "sampled_natural_frequency_rad_s", "sampled_damping_ratio",
-    "thrust_n",
+    "thrust_n", "thrust_law", "tether_density_kg_m3", "tether_diameter_m",
+    "remote_unit_mass_kg", "max_feedback_thrust_n", "feedback_natural_frequency_rad_s",
+    "feedback_damping_ratio",
 )
+
+#: Ticks whose inputs are kept while incomplete (a feedback tick needs three messages).
+PENDING_TICKS = 8
 
 
 def make_node(argv: Sequence[str]):
@@ -49,7 +56,12 @@ def make_node(argv: Sequence[str]):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import UInt8MultiArray
 
-    from esail_ros.control.laws import SampledPD, sampled_commands
+    from esail_ros.control.laws import (
+        SampledPD,
+        TetherReadings,
+        feedback_thrust_law,
+        sampled_commands,
+    )
 
     class ControllerNode(Node):
         def __init__(self) -> None:
@@ -65,16 +77,29 @@ def make_node(argv: Sequence[str]):
             self.law.torque_body_nm(0.0, np.zeros(3), np.zeros(3), np.ones(3))  # JIT warm-up
             self.m = int(self.params.tether_count)
             self.jammed = np.zeros(self.m, dtype=bool)
+            z = np.zeros(self.m)
+            feedback_thrust_law(self.params).thrust_n(z, z, z, z, 0.0, self.jammed)  # warm-up
             self.pub_torque = self.create_publisher(WrenchStamped, names.CMD_TORQUE, qos.COMMAND)
             self.pub_thrust = self.create_publisher(JointState, names.CMD_THRUST, qos.COMMAND)
+            self.feedback = self.params.thrust_law == "feedback"
+            #: per stamp (ns), the messages of a tick received so far (feedback law)
+            self.pending: dict[int, dict[str, object]] = {}
+            self._joints = [names.tether_joint_name(j) for j in range(self.m)]
+            self._in_plane = [names.libration_joint_names(j)[0] for j in range(self.m)]
             self.create_subscription(Odometry, names.HUB_ODOM, self._on_odom, qos.STATE)
+            if self.feedback:
+                self.create_subscription(JointState, names.TETHER_LIBRATION,
+                                         lambda msg: self._offer("libration", msg), qos.STATE)
+                self.create_subscription(JointState, names.TETHER_REELS,
+                                         lambda msg: self._offer("reels", msg), qos.STATE)
             self.create_subscription(UInt8MultiArray, names.FAULT_STATUS, self._on_status,
                                      qos.FAULT_STATUS)
             self.answered = 0
             self._torque_msg = conv.torque_command(0.0, np.zeros(3))
             self._thrust_msg = conv.thrust_command(0.0, np.zeros(self.m))
             self.get_logger().info(f"sampled PD for {self.m} tethers, period "
-                                   f"{self.params.control_period_s} s")
+                                   f"{self.params.control_period_s} s, "
+                                   f"{self.params.thrust_law} thrust")
 
         def _on_status(self, msg) -> None:
             jammed = conv.jammed_from_status(msg, self.m)
@@ -83,10 +108,38 @@ def make_node(argv: Sequence[str]):
             self.jammed = jammed
 
         def _on_odom(self, msg) -> None:
+            if self.feedback:
+                self._offer("odom", msg)
+            else:
+                self._answer(msg, None)
+
+        def _offer(self, kind: str, msg) -> None:
+            """A message of the tick it is stamped with: answer once all three are in."""
+            t_ns = conv.stamp_ns(msg.header.stamp)
+            got = self.pending.setdefault(t_ns, {})
+            got[kind] = msg
+            if len(got) < 3:
+                while len(self.pending) > PENDING_TICKS:  # ticks that never completed
+                    self.pending.pop(next(iter(self.pending)))
+                return
+            del self.pending[t_ns]
+            lib, reels = got["libration"], got["reels"]
+            try:
+                tethers = TetherReadings(
+                    conv.joint_values(lib, "position", self._in_plane),
+                    conv.joint_values(lib, "velocity", self._in_plane),
+                    conv.joint_values(reels, "position", self._joints),
+                    conv.joint_values(reels, "velocity", self._joints))
+            except ValueError as exc:
+                self.get_logger().error(f"tick at {t_ns} ns not answered: {exc}")
+                return
+            self._answer(got["odom"], tethers)
+
+        def _answer(self, msg, tethers) -> None:
             hub = conv.hub_state_from_odometry(msg)
             torque, thrust = sampled_commands(
                 self.law, self.params, hub["t_s"], hub["quaternion_xyzw"],
-                hub["omega_body_radps"], hub["position_m"], self.jammed)
+                hub["omega_body_radps"], hub["position_m"], self.jammed, tethers)
             out_t, out_f = self._torque_msg, self._thrust_msg  # reused: this runs every tick
             out_t.header.stamp = out_f.header.stamp = msg.header.stamp
             tq = out_t.wrench.torque

@@ -8,7 +8,9 @@ and thrust commands stamped t_k, then advances one period holding them. Free run
 ``real_time_factor``; 0 = as fast as possible) with the latest commands.
 
 Odometry and /clock go out at every control tick (they are the controller's input);
-the other state topics at ``publish_rate_hz`` in simulation time.
+the other state topics at ``publish_rate_hz`` in simulation time, except that with
+``thrust_law: feedback`` /esail/tethers/libration and /esail/tethers/reels go with the
+odometry at every tick (the feedback thrust law's input, docs/model.md §17).
 
 The lockstep bookkeeping is ROS-free (`esail_ros.lockstep`): `TickCommands` matches
 the commands to the tick, `SpeculativeStepper` integrates the period ahead on the
@@ -46,7 +48,7 @@ from esail_ros.command_check import (
     CommandGate,
     Refusal,
 )
-from esail_ros.control.laws import SampledPD, sampled_commands
+from esail_ros.control.laws import SampledPD, TetherReadings, sampled_commands
 from esail_ros.lockstep import CommandWatchdog, RateSchedule, SpeculativeStepper, TickCommands
 from esail_ros.model.outputs import hub_quaternion_xyzw
 from esail_ros.model.parameters import ParameterError
@@ -139,6 +141,9 @@ class SimulatorNode(Node):
         self.m = int(self.params.tether_count)
         self.tc_s = float(self.sim.control_period_s)
         self._law = SampledPD(self.params)
+        #: feedback thrust law: libration and reels are tick topics, sent with the odometry
+        self.feedback_thrust = self.params.thrust_law == "feedback"
+        self._tethers_sent: TetherReadings | None = None
         self.gate = CommandGate(
             [names.tether_joint_name(j) for j in range(self.m)], names.FRAME_BODY,
             self.max_torque_nm, self.max_thrust_n, lockstep=self.lockstep)
@@ -265,18 +270,35 @@ class SimulatorNode(Node):
         self.pub[names.HUB_ODOM].publish(conv.odometry(
             t, st.hub[0:3], hub_quaternion_xyzw(st), st.hub[3:6], st.hub[9:12],
             out=self._odom_msg))
+        if self.feedback_thrust:
+            self._publish_tether_readings()
         self.last_odom_wall = time.monotonic()
+
+    def _publish_tether_readings(self) -> None:
+        """/esail/tethers/reels and /esail/tethers/libration of this tick (feedback
+        thrust law), keeping what was sent for the prediction."""
+        out = self.sim.tether_outputs()
+        t = self.sim.t_s
+        reel_rate = -self.sim.state.pdot  # as Snapshot.reel_rate_mps
+        self.pub[names.TETHER_REELS].publish(
+            conv.reels(t, out.deployed_length_m, reel_rate, out.tension_hub_n))
+        self.pub[names.TETHER_LIBRATION].publish(conv.libration(
+            t, out.libration_in_plane_rad, out.libration_out_of_plane_rad,
+            out.libration_in_plane_rate_rad_s, out.libration_out_of_plane_rate_rad_s))
+        self._tethers_sent = TetherReadings(
+            out.libration_in_plane_rad, out.libration_in_plane_rate_rad_s,
+            out.deployed_length_m, reel_rate)
 
     def _publish_clock(self) -> None:
         self.pub[names.CLOCK].publish(conv.clock_msg(self.sim.t_s, self._clock_msg))
 
     def _predict_commands(self) -> tuple[np.ndarray, np.ndarray]:
-        """What the controller answers to the odometry just sent (same law, same
-        message, the jam status it was sent)."""
+        """What the controller answers to the odometry just sent (same laws, same
+        messages, the jam status it was sent)."""
         hub = conv.hub_state_from_odometry(self._odom_msg)
         return sampled_commands(self._law, self.params, hub["t_s"], hub["quaternion_xyzw"],
                                 hub["omega_body_radps"], hub["position_m"],
-                                self.sim.jammed)
+                                self.sim.jammed, self._tethers_sent)
 
     def _publish_tick(self, force_all: bool = False, clock_sent: bool = False) -> None:
         """State of tick t_k: odometry always, the rest when due (or forced); /clock
@@ -300,11 +322,12 @@ class SimulatorNode(Node):
         s = self.sim.snapshot()
         t = s.t_s
         self.pub[names.TETHER_POINTS].publish(conv.point_cloud_from_snapshot(s))
-        self.pub[names.TETHER_REELS].publish(
-            conv.reels(t, s.deployed_length_m, s.reel_rate_mps, s.tension_hub_n))
-        self.pub[names.TETHER_LIBRATION].publish(conv.libration(
-            t, s.libration_in_plane_rad, s.libration_out_of_plane_rad,
-            s.libration_in_plane_rate_radps, s.libration_out_of_plane_rate_radps))
+        if not self.feedback_thrust:  # else sent with the odometry, every tick
+            self.pub[names.TETHER_REELS].publish(
+                conv.reels(t, s.deployed_length_m, s.reel_rate_mps, s.tension_hub_n))
+            self.pub[names.TETHER_LIBRATION].publish(conv.libration(
+                t, s.libration_in_plane_rad, s.libration_out_of_plane_rad,
+                s.libration_in_plane_rate_radps, s.libration_out_of_plane_rate_radps))
         self.pub[names.REMOTE_UNITS].publish(
             conv.remote_units(t, s.remote_unit_spin_rate_radps, s.tension_remote_unit_n))
         self._markers_msg = conv.markers(
