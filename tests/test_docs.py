@@ -37,6 +37,7 @@ MODEL_SECTIONS = {
     6: "deployment and element division", 7: "equations of motion and the integrator",
     8: "attitude control", 9: "thrust", 10: "jam", 11: "outputs", 12: "initial state",
     13: "termination", 14: "cases", 15: "numerical traps", 16: "invariants",
+    17: "feedback thrust law",  # the project's own, after the spec's sixteen
 }
 
 
@@ -95,10 +96,11 @@ def test_every_cited_document_and_section_exists():
 
 
 def test_model_doc_keeps_the_spec_numbering_and_topics():
-    """§1–§16 in order with the spec's topics, so that "spec §N" maps to "§N"."""
+    """§1–§16 in order with the spec's topics, so that "spec §N" maps to "§N", then the
+    project's own sections."""
     text = (REPO / "docs" / "model.md").read_text(encoding="utf-8")
     headings = re.findall(r"^## (\d+)\. (.+)$", text, re.MULTILINE)
-    assert [int(n) for n, _ in headings] == list(range(1, 17))
+    assert [int(n) for n, _ in headings] == list(range(1, len(MODEL_SECTIONS) + 1))
     for n, title in headings:
         assert MODEL_SECTIONS[int(n)].split()[0] in title.lower(), (n, title)
 

@@ -52,3 +52,18 @@ def test_a_wrap_stops_both_at_the_same_step():
     assert python.stop_reason == compiled.stop_reason == "wrap"
     assert python.t_s == compiled.t_s
     assert same_state(python, compiled)
+
+
+def test_feedback_thrust_through_divisions_and_a_jam_mid_period():
+    # the feedback thrust law, evaluated in compiled code at each period's start: first
+    # elements of 30 m divide at 33 m (about 15 s), tether 2 jams inside a period, and a
+    # faster desired spin makes the tethers lag, so that the law's PD terms act
+    params = load_parameter_file("E").replace(
+        thrust_law="feedback", dt_s=0.01, initial_length_m=30.0, jam_tether=2,
+        jam_time_s=12.3456, end_time_s=20.0, desired_omega_deg_s=(1.141e-5, 0.0, 0.6))
+    python, compiled = _both(params, 2000, chunk=170)
+    assert python.divisions == compiled.divisions >= 3
+    assert python.stop_reason == compiled.stop_reason == "end_time"
+    assert same_state(python, compiled)
+    assert python.last_thrust_n.tobytes() == compiled.last_thrust_n.tobytes()
+    assert compiled.last_thrust_n[1] == 0.0 and (compiled.last_thrust_n[[0, 2, 3]] > 0).all()
