@@ -41,6 +41,9 @@ def pytest_sessionstart(session) -> None:
 
     for control in ("sampled", "continuous"):
         run_case("A", duration_s=0.03, dt_s=0.01, control=control, progress=False)
+    # the feedback thrust law's entries from Python (the compiled loop is the same)
+    run_case("A", duration_s=0.03, dt_s=0.01, control="sampled", progress=False,
+             thrust_law="feedback")
     sim = Simulation(load_parameter_file("A"), control="external")
     sim.advance(np.zeros(3), np.zeros(sim.params.tether_count))
     sim.snapshot()

@@ -22,7 +22,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ..model.outputs import tether_kinematics
+from ..model.dense import sub3
+from ..model.frames import rotation_b2g
+from ..model.outputs import chord_libration
 
 
 class FeedbackThrust(NamedTuple):
@@ -95,10 +97,20 @@ def feedback_thrust(law, alpha, alpha_rate, length_m, reel_rate_mps, spin_rate_r
 @njit(cache=True)
 def feedback_thrust_from_state(law, model, hub, x, v, p, pdot, node_start, node_count,
                                jammed):
-    """The law on the state itself (the batch run): the readings computed by the same
-    compiled function as the published ones (`outputs.tether_kinematics`), so the
-    batch thrust equals the controller's bit for bit on the same state."""
-    out, _tension = tether_kinematics(hub, x, v, p, node_start, node_count,
-                                       model.anchor_frames, model.ea_n)
-    reel = -pdot  # reel-out rate, as Snapshot.reel_rate_mps
-    return feedback_thrust(law, out[0], out[2], out[5], reel, hub[11], jammed)
+    """The law on the state itself (the batch run): the readings computed as the
+    published ones (`outputs.chord_libration`, the deployed length p_tip − p₁, the reel
+    rate −ṗ₁, the spin ω_z), so the batch thrust equals the controller's bit for bit on
+    the same state."""
+    m = node_start.shape[0]
+    out = np.zeros(m)
+    R = rotation_b2g(hub[6:9])
+    om = hub[9:12]
+    for j in range(m):
+        if jammed[j]:
+            continue
+        n1 = node_start[j]
+        nt = n1 + node_count[j] - 1
+        alpha, _beta, alpha_rate, _beta_rate = chord_libration(
+            R, om, model.anchor_frames[j], sub3(x[nt], x[n1]), sub3(v[nt], v[n1]))
+        out[j] = tip_thrust_n(law, alpha, alpha_rate, p[nt] - p[n1], -pdot[j], hub[11])
+    return out

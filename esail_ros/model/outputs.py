@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .dense import cross3, mtv3, mv3, sub3
 from .frames import quaternion_xyzw_from_euler, rotation_b2g
 from .parameters import ModelParameters
 from .tether import SystemState, anchor_frames
@@ -54,7 +55,26 @@ def material_velocity(state: SystemState, j: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def tether_kinematics(hub, x, v, p, node_start, node_count, frames, ea):
+def chord_libration(R, om, frame, d, dd):
+    """(α, β, α̇, β̇) (rad, rad/s) of a tether's chord d = x_tip − x₁ with rate dd (global
+    axes), for the hub rotation R = T_b2g, body rate om and the anchor frame's rows
+    `frame` (Eq. 37-38): the one computation of the published libration and of the
+    feedback thrust law's input. Tuples, no allocation."""
+    db = mtv3(R, d)
+    # d/dt(Rᵀ d) = Rᵀ ḋ − ω × (Rᵀ d)
+    ddb = sub3(mtv3(R, dd), cross3(om, db))
+    ra = mv3(frame, db)
+    rad = mv3(frame, ddb)
+    rho2 = ra[0] * ra[0] + ra[1] * ra[1]
+    rho = np.sqrt(rho2)
+    rhod = (ra[0] * rad[0] + ra[1] * rad[1]) / rho
+    return (np.arctan2(ra[1], ra[0]), np.arctan2(ra[2], rho),
+            (ra[0] * rad[1] - ra[1] * rad[0]) / rho2,
+            (rho * rad[2] - ra[2] * rhod) / (rho2 + ra[2] * ra[2]))
+
+
+@njit(cache=True)
+def _tether_kinematics(hub, x, v, p, node_start, node_count, frames, ea):
     """Per-tether libration (Eq. 37-38) and rates, remote-unit spin rate about Z_b,
     deployed length and element tensions, for all tethers (compiled: called at every
     output and every ROS publish)."""
@@ -68,20 +88,8 @@ def tether_kinematics(hub, x, v, p, node_start, node_count, frames, ea):
     for j in range(m):
         n1 = node_start[j]
         nt = n1 + node_count[j] - 1
-        d = x[nt] - x[n1]
-        dd = v[nt] - v[n1]
-        db = R.T @ d
-        # d/dt(Rᵀ d) = Rᵀ ḋ − ω × (Rᵀ d)
-        ddb = R.T @ dd - np.cross(om, db)
-        ra = frames[j] @ db
-        rad = frames[j] @ ddb
-        rho2 = ra[0] * ra[0] + ra[1] * ra[1]
-        rho = np.sqrt(rho2)
-        out[0, j] = np.arctan2(ra[1], ra[0])
-        out[1, j] = np.arctan2(ra[2], rho)
-        out[2, j] = (ra[0] * rad[1] - ra[1] * rad[0]) / rho2
-        rhod = (ra[0] * rad[0] + ra[1] * rad[1]) / rho
-        out[3, j] = (rho * rad[2] - ra[2] * rhod) / (rho2 + ra[2] * ra[2])
+        out[0, j], out[1, j], out[2, j], out[3, j] = chord_libration(
+            R, om, frames[j], sub3(x[nt], x[n1]), sub3(v[nt], v[n1]))
         r_tip = x[nt]
         r_perp = r_tip - np.dot(r_tip, zb) * zb
         out[4, j] = np.dot(np.cross(r_tip, v[nt]), zb) / np.dot(r_perp, r_perp)
@@ -104,7 +112,7 @@ def tether_outputs(params: ModelParameters, state: SystemState,
     """
     if frames is None:
         frames = anchor_frames(params)
-    out, tension = tether_kinematics(state.hub, state.x, state.v, state.p, state.node_start,
+    out, tension = _tether_kinematics(state.hub, state.x, state.v, state.p, state.node_start,
                                       state.node_count, frames, params.ea_n)
     counts = state.node_count - 1
     splits = np.cumsum(counts)[:-1]
