@@ -131,8 +131,10 @@ def test_controller_thrust_from_the_topic_values_equals_the_batch_thrust_bit_for
 # --------------------------------------------------------------------- deployments
 #: Steps of 0.2 s (the control period with them) instead of 0.01 s: 20x cheaper, the
 #: same deployment: the libration evolves over hundreds of seconds, and the wrap of the
-#: constant law comes at 7,557.2 s with 1,521.44 m at 0.1 s and 0.2 s alike, 1,521.16 m at
-#: 0.01 s and 0.05 s (`esail run D --duration 9000 --dt 0.01`: 7,555.8 s). The hub's
+#: constant law comes at 7,557.2 s with 1,521.44 m at 0.1 s and 0.2 s alike (sampled
+#: attitude law), 1,521.16 m at 0.01 s and 0.05 s (continuous, `esail run D --duration
+#: 9000 --dt 0.01`: 7,555.8 s); the feedback law's 2,000 m give max |alpha| 3.4e-4 deg at
+#: 0.2 s as at 0.01 s (continuous, 117 s of wall time). The hub's
 #: attitude is held by the sampled PD law (by the continuous one in config/case_D.yaml,
 #: whose stiff 1e6 gains make large steps costly): both hold the 0.48 deg/s spin.
 DEPLOY_DT_S = 0.2
@@ -187,7 +189,8 @@ def test_feedback_thrust_deploys_one_element_tethers_to_2000_m():
 def test_feedback_thrust_deploys_multi_element_tethers_to_1000_m():
     # Case E (Case D with element division): elements of 100 m rather than 20 m keep
     # the run at 10 elements per tether (5x cheaper); they still bend the tether between
-    # the anchor and the tip (at 20 m, 50 elements: max |alpha| 0.0003 deg as well, 62 s)
+    # the anchor and the tip (20 m elements, 50 per tether, at 0.1 s steps: max |alpha|
+    # 0.0003 deg as well, in 62 s)
     run = _deploy("E", 1000.0, thrust_law="feedback", standard_element_length_m=100.0)
     assert run["stop"] == "end_time"
     assert (run["length_m"] >= 1000.0 - 1e-6).all() and (run["elements"] >= 9).all()
