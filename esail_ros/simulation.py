@@ -284,8 +284,7 @@ class Simulation:
         return done_total
 
     def _compiled_periods(self, n_periods: int) -> int:
-        # zero for a jammed tether; the feedback law overwrites it at each period's start
-        thrust = thrust_command_n(self.params, self.jammed)
+        thrust = thrust_command_n(self.params, self.jammed)  # zero for a jammed tether
         st = self.state
         if self.before_kernel is not None:
             self.before_kernel()
