@@ -61,6 +61,19 @@ def message_class(type_name: str) -> type:
 
 
 # ---------------------------------------------------------------- time
+def tf_message_class() -> type | None:
+    """``tf2_msgs/msg/TFMessage`` if tf2_msgs is importable (a full ROS install), else None.
+
+    The one place that tries the import: the simulator publishes ``/tf`` live and the
+    recorder subscribes to it only with this class; without it (the pip wheels have no
+    tf2_msgs) the recorder synthesises ``/tf`` from the odometry (`msgs_util.tf`).
+    """
+    try:
+        return message_class("tf2_msgs/msg/TFMessage")
+    except (ImportError, ValueError):
+        return None
+
+
 def ns_from_s(t_s: float) -> int:
     """Seconds -> integer nanoseconds (rounded to nearest)."""
     return int(round(float(t_s) * NS_PER_S))

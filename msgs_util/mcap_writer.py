@@ -93,18 +93,20 @@ class Ros2McapWriter:
         return self._channels.get(topic)
 
     def add_channel(self, topic: str, type_name: str, offered_qos_yaml: str = "[]",
-                    type_hash: str = "") -> int:
+                    type_hash: str = "", schema: tuple[str, str] | None = None) -> int:
         """Register (once) the schema of ``type_name`` and a channel for ``topic``.
 
         ``offered_qos_yaml`` is the channel's ``offered_qos_profiles`` text
         (`msgs_util.qos.offered_qos_profiles_yaml`); ``type_hash`` its
-        ``topic_type_hash`` (written, possibly empty, as rosbag2 does).
+        ``topic_type_hash`` (written, possibly empty, as rosbag2 does); ``schema`` the
+        (encoding, text) of a type whose files are not installed (``/tf`` here,
+        `msgs_util.tf`), else it is built from the installed files.
         """
         if topic in self._channels:
             return self._channels[topic]
         sname = schemas.schema_name(type_name)
         if sname not in self._schemas:
-            encoding, text = schemas.schema_definition(type_name)
+            encoding, text = schema or schemas.schema_definition(type_name)
             self._schemas[sname] = self._writer.register_schema(
                 name=sname, encoding=encoding, data=text.encode())
         metadata = {"offered_qos_profiles": offered_qos_yaml, "topic_type_hash": type_hash}

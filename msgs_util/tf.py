@@ -12,14 +12,21 @@ functions below, which import no rclpy:
   endian, the encapsulation ``00 01 00 00`` that rmw_fastrtps writes);
 * `odometry_transforms` gives the two transforms of the service's frames
   (`FRAME_HUB_INERTIAL`): ``heliocentric`` -> ``esail_hub_inertial`` (the hub's
-  position, no rotation) -> ``esail_body`` (the hub's attitude).
+  position, no rotation) -> ``esail_body`` (the hub's attitude);
+* `odometry_pose_from_cdr` reads the stamp and pose of a serialized
+  ``nav_msgs/Odometry`` without deserializing it, and `tf_message_from_odometry_cdr`
+  turns such a message into the CDR of its ``/tf`` (the recorder and the bridge);
+* `recorded_tf_source` is the recorder's choice between the simulator's live ``/tf``
+  (a full ROS install, where tf2_msgs is importable) and the one synthesised here.
+
+The frames and which way the quaternion maps are in docs/service.md (Frames).
 """
 
 from __future__ import annotations
 
 import functools
 import struct
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from . import names, schemas
@@ -31,6 +38,9 @@ TF_MESSAGE_TYPE = "tf2_msgs/msg/TFMessage"
 TF_MESSAGE_DEFINITION = "geometry_msgs/TransformStamped[] transforms\n"
 #: Frame at the hub's centre of mass with the heliocentric axes (not rotating).
 FRAME_HUB_INERTIAL = "esail_hub_inertial"
+#: `recorded_tf_source`: the simulator's own /tf is recorded / /tf is made from odometry.
+TF_LIVE = "live"
+TF_SYNTHESISED = "synthesised"
 
 
 @functools.lru_cache(maxsize=1)
@@ -122,3 +132,64 @@ def odometry_transforms(stamp_ns: int, hub_position_m: Sequence[float],
         Transform(stamp_ns, FRAME_HUB_INERTIAL, names.FRAME_BODY, (0.0, 0.0, 0.0),
                   tuple(hub_quaternion_xyzw)),
     ]
+
+
+def odometry_pose_from_cdr(data: bytes) -> tuple[int, tuple[float, ...], tuple[float, ...]] | None:
+    """(stamp ns, position (x, y, z) m, orientation (x, y, z, w)) of a serialized Odometry.
+
+    ``data`` is the CDR (XCDR1, either byte order) of a ``nav_msgs/Odometry``: after the
+    encapsulation header come the header's stamp and frame id, the child frame id, then,
+    8-aligned, ``pose.pose``'s 7 float64. None if ``data`` is not plain CDR or too short.
+    """
+    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    order = "<" if data[1] == 1 else ">"
+    body = memoryview(data)[4:]  # alignment counts from here
+    try:
+        sec, nanosec = struct.unpack_from(order + "iI", body, 0)
+        offset = 8
+        for _ in range(2):  # header.frame_id, child_frame_id (length counts the NUL)
+            offset += -offset % 4
+            (length,) = struct.unpack_from(order + "I", body, offset)
+            offset += 4 + length
+        offset += -offset % 8
+        values = struct.unpack_from(order + "7d", body, offset)
+    except struct.error:
+        return None
+    return sec * 1_000_000_000 + nanosec, values[0:3], values[3:7]
+
+
+def tf_message_from_odometry_cdr(data: bytes) -> bytes | None:
+    """CDR of the ``/tf`` message (`odometry_transforms`) of one serialized Odometry.
+
+    Stamped with the odometry's stamp; None if ``data`` cannot be read or its stamp is
+    negative (the service's stamps are simulation times >= 0).
+    """
+    pose = odometry_pose_from_cdr(data)
+    if pose is None or pose[0] < 0:
+        return None
+    return encode_tf_message(odometry_transforms(*pose))
+
+
+def recorded_tf_source(live_subscribed: bool,
+                       tf_publishers: Iterable[tuple[str, str, str]],
+                       namespace: str = names.DEFAULT_NAMESPACE,
+                       simulator_node: str = names.SIMULATOR_NODE) -> str:
+    """Where the recorder of ``namespace`` takes ``/tf`` from: `TF_LIVE` or `TF_SYNTHESISED`.
+
+    Live when the recorder subscribes to ``/tf`` (tf2_msgs is importable) and the graph
+    shows the service's own simulator (``simulator_node`` in ``namespace``) publishing
+    ``tf2_msgs/msg/TFMessage`` there: that /tf is recorded and none is made from the
+    odometry, so the file holds one /tf per state. Otherwise (the pip-only install, or a
+    simulator that does not publish it) /tf is synthesised from each odometry.
+
+    Parameters
+    ----------
+    live_subscribed : whether the recorder has a subscription on ``/tf``.
+    tf_publishers : (node name, node namespace, topic type) of each ``/tf`` publisher.
+    """
+    ns = names.namespace_of(namespace)
+    ours = any(node == simulator_node and names.namespace_of(node_ns) == ns
+               and topic_type == TF_MESSAGE_TYPE
+               for node, node_ns, topic_type in tf_publishers)
+    return TF_LIVE if live_subscribed and ours else TF_SYNTHESISED

@@ -90,7 +90,6 @@ def make_node(argv: Sequence[str]):
         ServiceSchema,
     )
     from foxglove.websocket import Capability
-    from nav_msgs.msg import Odometry
     from rclpy.node import Node
     from rclpy.serialization import deserialize_message, serialize_message
     from std_msgs.msg import UInt8
@@ -183,11 +182,10 @@ def make_node(argv: Sequence[str]):
                 channel.log(bytes(data), log_time=log_ns)
                 self.forwarded += 1
             if topic == names.HUB_ODOM and self.tf_channel.has_sinks():
-                odom = deserialize_message(data, Odometry)
-                p, q = odom.pose.pose.position, odom.pose.pose.orientation
-                self.tf_channel.log(tf.encode_tf_message(tf.odometry_transforms(
-                    log_ns, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w))), log_time=log_ns)
-                self.forwarded += 1
+                tf_data = tf.tf_message_from_odometry_cdr(data)
+                if tf_data is not None:
+                    self.tf_channel.log(tf_data, log_time=log_ns)
+                    self.forwarded += 1
 
         # ---------------------------------------------------------- Foxglove -> ROS
         def _call_service(self, request) -> bytes:

@@ -19,6 +19,16 @@ are dropped by content, so a switch loses and repeats nothing. The channel's
 reports them when the first message of the topic arrives (the service's profile
 if no publisher is known).
 
+**/tf** (``tf2_msgs/msg/TFMessage``, docs/service.md, Frames). In a full ROS install
+(tf2_msgs importable, `msgs_util.conversions.tf_message_class`) the simulator publishes
+it live and the recorder subscribes to it like the service's topics, the simulator's
+publisher among those the handshake waits for. Otherwise (the pip-only install, no
+tf2_msgs), or if the service's simulator is not among the ``/tf`` publishers, the
+recorder writes the ``/tf`` of each odometry it records itself (`msgs_util.tf`, schema
+from the type's definition text), with the odometry's log time and its stamp as
+publish time. `msgs_util.tf.recorded_tf_source` makes that choice (at the handshake, at
+each rescan, else at the first odometry), so /tf is never written twice.
+
 **Start handshake.** ``~/ready`` (std_srvs/SetBool; data: a controller belongs to the
 run) answers success once every publisher of the service's topics in the graph is
 matched, the simulator's and the controller's among them (`RecorderNode.unmatched`); the
@@ -60,7 +70,7 @@ from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
-from msgs_util import names, qos, schemas
+from msgs_util import names, qos, schemas, tf
 from msgs_util.mcap_writer import Ros2McapWriter
 from msgs_util.wire import cdr_stamp_ns
 
@@ -153,6 +163,12 @@ def make_node(argv: Sequence[str]):
                     self._subscribe(topic, type_name,
                                     qos.subscription_profile(offered, qos.RECORDER_DEPTH)
                                     if offered else qos.recorder_profile(rel))
+            self._odom_topic = self.resolve_topic_name(names.HUB_ODOM)
+            if conv.tf_message_class() is not None:  # a full ROS install: the live /tf
+                self._subscribe(tf.TF_TOPIC, tf.TF_MESSAGE_TYPE,
+                                qos.recorder_profile(tf.TF_TOPIC))
+            #: tf.TF_LIVE or tf.TF_SYNTHESISED; None: decided at the next odometry
+            self.tf_source: str | None = None
             # wall-clock timers: they must run before the first /clock, also when
             # use_sim_time is set for every node ('/**')
             wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -183,7 +199,8 @@ def make_node(argv: Sequence[str]):
             """
             missing = []
             ns = self.get_namespace()
-            for rel in names.SIMULATOR_TOPICS + names.CONTROLLER_TOPICS + (names.FAULT_JAM,):
+            for rel in (names.SIMULATOR_TOPICS + names.CONTROLLER_TOPICS
+                        + (names.FAULT_JAM, tf.TF_TOPIC)):
                 topic = self.resolve_topic_name(rel)
                 sub = self._subs.get(topic)
                 if sub is None:
@@ -193,7 +210,8 @@ def make_node(argv: Sequence[str]):
                          if i.topic_type == self._types[topic]]
                 # the service's nodes: by name, in this namespace (not another service's)
                 nodes = {i.node_name for i in infos if i.node_namespace == ns}
-                if rel in names.SIMULATOR_TOPICS and names.SIMULATOR_NODE not in nodes:
+                if ((rel in names.SIMULATOR_TOPICS or rel == tf.TF_TOPIC)
+                        and names.SIMULATOR_NODE not in nodes):
                     missing.append(f"{topic}: no publisher {names.SIMULATOR_NODE}")
                 # the controller: any node of the namespace (esail launch --controller CMD
                 # runs one of any name; the simulator's start gate knows which it waits for)
@@ -211,9 +229,40 @@ def make_node(argv: Sequence[str]):
             """~/ready (SetBool, data: a controller belongs to the run): success when
             `unmatched` is empty, else the message says what is missing."""
             missing = self.unmatched(bool(request.data))
+            if not missing:
+                self.decide_tf_source()  # the simulator's publishers are all known now
             response.success = not missing
             response.message = "; ".join(missing) if missing else "every publisher matched"
             return response
+
+        def decide_tf_source(self) -> str:
+            """Record the simulator's live /tf, or synthesise /tf from the odometry
+            (`msgs_util.tf.recorded_tf_source` on this node's graph). Live stays live:
+            the live /tf of the last states is still queued when the simulator leaves."""
+            if self.tf_source == tf.TF_LIVE:
+                return self.tf_source
+            live = bool(self._subs.get(tf.TF_TOPIC))
+            infos = self.get_publishers_info_by_topic(tf.TF_TOPIC) if live else []
+            self.tf_source = tf.recorded_tf_source(
+                live, [(i.node_name, i.node_namespace, i.topic_type) for i in infos],
+                self.get_namespace())
+            return self.tf_source
+
+        def _write_tf(self, odom: bytes, log_ns: int, publish_ns: int) -> None:
+            """The /tf of one recorded odometry (its log and publish times), unless the
+            live /tf is recorded."""
+            if (self.tf_source or self.decide_tf_source()) == tf.TF_LIVE:
+                return
+            data = tf.tf_message_from_odometry_cdr(odom)
+            if data is None:
+                return
+            if self.writer.channel_id(tf.TF_TOPIC) is None:
+                # offered: the QoS the simulator gives its live /tf (so a replay matches)
+                self.writer.add_channel(
+                    tf.TF_TOPIC, tf.TF_MESSAGE_TYPE, qos.offered_qos_profiles_yaml(
+                        [qos.profile_for(tf.TF_TOPIC)]),
+                    schema=(schemas.SCHEMA_ENCODING, tf.tf_message_schema_text()))
+            self.writer.write(tf.TF_TOPIC, data, log_ns, publish_ns)
 
         def _offered(self, topic: str) -> list:
             return [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
@@ -268,6 +317,8 @@ def make_node(argv: Sequence[str]):
                         history=wanted.history, depth=wanted.depth,
                         reliability=wanted.reliability, durability=current.durability),
                         "every publisher is reliable again")
+            if self._subs.get(tf.TF_TOPIC):
+                self.decide_tf_source()
 
         def _resubscribe(self, topic: str, profile, why: str) -> None:
             old = self._subs[topic]
@@ -353,7 +404,10 @@ def make_node(argv: Sequence[str]):
             if self.writer.channel_id(topic) is None:
                 self._register(topic)
             pub_ns = cdr_stamp_ns(data) if self._stamped[topic] else None
-            self.writer.write(topic, data, log_ns, pub_ns if pub_ns is not None else log_ns)
+            pub_ns = pub_ns if pub_ns is not None else log_ns
+            self.writer.write(topic, data, log_ns, pub_ns)
+            if topic == self._odom_topic:
+                self._write_tf(data, log_ns, pub_ns)
 
     return RecorderNode()
 

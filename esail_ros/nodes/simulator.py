@@ -8,7 +8,10 @@ and thrust commands stamped t_k, then advances one period holding them. Free run
 ``real_time_factor``; 0 = as fast as possible) with the latest commands.
 
 Odometry and /clock go out at every control tick (they are the controller's input);
-the other state topics at ``publish_rate_hz`` in simulation time.
+the other state topics at ``publish_rate_hz`` in simulation time. In a full ROS install
+(tf2_msgs importable) /tf goes out with each odometry, the frames of docs/service.md
+stamped with its simulation time; without tf2_msgs the recorder writes that /tf into
+the recording from the odometry instead (`esail_ros.nodes.recorder`).
 
 The lockstep bookkeeping is ROS-free (`esail_ros.lockstep`): `TickCommands` matches
 the commands to the tick, `SpeculativeStepper` integrates the period ahead on the
@@ -53,7 +56,7 @@ from esail_ros.model.parameters import ParameterError
 from esail_ros.service_core import OK, WARN
 from esail_ros.simulation import Simulation
 from msgs_util import conversions as conv
-from msgs_util import names, qos
+from msgs_util import names, qos, tf
 
 from . import (
     bare_name_overrides,
@@ -163,6 +166,13 @@ class SimulatorNode(Node):
             names.FAULT_STATUS: self.create_publisher(
                 UInt8MultiArray, names.FAULT_STATUS, qos.FAULT_STATUS),
         }
+        #: type of every published topic (the start gate's view of the graph)
+        self.topic_types = dict(names.TOPIC_TYPES)
+        tf_class = conv.tf_message_class()
+        if tf_class is not None:  # a full ROS install: live /tf (the recorder waits for it)
+            self.pub[tf.TF_TOPIC] = self.create_publisher(
+                tf_class, tf.TF_TOPIC, qos.profile_for(tf.TF_TOPIC))
+            self.topic_types[tf.TF_TOPIC] = tf.TF_MESSAGE_TYPE
         self.create_subscription(WrenchStamped, names.CMD_TORQUE, self._on_torque,
                                  qos.COMMAND)
         self.create_subscription(JointState, names.CMD_THRUST, self._on_thrust,
@@ -267,6 +277,14 @@ class SimulatorNode(Node):
             out=self._odom_msg))
         self.last_odom_wall = time.monotonic()
 
+    def _publish_tf(self) -> None:
+        """/tf of the odometry just sent (same stamp, same pose), if published live: the
+        CDR of `msgs_util.tf`, the one the recorder synthesises without tf2_msgs."""
+        odom = self._odom_msg
+        p, q = odom.pose.pose.position, odom.pose.pose.orientation
+        self.pub[tf.TF_TOPIC].publish(tf.encode_tf_message(tf.odometry_transforms(
+            conv.stamp_ns(odom.header.stamp), (p.x, p.y, p.z), (q.x, q.y, q.z, q.w))))
+
     def _publish_clock(self) -> None:
         self.pub[names.CLOCK].publish(conv.clock_msg(self.sim.t_s, self._clock_msg))
 
@@ -289,6 +307,8 @@ class SimulatorNode(Node):
             self.stepper.start_ahead()  # integrates while the commands travel
         if self.clock_due.due(self.sim.t_s, force_all) and not clock_sent:
             self._publish_clock()  # after the odometry: off the round trip's path
+        if tf.TF_TOPIC in self.pub:
+            self._publish_tf()
         if self.rate_topics_due.due(self.sim.t_s, force_all):
             self._publish_rate_topics()
         if force_all:
@@ -569,7 +589,7 @@ class SimulatorNode(Node):
         (`service_core.missing_for_start`)."""
         return core.missing_for_start(
             self._graph(), published=tuple(self.pub), commands=names.CONTROLLER_TOPICS,
-            topic_types=names.TOPIC_TYPES, controller_inputs=(names.HUB_ODOM,
+            topic_types=self.topic_types, controller_inputs=(names.HUB_ODOM,
                                                               names.FAULT_STATUS),
             lockstep=self.lockstep, recorder=names.RECORDER_NODE,
             controller=self.controller_node, namespace=self.get_namespace())

@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from msgs_util import conversions as conv
-from msgs_util import names, qos
+from msgs_util import names, qos, tf
 
 from .conftest import rel, ros_env
 
@@ -79,8 +79,9 @@ def test_recorder_sigterm_leaves_a_valid_file(tmp_path, procs, peer):
         assert summary is not None and reader.get_header().profile == "ros2"
         topics = {rel(c.topic): c for c in summary.channels.values()}
         # /diagnostics: the recorder's own status (recorder/recording)
+        # /tf: made from the odometry (no tf2_msgs here, and no live /tf publisher)
         assert set(topics) == {names.HUB_ODOM, names.CLOCK, names.FAULT_STATUS, "extra",
-                               names.DIAGNOSTICS}
+                               names.DIAGNOSTICS, tf.TF_TOPIC}
         schemas_by_id = summary.schemas
         assert schemas_by_id[topics[names.HUB_ODOM].schema_id].name == "nav_msgs/msg/Odometry"
         assert all(s.encoding == "ros2msg" for s in schemas_by_id.values())
@@ -98,6 +99,10 @@ def test_recorder_sigterm_leaves_a_valid_file(tmp_path, procs, peer):
     logs = [t for t, _, _ in odom]
     assert logs == sorted(logs) and 0 <= logs[0] and logs[-1] <= 50_000_000 * 39
     assert [(t, p) for t, p, _ in got[names.CLOCK]] == [(50_000_000 * k,) * 2 for k in range(40)]
+    # one /tf per odometry, logged with it, stamped with it, its position the hub's
+    assert [(t, p) for t, p, _ in got[tf.TF_TOPIC]] == [(t, p) for t, p, _ in odom]
+    assert [d.transforms[0].transform.translation.y for _, _, d in got[tf.TF_TOPIC]] == [
+        float(k) for k in range(40)]
 
 
 @pytest.mark.timeout(90)

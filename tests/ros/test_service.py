@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from msgs_util import conversions as conv
-from msgs_util import names, qos
+from msgs_util import names, qos, tf
 
 from .conftest import needs_core, rel, ros_env, short_params
 
@@ -128,6 +128,10 @@ def test_lockstep_run_equals_sampled_batch_and_recording_is_complete(tmp_path, p
     summary, rec = _recording(bag)
     meta = _esail_metadata(bag)
     expected = {t for t in names.TOPIC_TYPES if t != names.FAULT_JAM}
+    # /tf beside them, one per odometry (live, or synthesised: tests/ros/test_tf.py)
+    tf_items = rec.pop(tf.TF_TOPIC)
+    assert tf_items[0][0] == tf.TF_MESSAGE_TYPE
+    assert len(tf_items) == len(rec[names.HUB_ODOM])
     assert set(rec) == expected
     for topic, items in rec.items():
         assert items[0][0] == names.TOPIC_TYPES[topic], topic  # schema name
@@ -200,7 +204,8 @@ def test_lockstep_run_equals_sampled_batch_and_recording_is_complete(tmp_path, p
     # every period was integrated ahead on the predicted commands and adopted (or none)
     assert int(stop[-1]["periods_integrated_ahead_adopted"]) == (ticks if predict else 0)
     assert int(stop[-1]["periods_integrated_ahead_redone"]) == 0
-    assert summary.statistics.message_count == sum(len(v) for v in rec.values())
+    assert summary.statistics.message_count == sum(len(v) for v in rec.values()) + len(
+        tf_items)
 
 
 def _tool(*args: str) -> subprocess.Popen:
