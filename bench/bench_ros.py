@@ -1,19 +1,22 @@
 """Benchmark: Case E, batch vs the ROS service in lockstep (with the recorder), same run.
 
-    python bench/bench_ros.py [--duration 100] [--case E] [--compare-executors]
-                              [--control-period S] [--compare-plain]
+    python bench/bench_ros.py [--duration 100] [--case E] [--control-period S]
+                              [--no-composed] [--compare-executors] [--compare-plain]
                               [--sim-param NAME:=VALUE] [--no-recorder-run]
 
-Prints: the batch wall time (sampled control, in-process), the ROS wall time of the
-simulator's run (first tick to stop; the three nodes as separate processes on a
-private domain, recorder included), their ratio (target <= 1.5 at a 0.01 s control
-period and 20 Hz publishing), the lockstep wait per control tick (publish the state,
-the controller answers, both commands received), the ROS cost per tick, the rate of
-/esail/tethers/points (per sim second and per wall second) and the topic table
-(messages, mean size) from the recording, the CPU seconds of each node process, and
-how many periods integrated ahead were adopted. With --compare-executors the ROS run
-is repeated with rclpy's SingleThreadedExecutor in every node; with --compare-plain
-with ``predict_commands:=false`` (no period integrated ahead).
+One run of each (issue #10's benchmark): the batch ``--control sampled`` run
+(in-process, after a JIT warm-up); the service composed (``esail launch --composed``: the
+three nodes in one process, its command line); the service as three processes (``esail
+launch``: recorder, controller, simulator, their command lines), both on a private
+domain, DDS on loopback, recorder on, 20 Hz publishing. Prints for each its wall time
+(the simulator's own, first tick to stop), the ratio to batch (targets at a 0.01 s
+control period: composed <= 1.5, separate <= 2.5), the lockstep wait per tick, and the
+CPU per control tick of each process over the run (user + system from
+``/proc/<pid>/stat``, sampled at the first tick and at the stop; the batch run's own
+process CPU for comparison), then a summary table; for the separate run also the
+recording's topic table and whether the per-tick topics are complete. With
+--compare-executors the separate run is repeated with rclpy's SingleThreadedExecutor
+in every node; with --compare-plain with ``predict_commands:=false``.
 """
 
 from __future__ import annotations
@@ -34,6 +37,9 @@ sys.path.insert(0, str(ROOT))
 #: Nice value of the recorder (0, as `esail launch` runs it). A niced recorder was measured
 #: to lose command messages (publisher history overwritten): keep it at 0.
 RECORDER_NICE = int(os.environ.get("ESAIL_RECORDER_NICE", "0"))
+#: Wall period of the CPU sampling of the node processes, s.
+SAMPLE_PERIOD_S = 0.05
+TARGETS = {"composed": 1.5, "separate": 2.5}
 
 STOP_RE = re.compile(r"stopped at t = ([0-9.eE+-]+) s: (\w+) after ([0-9.]+) s wall, (\d+) ticks, "
                      r"lockstep wait ([0-9.]+) us/tick"
@@ -47,20 +53,25 @@ def run_batch(case: str, duration_s: float) -> dict:
 
     params = load_parameter_file(case)
     run_case(params, duration_s=0.05, control="sampled", progress=False)  # JIT warm-up
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = run_case(params, duration_s=duration_s, control="sampled", progress=False)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    ticks = round(duration_s / params.control_period_s)
     return {"wall_s": wall, "stop_reason": result.summary.get("stop_reason"),
-            "control_period_s": params.control_period_s}
+            "control_period_s": params.control_period_s, "ticks": ticks,
+            "cpu_us_per_tick": {"batch": 1e6 * cpu / max(1, ticks)}}
 
 
 def run_ros(case: str, duration_s: float, workdir: Path, executor: str = "events",
             rate_hz: float = 20.0, record: bool = True, extra_env: dict | None = None,
-            sim_params: list[str] | None = None, label: str = "run") -> dict:
-    """The three nodes as processes; returns the simulator's own timing and the bag."""
+            sim_params: list[str] | None = None, label: str = "run",
+            composed: bool = False) -> dict:
+    """The service's nodes as `esail launch` starts them (three processes, or with
+    ``composed`` the one process of ``--composed``); the simulator's own timing, the
+    CPU per tick of each process over the run, and the bag."""
     from esail_ros.model.parameters import resolve_parameter_file
     from esail_ros.ros_tools.domain import reserve_domain_id
-    from esail_ros.ros_tools.launch import child_env, node_command
+    from esail_ros.ros_tools.launch import child_env, composed_command, node_command
 
     params_file = str(resolve_parameter_file(case).resolve())
     domain = reserve_domain_id()  # a private domain for this run, released at the end
@@ -77,26 +88,31 @@ def run_ros(case: str, duration_s: float, workdir: Path, executor: str = "events
     }
     if not record:
         del over["recorder"]
+    if composed:
+        commands = {"composed": composed_command(params_file, over)}
+    else:
+        commands = {n: node_command(n, params_file, over[n])
+                    for n in ("recorder", "controller", "simulator") if n in over}
+    main_proc = "composed" if composed else "simulator"  # the one that logs the stop
     procs: dict[str, subprocess.Popen] = {}
-    logs = {n: (workdir / f"{n}_{label}.log") for n in over}
+    logs = {n: (workdir / f"{n}_{label}.log") for n in commands}
     files = {n: p.open("w") for n, p in logs.items()}
+    samples: list[tuple[float, dict[str, float]]] = []  # (monotonic s, CPU s per process)
+    stop_sample = None
     try:
-        for name in [n for n in ("recorder", "controller", "simulator") if n in over]:
+        for name, command in commands.items():
             procs[name] = subprocess.Popen(
-                node_command(name, params_file, over[name]), env=env, stdout=files[name],
+                command, env=env, stdout=files[name],
                 stderr=subprocess.STDOUT, pass_fds=(domain.fd,),  # they hold it too
                 preexec_fn=((lambda: os.nice(RECORDER_NICE))
                             if name == "recorder" and RECORDER_NICE else None))
-        cpu = {}
-        while procs["simulator"].poll() is None:
-            for name, p in procs.items():
-                cpu[name] = _cpu_s(p.pid) or cpu.get(name, 0.0)
-            time.sleep(0.05)
-        time.sleep(1.0)
-        for name, p in procs.items():
-            cpu[name] = _cpu_s(p.pid) or cpu.get(name, 0.0)
+        while procs[main_proc].poll() is None:
+            samples.append((time.monotonic(), {n: _cpu_s(p.pid) for n, p in procs.items()}))
+            if stop_sample is None and "stopped at t = " in logs[main_proc].read_text():
+                stop_sample = samples[-1]
+            time.sleep(SAMPLE_PERIOD_S)
     finally:
-        for name in ("simulator", "controller", "recorder"):
+        for name in ("simulator", "controller", "recorder", "composed"):
             p = procs.get(name)
             if p is not None and p.poll() is None:
                 p.send_signal(signal.SIGINT)
@@ -107,14 +123,21 @@ def run_ros(case: str, duration_s: float, workdir: Path, executor: str = "events
         for f in files.values():
             f.close()
         domain.release()
-    text = logs["simulator"].read_text()
+    text = logs[main_proc].read_text()
     m = STOP_RE.search(text)
-    if m is None:
+    if m is None or stop_sample is None:
         raise RuntimeError(f"simulator did not stop cleanly:\n{text[-2000:]}")
-    return {"t_s": float(m.group(1)), "stop_reason": m.group(2), "wall_s": float(m.group(3)),
-            "ticks": int(m.group(4)), "wait_us": float(m.group(5)),
+    wall_s, ticks = float(m.group(3)), int(m.group(4))
+    # the sample nearest the first tick: the stop's sample less the run's wall time
+    start_t = stop_sample[0] - wall_s
+    start_sample = min(samples, key=lambda s: abs(s[0] - start_t))
+    cpu_us = {n: 1e6 * (stop_sample[1][n] - start_sample[1][n]) / max(1, ticks)
+              for n in procs}
+    return {"t_s": float(m.group(1)), "stop_reason": m.group(2), "wall_s": wall_s,
+            "ticks": ticks, "wait_us": float(m.group(5)),
             "ahead_adopted": int(m.group(6) or 0), "ahead_redone": int(m.group(7) or 0),
-            "bag": bag if record else None, "cpu_s": cpu}
+            "bag": bag if record else None, "cpu_us_per_tick": cpu_us,
+            "cpu_s": samples[-1][1] if samples else {}}
 
 
 def _cpu_s(pid: int) -> float:
@@ -155,11 +178,17 @@ def _case_with_control_period(case: str, period_s: float) -> Path:
     return out
 
 
+def _cpu_words(cpu_us: dict[str, float]) -> str:
+    return ", ".join(f"{n} {c:.0f}" for n, c in cpu_us.items())
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", default="E")
     ap.add_argument("--duration", type=float, default=100.0, help="simulated time, s")
     ap.add_argument("--rate", type=float, default=20.0, help="publish_rate_hz")
+    ap.add_argument("--no-composed", action="store_true",
+                    help="skip the composed run (esail launch --composed)")
     ap.add_argument("--compare-executors", action="store_true")
     ap.add_argument("--no-recorder-run", action="store_true",
                     help="also run without the recorder (to split the cost)")
@@ -177,37 +206,49 @@ def main(argv: list[str] | None = None) -> int:
     loopback_env(os.environ)  # as esail launch runs the nodes: DDS on loopback only
     if args.control_period is not None:
         args.case = str(_case_with_control_period(args.case, args.control_period))
-        print(f"control period {args.control_period:g} s")
+    print("load average at start: " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
 
     batch = run_batch(args.case, args.duration)
+    print(f"control period {batch['control_period_s']:g} s, {batch['ticks']} ticks, "
+          f"publishing at {args.rate:g} Hz, recorder on")
     print(f"batch  case {args.case} {args.duration:g} s sim (sampled): {batch['wall_s']:.2f} s "
-          f"wall ({batch['stop_reason']})", flush=True)
+          f"wall ({batch['stop_reason']}), CPU {batch['cpu_us_per_tick']['batch']:.0f} us/tick",
+          flush=True)
     with tempfile.TemporaryDirectory(prefix="bench_ros_") as tmp:
         work = Path(tmp)
         extra = dict(e.split("=", 1) for e in args.env)
         common = {"extra_env": extra, "rate_hz": args.rate}
         sim = list(args.sim_param)
-        runs = {"events": run_ros(args.case, args.duration, work, "events", sim_params=sim,
-                                  label="events", **common)}
+        runs = {}
+        if not args.no_composed:
+            runs["composed"] = run_ros(args.case, args.duration, work, "events",
+                                       sim_params=sim, label="composed", composed=True,
+                                       **common)
+        runs["separate"] = run_ros(args.case, args.duration, work, "events", sim_params=sim,
+                                   label="separate", **common)
         if args.compare_plain:
-            runs["events, plain (predict_commands false)"] = run_ros(
+            runs["separate, plain (predict_commands false)"] = run_ros(
                 args.case, args.duration, work, "events", label="plain",
                 sim_params=[*sim, "predict_commands:=false"], **common)
         if args.compare_executors:
-            runs["single"] = run_ros(args.case, args.duration, work, "single", sim_params=sim,
-                                     label="single", **common)
+            runs["separate, single executor"] = run_ros(
+                args.case, args.duration, work, "single", sim_params=sim, label="single",
+                **common)
         if args.no_recorder_run:
-            runs["events, no recorder"] = run_ros(args.case, args.duration, work, "events",
-                                                  record=False, sim_params=sim,
-                                                  label="norec", **common)
+            runs["separate, no recorder"] = run_ros(args.case, args.duration, work, "events",
+                                                    record=False, sim_params=sim,
+                                                    label="norec", **common)
         for kind, ros in runs.items():
             ratio = ros["wall_s"] / batch["wall_s"]
             per_tick_us = 1e6 * (ros["wall_s"] - batch["wall_s"]) / max(1, ros["ticks"])
-            print(f"ROS    lockstep, {kind} executor: {ros['wall_s']:.2f} s wall "
+            target = TARGETS.get(kind)
+            print(f"ROS    lockstep, {kind}: {ros['wall_s']:.2f} s wall "
                   f"({ros['ticks']} ticks to t = {ros['t_s']:g} s, {ros['stop_reason']})")
-            print(f"       ratio ROS / batch = {ratio:.3f}  (target <= 1.5)")
+            print(f"       ratio ROS / batch = {ratio:.3f}"
+                  + (f"  (target <= {target})" if target else ""))
             print(f"       lockstep wait (state out -> both commands in): "
                   f"{ros['wait_us']:.0f} us/tick; ROS cost over batch: {per_tick_us:.0f} us/tick")
+            print("       CPU us per tick over the run: " + _cpu_words(ros["cpu_us_per_tick"]))
             print("       CPU s per process (whole life, start-up included): " + ", ".join(
                 f"{n} {c:.2f}" for n, c in ros["cpu_s"].items()))
             print(f"       periods integrated ahead on predicted commands: "
@@ -221,17 +262,27 @@ def main(argv: list[str] | None = None) -> int:
                           f"{per_wall:.1f} msg per wall s, {size:.0f} B each")
             per_tick = {t: n for t, _, n, _, _, _ in table
                         if t in ("/clock", "/esail/hub/odom", "/esail/cmd/torque",
-                                 "/esail/cmd/thrust")}
+                                 "/esail/cmd/thrust", "/tf")}
             lost = {t: ros["ticks"] + 1 - n for t, n in per_tick.items() if n < ros["ticks"] + 1}
             print(f"       recording of the per-tick topics: "
                   f"{'complete' if not lost else f'MISSING {lost}'}")
-            if kind == "events":
+            if kind == "separate":
                 print("\n       topic                      type                                "
                       "  msgs   mean B  per sim s")
                 for topic, type_name, n, size, per_sim, _ in table:
                     print(f"       {topic:<26} {type_name:<36} {n:>6} {size:>8.0f} "
                           f"{per_sim:>9.2f}")
                 print()
+    print(f"\nsummary: case {Path(args.case).stem}, {args.duration:g} s sim, control period "
+          f"{batch['control_period_s']:g} s, recorder on")
+    print(f"  {'run':<44} {'wall s':>8} {'/ batch':>8} {'target':>7}  CPU us per tick")
+    print(f"  {'batch --control sampled':<44} {batch['wall_s']:>8.2f} {1:>8.3f} {'':>7}  "
+          + _cpu_words(batch["cpu_us_per_tick"]))
+    for kind, ros in runs.items():
+        target = TARGETS.get(kind)
+        print(f"  {kind:<44} {ros['wall_s']:>8.2f} {ros['wall_s'] / batch['wall_s']:>8.3f} "
+              f"{f'<= {target}' if target else '':>7}  " + _cpu_words(ros["cpu_us_per_tick"]))
+    print("load average at end: " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
     return 0
 
 

@@ -13,6 +13,7 @@ functions below, which import no rclpy:
 * `odometry_transforms` gives the two transforms of the service's frames
   (`FRAME_HUB_INERTIAL`): ``heliocentric`` -> ``esail_hub_inertial`` (the hub's
   position, no rotation) -> ``esail_body`` (the hub's attitude);
+* `odometry_tf_cdr` is the same bytes from one precomputed layout (every tick);
 * `odometry_pose_from_cdr` reads the stamp and pose of a serialized
   ``nav_msgs/Odometry`` without deserializing it, and `tf_message_from_odometry_cdr`
   turns such a message into the CDR of its ``/tf`` (the recorder and the bridge);
@@ -118,6 +119,52 @@ def encode_tf_message(transforms: Sequence[Transform]) -> bytes:
     return ENCAPSULATION_CDR_LE + bytes(w.body)
 
 
+@functools.lru_cache(maxsize=8)
+def _tree_layout(frames: tuple[tuple[str, str], ...]) -> tuple[struct.Struct, tuple[bytes, ...]]:
+    """A `struct.Struct` for a TFMessage of transforms between fixed ``frames`` (parent,
+    child) and the frame ids' bytes it takes: the layout of `encode_tf_message`, padding
+    included, so that one ``pack`` writes a message (~1 us instead of ~40)."""
+    fmt, size, strings = ["<I"], 4, []
+
+    def pad(to: int) -> None:
+        nonlocal size
+        n = -size % to
+        if n:
+            fmt.append(f"{n}x")
+            size += n
+
+    for parent, child in frames:
+        pad(4)
+        fmt.append("iI")
+        size += 8
+        for name in (parent, child):
+            data = name.encode("utf-8") + b"\x00"
+            pad(4)
+            fmt.append(f"I{len(data)}s")
+            size += 4 + len(data)
+            strings.append(data)
+        pad(8)
+        fmt.append("7d")
+        size += 56
+    return struct.Struct("".join(fmt)), tuple(strings)
+
+
+def odometry_tf_cdr(stamp_ns: int, hub_position_m: Sequence[float],
+                    hub_quaternion_xyzw: Sequence[float]) -> bytes:
+    """`encode_tf_message` of `odometry_transforms`, byte for byte, from one precomputed
+    layout: what the simulator and the recorder send and write at every tick."""
+    if stamp_ns < 0:
+        raise ValueError(f"negative stamp {stamp_ns} ns")
+    layout, (helio, hub1, hub2, body) = _tree_layout(
+        ((names.FRAME_HELIOCENTRIC, FRAME_HUB_INERTIAL), (FRAME_HUB_INERTIAL, names.FRAME_BODY)))
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    x, y, z = (float(v) for v in hub_position_m)
+    qx, qy, qz, qw = (float(v) for v in hub_quaternion_xyzw)
+    return ENCAPSULATION_CDR_LE + layout.pack(
+        2, sec, nanosec, len(helio), helio, len(hub1), hub1, x, y, z, 0.0, 0.0, 0.0, 1.0,
+        sec, nanosec, len(hub2), hub2, len(body), body, 0.0, 0.0, 0.0, qx, qy, qz, qw)
+
+
 def odometry_transforms(stamp_ns: int, hub_position_m: Sequence[float],
                         hub_quaternion_xyzw: Sequence[float]) -> list[Transform]:
     """The service's transform tree at one odometry message.
@@ -168,7 +215,7 @@ def tf_message_from_odometry_cdr(data: bytes) -> bytes | None:
     pose = odometry_pose_from_cdr(data)
     if pose is None or pose[0] < 0:
         return None
-    return encode_tf_message(odometry_transforms(*pose))
+    return odometry_tf_cdr(*pose)
 
 
 def recorded_tf_source(live_subscribed: bool,

@@ -282,8 +282,8 @@ class SimulatorNode(Node):
         CDR of `msgs_util.tf`, the one the recorder synthesises without tf2_msgs."""
         odom = self._odom_msg
         p, q = odom.pose.pose.position, odom.pose.pose.orientation
-        self.pub[tf.TF_TOPIC].publish(tf.encode_tf_message(tf.odometry_transforms(
-            conv.stamp_ns(odom.header.stamp), (p.x, p.y, p.z), (q.x, q.y, q.z, q.w))))
+        self.pub[tf.TF_TOPIC].publish(tf.odometry_tf_cdr(
+            conv.stamp_ns(odom.header.stamp), (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)))
 
     def _publish_clock(self) -> None:
         self.pub[names.CLOCK].publish(conv.clock_msg(self.sim.t_s, self._clock_msg))

@@ -65,6 +65,18 @@ def test_odometry_transforms_decode_to_the_values_given():
     assert (r.x, r.y, r.z, r.w) == quat
 
 
+@pytest.mark.parametrize("stamp_ns,position,quat", [
+    (0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
+    (2**31 * 1_000_000_000 - 1, (1.495978707e11, -1e-300, 7.5), (-0.5, 0.5, -0.5, 0.5)),
+    (123_456_789, (-3.0, 2.0, -1.0), (1.0, 0.0, 0.0, 0.0)),
+])
+def test_precomputed_layout_is_the_general_encoding(stamp_ns, position, quat):
+    assert tf.odometry_tf_cdr(stamp_ns, position, quat) == tf.encode_tf_message(
+        tf.odometry_transforms(stamp_ns, position, quat))
+    with pytest.raises(ValueError, match="negative stamp"):
+        tf.odometry_tf_cdr(-1, position, quat)
+
+
 @pytest.mark.parametrize("frames", [("a", "bc"), ("abc", "d"), ("", "esail_body_x")])
 def test_alignment_with_odd_frame_lengths(frames):
     # string lengths that leave every residue mod 8 before the float64 fields
