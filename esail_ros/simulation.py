@@ -166,6 +166,8 @@ class Simulation:
         self._memory = allocate_memory(s, nodes, self.params.tether_count,
                                        self.params.jacobian_reuse_steps)
         self._work = allocate_step_work(s, nodes, self.params.tether_count)
+        #: a StepWork no one uses, for the next fork (`adopt` leaves the one it replaces)
+        self._spare_work = None
 
     #: The attributes that advance(), jam() and reset() change: fork() copies them,
     #: adopt() takes them over; everything else is set up once and only read.
@@ -191,8 +193,15 @@ class Simulation:
             elif name == "_memory":
                 value = copy_memory(value)
             setattr(other, name, value)
-        other._work = allocate_step_work(self.params.stages, self.state.x.shape[0],
-                                         self.params.tether_count)
+        # scratch of its own: the spare one if it fits this layout (StepWork keeps nothing
+        # between calls), else new; a fork per control period would otherwise allocate
+        # ~50 arrays each time
+        spare, self._spare_work = self._spare_work, None
+        other._spare_work = None
+        if spare is None or spare.du_a.shape != self._work.du_a.shape:
+            spare = allocate_step_work(self.params.stages, self.state.x.shape[0],
+                                       self.params.tether_count)
+        other._work = spare
         return other
 
     def adopt(self, other: Simulation) -> None:
@@ -201,7 +210,7 @@ class Simulation:
             raise ValueError("adopt() takes a fork of this simulation")
         for name in self.EVOLVING:
             setattr(self, name, getattr(other, name))
-        self._work = other._work
+        self._spare_work, self._work = self._work, other._work
 
     @property
     def t_s(self) -> float:

@@ -139,12 +139,8 @@ def odometry(t_s: float, hub_position_m: np.ndarray, hub_quaternion_xyzw: np.nda
     x, y, z, w = (float(c) for c in hub_quaternion_xyzw)
     o = msg.pose.pose.orientation
     o.x, o.y, o.z, o.w = x, y, z, w
-    vx, vy, vz = (float(c) for c in hub_velocity_mps)
-    # v_body = R(q)^T v (plain floats: this runs at every control tick)
     lin = msg.twist.twist.linear
-    lin.x = (1 - 2 * (y * y + z * z)) * vx + 2 * (x * y + z * w) * vy + 2 * (x * z - y * w) * vz
-    lin.y = 2 * (x * y - z * w) * vx + (1 - 2 * (x * x + z * z)) * vy + 2 * (y * z + x * w) * vz
-    lin.z = 2 * (x * z + y * w) * vx + 2 * (y * z - x * w) * vy + (1 - 2 * (x * x + y * y)) * vz
+    lin.x, lin.y, lin.z = wire.velocity_in_body((x, y, z, w), hub_velocity_mps)
     ang = msg.twist.twist.angular
     ang.x, ang.y, ang.z = (float(c) for c in hub_omega_body_radps)
     return msg

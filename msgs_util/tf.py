@@ -31,7 +31,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from . import names, schemas
-from .wire import ENCAPSULATION_CDR_LE
+from .wire import ENCAPSULATION_CDR_LE, odometry_from_cdr
 
 TF_TOPIC = "/tf"
 TF_MESSAGE_TYPE = "tf2_msgs/msg/TFMessage"
@@ -182,28 +182,10 @@ def odometry_transforms(stamp_ns: int, hub_position_m: Sequence[float],
 
 
 def odometry_pose_from_cdr(data: bytes) -> tuple[int, tuple[float, ...], tuple[float, ...]] | None:
-    """(stamp ns, position (x, y, z) m, orientation (x, y, z, w)) of a serialized Odometry.
-
-    ``data`` is the CDR (XCDR1, either byte order) of a ``nav_msgs/Odometry``: after the
-    encapsulation header come the header's stamp and frame id, the child frame id, then,
-    8-aligned, ``pose.pose``'s 7 float64. None if ``data`` is not plain CDR or too short.
-    """
-    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
-        return None
-    order = "<" if data[1] == 1 else ">"
-    body = memoryview(data)[4:]  # alignment counts from here
-    try:
-        sec, nanosec = struct.unpack_from(order + "iI", body, 0)
-        offset = 8
-        for _ in range(2):  # header.frame_id, child_frame_id (length counts the NUL)
-            offset += -offset % 4
-            (length,) = struct.unpack_from(order + "I", body, offset)
-            offset += 4 + length
-        offset += -offset % 8
-        values = struct.unpack_from(order + "7d", body, offset)
-    except struct.error:
-        return None
-    return sec * 1_000_000_000 + nanosec, values[0:3], values[3:7]
+    """(stamp ns, position (x, y, z) m, orientation (x, y, z, w)) of a serialized Odometry
+    (`msgs_util.wire.odometry_from_cdr`); None if ``data`` cannot be read."""
+    odom = odometry_from_cdr(data)
+    return None if odom is None else (odom.stamp_ns, odom.position_m, odom.quaternion_xyzw)
 
 
 def tf_message_from_odometry_cdr(data: bytes) -> bytes | None:

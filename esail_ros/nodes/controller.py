@@ -5,6 +5,12 @@ sampled PD torque and the thrust per tether with the same pure functions as the
 batch run (`esail_ros.control.laws`) and publishes them stamped with the state's
 stamp, which is what the simulator waits for in lockstep. A tether reported
 jammed on /esail/fault/status gets zero thrust.
+
+The odometry is taken serialized and read with `msgs_util.wire.odometry_from_cdr`, and
+the commands are published serialized (`wire.wrench_stamped_cdr`, `wire.joint_state_cdr`):
+the same float64 values as typed messages, without rclpy building the odometry's two
+36-element covariances or converting messages in Python at every tick (hundreds of us
+on a busy machine, all on the lockstep's round trip).
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from msgs_util import conversions as conv
-from msgs_util import names, qos
+from msgs_util import names, qos, wire
 
 from . import (
     bare_name_overrides,
@@ -46,6 +52,7 @@ def make_node(argv: Sequence[str]):
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
     from rclpy.parameter import Parameter
+    from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     from std_msgs.msg import UInt8MultiArray
 
@@ -67,12 +74,12 @@ def make_node(argv: Sequence[str]):
             self.jammed = np.zeros(self.m, dtype=bool)
             self.pub_torque = self.create_publisher(WrenchStamped, names.CMD_TORQUE, qos.COMMAND)
             self.pub_thrust = self.create_publisher(JointState, names.CMD_THRUST, qos.COMMAND)
-            self.create_subscription(Odometry, names.HUB_ODOM, self._on_odom, qos.STATE)
+            self.create_subscription(Odometry, names.HUB_ODOM, self._on_odom, qos.STATE,
+                                     raw=True)
             self.create_subscription(UInt8MultiArray, names.FAULT_STATUS, self._on_status,
                                      qos.FAULT_STATUS)
             self.answered = 0
-            self._torque_msg = conv.torque_command(0.0, np.zeros(3))
-            self._thrust_msg = conv.thrust_command(0.0, np.zeros(self.m))
+            self.joint_names = [names.tether_joint_name(j) for j in range(self.m)]
             self.get_logger().info(f"sampled PD for {self.m} tethers, period "
                                    f"{self.params.control_period_s} s")
 
@@ -82,18 +89,23 @@ def make_node(argv: Sequence[str]):
                 self.get_logger().info(f"tether {j + 1} jammed: its thrust is off")
             self.jammed = jammed
 
-        def _on_odom(self, msg) -> None:
-            hub = conv.hub_state_from_odometry(msg)
+        def _on_odom(self, data: bytes) -> None:
+            odom = wire.odometry_from_cdr(data)
+            if odom is None:  # not plain CDR (another encoding): rclpy reads it
+                hub = conv.hub_state_from_odometry(deserialize_message(data, Odometry))
+                odom = wire.OdometryFields(hub["t_ns"], *(tuple(hub[k].tolist()) for k in (
+                    "position_m", "quaternion_xyzw", "velocity_body_mps", "omega_body_radps")))
+            # the arrays and t_s of conv.hub_state_from_odometry, so the law's input is
+            # what the batch run and the simulator's prediction use, bit for bit
             torque, thrust = sampled_commands(
-                self.law, self.params, hub["t_s"], hub["quaternion_xyzw"],
-                hub["omega_body_radps"], hub["position_m"], self.jammed)
-            out_t, out_f = self._torque_msg, self._thrust_msg  # reused: this runs every tick
-            out_t.header.stamp = out_f.header.stamp = msg.header.stamp
-            tq = out_t.wrench.torque
-            tq.x, tq.y, tq.z = float(torque[0]), float(torque[1]), float(torque[2])
-            out_f.effort = thrust.tolist()
-            self.pub_thrust.publish(out_f)
-            self.pub_torque.publish(out_t)
+                self.law, self.params, odom.stamp_ns / wire.NS_PER_S,
+                np.array(odom.quaternion_xyzw), np.array(odom.omega_radps),
+                np.array(odom.position_m), self.jammed)
+            # both stamped with the state's stamp, the torque in esail_body, force zero
+            self.pub_thrust.publish(wire.joint_state_cdr(odom.stamp_ns, "", self.joint_names,
+                                                         effort=thrust.tolist()))
+            self.pub_torque.publish(wire.wrench_stamped_cdr(
+                odom.stamp_ns, names.FRAME_BODY, (0.0, 0.0, 0.0), torque.tolist()))
             self.answered += 1
 
     return ControllerNode()

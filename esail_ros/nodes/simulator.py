@@ -35,6 +35,7 @@ from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import UInt8, UInt8MultiArray
@@ -56,7 +57,7 @@ from esail_ros.model.parameters import ParameterError
 from esail_ros.service_core import OK, WARN
 from esail_ros.simulation import Simulation
 from msgs_util import conversions as conv
-from msgs_util import names, qos, tf
+from msgs_util import names, qos, tf, wire
 
 from . import (
     bare_name_overrides,
@@ -173,10 +174,12 @@ class SimulatorNode(Node):
             self.pub[tf.TF_TOPIC] = self.create_publisher(
                 tf_class, tf.TF_TOPIC, qos.profile_for(tf.TF_TOPIC))
             self.topic_types[tf.TF_TOPIC] = tf.TF_MESSAGE_TYPE
+        # commands taken serialized and read by msgs_util.wire (every tick, on the
+        # lockstep's round trip), rclpy's deserialization for what is not plain CDR
         self.create_subscription(WrenchStamped, names.CMD_TORQUE, self._on_torque,
-                                 qos.COMMAND)
+                                 qos.COMMAND, raw=True)
         self.create_subscription(JointState, names.CMD_THRUST, self._on_thrust,
-                                 qos.COMMAND)
+                                 qos.COMMAND, raw=True)
         self.create_subscription(UInt8, names.FAULT_JAM, self._on_jam, qos.FAULT_JAM)
         self.create_service(SetBool, names.SRV_PAUSE, self._srv_pause)
         self.create_service(Trigger, names.SRV_STEP, self._srv_step)
@@ -200,9 +203,9 @@ class SimulatorNode(Node):
         self._hold_ticker = self.create_timer(
             self.tc_s / (pace if pace else 1.0), self._on_ticker, clock=wall)
         self._hold_ticker.cancel()
-        self._odom_msg = conv.odometry(0.0, np.zeros(3), np.array([0, 0, 0, 1.0]),
-                                       np.zeros(3), np.zeros(3))
-        self._clock_msg = conv.clock_msg(0.0)
+        #: the values of the odometry last sent (its prediction and its /tf read them)
+        self._odom = wire.OdometryFields(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0),
+                                         (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self._markers_msg = None  # reused while no tether divides
         self.run = core.RunState()
         self._reset_run_state()
@@ -269,32 +272,36 @@ class SimulatorNode(Node):
         return conv.ns_from_s(self.sim.t_s)
 
     def _publish_odom(self) -> None:
+        """The odometry (frame heliocentric, child esail_body; twist in the body frame),
+        published serialized from one precomputed layout (`msgs_util.wire.odometry_cdr`:
+        what rclpy would serialize, without a typed fill and conversion every tick)."""
         st = self.sim.state
-        t = self.sim.t_s
+        quat = tuple(float(c) for c in hub_quaternion_xyzw(st))
+        self._odom = odom = wire.OdometryFields(
+            self.t_ns, tuple(float(c) for c in st.hub[0:3]), quat,
+            wire.velocity_in_body(quat, st.hub[3:6]), tuple(float(c) for c in st.hub[9:12]))
         # odometry first: the controller answers it while /clock goes out
-        self.pub[names.HUB_ODOM].publish(conv.odometry(
-            t, st.hub[0:3], hub_quaternion_xyzw(st), st.hub[3:6], st.hub[9:12],
-            out=self._odom_msg))
+        self.pub[names.HUB_ODOM].publish(wire.odometry_cdr(
+            odom.stamp_ns, names.FRAME_HELIOCENTRIC, names.FRAME_BODY, *odom[1:]))
         self.last_odom_wall = time.monotonic()
 
     def _publish_tf(self) -> None:
         """/tf of the odometry just sent (same stamp, same pose), if published live: the
         CDR of `msgs_util.tf`, the one the recorder synthesises without tf2_msgs."""
-        odom = self._odom_msg
-        p, q = odom.pose.pose.position, odom.pose.pose.orientation
-        self.pub[tf.TF_TOPIC].publish(tf.odometry_tf_cdr(
-            conv.stamp_ns(odom.header.stamp), (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)))
+        odom = self._odom
+        self.pub[tf.TF_TOPIC].publish(tf.odometry_tf_cdr(odom.stamp_ns, odom.position_m,
+                                                         odom.quaternion_xyzw))
 
     def _publish_clock(self) -> None:
-        self.pub[names.CLOCK].publish(conv.clock_msg(self.sim.t_s, self._clock_msg))
+        self.pub[names.CLOCK].publish(wire.clock_cdr(self.t_ns))
 
     def _predict_commands(self) -> tuple[np.ndarray, np.ndarray]:
         """What the controller answers to the odometry just sent (same law, same
         message, the jam status it was sent)."""
-        hub = conv.hub_state_from_odometry(self._odom_msg)
-        return sampled_commands(self._law, self.params, hub["t_s"], hub["quaternion_xyzw"],
-                                hub["omega_body_radps"], hub["position_m"],
-                                self.sim.jammed)
+        odom = self._odom  # the float64s the controller reads (wire.odometry_from_cdr)
+        return sampled_commands(self._law, self.params, odom.stamp_ns / wire.NS_PER_S,
+                                np.array(odom.quaternion_xyzw), np.array(odom.omega_radps),
+                                np.array(odom.position_m), self.sim.jammed)
 
     def _publish_tick(self, force_all: bool = False, clock_sent: bool = False) -> None:
         """State of tick t_k: odometry always, the rest when due (or forced); /clock
@@ -507,16 +514,24 @@ class SimulatorNode(Node):
         if not self.lockstep and self.watch.timed_out:
             self._resume_after_timeout()
 
-    def _on_torque(self, msg) -> None:
-        t = msg.wrench.torque
-        stamp_ns = conv.stamp_ns(msg.header.stamp)
+    def _on_torque(self, data: bytes) -> None:
+        cmd = wire.wrench_stamped_from_cdr(data)
+        if cmd is None:
+            msg = deserialize_message(data, WrenchStamped)
+            t = msg.wrench.torque
+            cmd = (conv.stamp_ns(msg.header.stamp), msg.header.frame_id, (), (t.x, t.y, t.z))
+        stamp_ns, frame_id, _force, torque = cmd
         self._on_command("torque", stamp_ns, self.gate.check_torque(
-            stamp_ns, msg.header.frame_id, (t.x, t.y, t.z), self.commands.tick_ns))
+            stamp_ns, frame_id, torque, self.commands.tick_ns))
 
-    def _on_thrust(self, msg) -> None:
-        stamp_ns = conv.stamp_ns(msg.header.stamp)
+    def _on_thrust(self, data: bytes) -> None:
+        cmd = wire.joint_state_from_cdr(data)
+        if cmd is None:
+            msg = deserialize_message(data, JointState)
+            cmd = (conv.stamp_ns(msg.header.stamp), "", list(msg.name), (), (), msg.effort)
+        stamp_ns, _frame, joint_names, _position, _velocity, effort = cmd
         self._on_command("thrust", stamp_ns, self.gate.check_thrust(
-            stamp_ns, msg.name, msg.effort, self.commands.tick_ns))
+            stamp_ns, joint_names, effort, self.commands.tick_ns))
 
     def _on_command(self, kind: str, stamp_ns: int, value) -> None:
         """A command checked by the gate: a refused one never reaches the simulation;

@@ -176,13 +176,145 @@ def test_diagnostic_values_are_the_same_from_rclpy_and_mcap_ros2():
     assert wire.diagnostic_values(_mcap_ros2_decode(msg)) == want
 
 
+def _odometry(frames: tuple[str, str], sec: int, nanosec: int) -> Odometry:
+    msg = _stamped(Odometry, sec, nanosec)
+    msg.header.frame_id, msg.child_frame_id = frames
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    p.x, p.y, p.z = 1.495978707e11, -2.5e-3, 7.0
+    q.x, q.y, q.z, q.w = 0.01, -0.02, 0.7, 0.7137
+    msg.pose.covariance = [float(i) for i in range(36)]  # between pose and twist
+    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+    lin.x, lin.y, lin.z = 29784.7, -1.25, 3e-7
+    ang.x, ang.y, ang.z = 1.9e-7, -4e-9, 0.0083776
+    msg.twist.covariance = [-1.0] * 36
+    return msg
+
+
+def _odometry_be(msg: Odometry) -> bytes:
+    """Big-endian CDR of ``msg``, by hand (rclpy writes little endian here)."""
+    body = bytearray(struct.pack(">iI", msg.header.stamp.sec, msg.header.stamp.nanosec))
+    for text in (msg.header.frame_id, msg.child_frame_id):
+        data = text.encode() + b"\x00"
+        body += b"\x00" * (-len(body) % 4) + struct.pack(">I", len(data)) + data
+    body += b"\x00" * (-len(body) % 8)
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+    body += struct.pack(">7d36d6d36d", p.x, p.y, p.z, q.x, q.y, q.z, q.w,
+                        *msg.pose.covariance, lin.x, lin.y, lin.z, ang.x, ang.y, ang.z,
+                        *msg.twist.covariance)
+    return wire.ENCAPSULATION_CDR_BE + bytes(body)
+
+
+@pytest.mark.parametrize("frames", [("heliocentric", "esail_body"), ("", ""), ("ab", "c"),
+                                    ("abcdefg", "h" * 9)])
+@pytest.mark.parametrize("sec,nanosec", STAMPS)
+def test_odometry_from_cdr_reads_what_rclpy_reads(frames, sec, nanosec):
+    msg = _odometry(frames, sec, nanosec)
+    for data in (serialize_message(msg), _odometry_be(msg)):
+        back = deserialize_message(data, Odometry)  # the reference: rclpy's reading
+        p, q = back.pose.pose.position, back.pose.pose.orientation
+        lin, ang = back.twist.twist.linear, back.twist.twist.angular
+        assert wire.odometry_from_cdr(data) == (
+            sec * 1_000_000_000 + nanosec, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w),
+            (lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z))
+        assert wire.odometry_from_cdr(data)[4][2] == 0.0083776
+
+
+def test_odometry_from_cdr_refuses_what_it_cannot_read():
+    data = serialize_message(_odometry(("heliocentric", "esail_body"), 1, 2))
+    assert wire.odometry_from_cdr(data[:-36 * 8 - 1]) is None  # cut inside the twist
+    assert wire.odometry_from_cdr(b"\x00\x07" + data[2:]) is None  # not plain CDR
+    assert wire.odometry_from_cdr(data[:11]) is None
+
+
+def _same_message(data: bytes, msg) -> bool:
+    """``data`` is ``msg`` as rclpy reads it back, and mcap_ros2 too. (Not compared with
+    rclpy's bytes: it leaves padding bytes unset and may add a few after the message.)"""
+    return deserialize_message(data, type(msg)) == msg and data[:4] == \
+        wire.ENCAPSULATION_CDR_LE and _mcap_ros2_decode_bytes(msg, data) is not None
+
+
+def _mcap_ros2_decode_bytes(msg, data: bytes):
+    type_name = type(msg).__module__.split(".")[0] + "/msg/" + type(msg).__name__
+    schema = Schema(id=1, name=type_name, encoding=schemas.SCHEMA_ENCODING,
+                    data=schemas.schema_text(type_name).encode())
+    return DecoderFactory().decoder_for("cdr", schema)(data)
+
+
+@pytest.mark.parametrize("sec,nanosec", [s for s in STAMPS if s[0] >= 0])
+def test_tick_messages_precomputed_are_what_rclpy_serializes(sec, nanosec):
+    """The raw messages of every tick read back by rclpy as the typed messages."""
+    from msgs_util import conversions as conv
+
+    ns = sec * 1_000_000_000 + nanosec
+    t_s = ns / 1e9
+    clock = conv.clock_msg(0.0)
+    clock.clock = Time(sec=sec, nanosec=nanosec)
+    assert _same_message(wire.clock_cdr(ns), clock)
+
+    pos, quat = (1.495978707e11, -2.5e-3, 7.0), (0.01, -0.02, 0.7, 0.7137)
+    vel, omega = (29784.7, -1.25, 3e-7), (1.9e-7, -4e-9, 0.0083776)
+    odom = conv.odometry(0.0, np.array(pos), np.array(quat), np.array(vel), np.array(omega))
+    odom.header.stamp = Time(sec=sec, nanosec=nanosec)
+    for frames in (("heliocentric", "esail_body"), ("", "abc"), ("odd_len", "")):
+        odom.header.frame_id, odom.child_frame_id = frames
+        assert _same_message(wire.odometry_cdr(
+            ns, *frames, pos, quat, wire.velocity_in_body(quat, vel), omega), odom), frames
+    # and the reader gives back what was written
+    assert wire.odometry_from_cdr(serialize_message(odom))[1:3] == (pos, quat)
+
+    for frame in ("esail_body", "", "abcd"):
+        torque = conv.torque_command(t_s, np.array([1e-3, -2.0, 3.5]), frame_id=frame)
+        torque.header.stamp = Time(sec=sec, nanosec=nanosec)
+        assert _same_message(
+            wire.wrench_stamped_cdr(ns, frame, (0.0, 0.0, 0.0), (1e-3, -2.0, 3.5)), torque)
+
+    for m in (1, 4, 9):
+        thrust = np.linspace(0.0, 0.005, m)
+        msg = conv.thrust_command(0.0, thrust)
+        msg.header.stamp = Time(sec=sec, nanosec=nanosec)
+        assert _same_message(wire.joint_state_cdr(ns, "", list(msg.name), effort=thrust),
+                             msg), m
+    # every sequence filled, names of every length residue
+    msg = JointState(name=["a", "bb", "ccc", "dddd"], position=[1.0, 2.0, 3.0, 4.0],
+                     velocity=[-1.0, 0.5, 0.25, 0.0], effort=[])
+    msg.header.stamp, msg.header.frame_id = Time(sec=sec, nanosec=nanosec), "f"
+    assert _same_message(wire.joint_state_cdr(ns, "f", msg.name, msg.position, msg.velocity),
+                         msg)
+
+
+@pytest.mark.parametrize("sec,nanosec", STAMPS)
+def test_commands_from_cdr_read_what_rclpy_serialized(sec, nanosec):
+    for frame in ("esail_body", "", "abc"):
+        msg = _stamped(WrenchStamped, sec, nanosec)
+        msg.header.frame_id = frame
+        f, tq = msg.wrench.force, msg.wrench.torque
+        f.x, f.y, f.z, tq.x, tq.y, tq.z = 1.0, -2.0, 3.0, 4e-3, -5e-3, float("nan")
+        got = wire.wrench_stamped_from_cdr(serialize_message(msg))
+        assert got[:3] == (sec * 1_000_000_000 + nanosec, frame, (1.0, -2.0, 3.0))
+        assert got[3][:2] == (4e-3, -5e-3) and np.isnan(got[3][2])
+    for names_, pos, vel, eff in [
+            (["tether_1", "tether_2", "tether_3", "tether_4"], [], [], [0.005, 0, 0.005, 1]),
+            (["a", "bb", "ccc"], [1.0, 2.0, 3.0], [], [-1.0, 0.0, 2.0]),
+            ([], [], [], []), (["x"], [], [7.5], [])]:
+        msg = _stamped(JointState, sec, nanosec)
+        msg.header.frame_id = "fr"
+        msg.name, msg.position, msg.velocity, msg.effort = names_, pos, vel, eff
+        assert wire.joint_state_from_cdr(serialize_message(msg)) == (
+            sec * 1_000_000_000 + nanosec, "fr", names_, tuple(pos), tuple(vel),
+            tuple(float(e) for e in eff))
+    data = serialize_message(msg)
+    assert wire.joint_state_from_cdr(data[:-9]) is None  # cut inside the velocity
+    assert wire.wrench_stamped_from_cdr(b"\x00\x03" + data[2:]) is None
+
+
 def test_wire_writer_and_analysis_import_no_rclpy():
     """The offline analysis and the shared wire modules run where rclpy is absent."""
     code = (
         "import sys\n"
         "for name in ('rclpy', 'sensor_msgs', 'std_msgs', 'builtin_interfaces'):\n"
         "    sys.modules[name] = None  # any import of them fails\n"
-        "import msgs_util.wire, msgs_util.mcap_writer, msgs_util.bag_metadata\n"
+        "import msgs_util.wire, msgs_util.mcap_writer, msgs_util.bag_metadata, msgs_util.tf\n"
         "import esail_ros.analysis.reader, esail_ros.analysis.cli\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=child_env(),
