@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from msgs_util import conversions as conv
-from msgs_util import names, qos
+from msgs_util import names, qos, wire
 
 from .conftest import needs_core, ros_env, short_params
 
@@ -33,9 +33,14 @@ def test_two_namespaced_services_on_one_domain_do_not_cross(tmp_path, procs, pee
     n = peer.node
     for ns in speeds:
         box = seen[ns]
-        n.create_subscription(Odometry, f"/{ns}/{names.HUB_ODOM}", box["odom"].append, qos.STATE)
-        n.create_subscription(WrenchStamped, f"/{ns}/{names.CMD_TORQUE}", box["torque"].append,
-                              qos.COMMAND)
+        # the stamps only, taken serialized: this node must keep up with two services
+        # stepping at full speed (a reader more than a history depth behind loses states)
+        n.create_subscription(Odometry, f"/{ns}/{names.HUB_ODOM}",
+                              lambda d, b=box: b["odom"].append(wire.cdr_stamp_ns(d)),
+                              qos.STATE, raw=True)
+        n.create_subscription(WrenchStamped, f"/{ns}/{names.CMD_TORQUE}",
+                              lambda d, b=box: b["torque"].append(wire.cdr_stamp_ns(d)),
+                              qos.COMMAND, raw=True)
         n.create_subscription(JointState, f"/{ns}/{names.TETHER_REELS}", box["reels"].append,
                               qos.STATE)
         n.create_subscription(UInt8MultiArray, f"/{ns}/{names.FAULT_STATUS}",
@@ -52,7 +57,7 @@ def test_two_namespaced_services_on_one_domain_do_not_cross(tmp_path, procs, pee
 
     def t_s(ns: str) -> float:
         odom = seen[ns]["odom"]
-        return conv.stamp_s(odom[-1].header.stamp) if odom else -1.0
+        return odom[-1] * 1e-9 if odom else -1.0
 
     assert peer.spin(150, lambda: min(t_s("a"), t_s("b")) >= 0.3), (
         procs.log("simulator_a") + procs.log("simulator_b"))
@@ -62,9 +67,18 @@ def test_two_namespaced_services_on_one_domain_do_not_cross(tmp_path, procs, pee
     assert {"a", "b"} <= hardware_ids
 
     # the jam tool reaches the service it names, only it
-    jam = subprocess.run([sys.executable, "-m", "esail_ros.ros_tools.jam", "1", "--namespace",
-                          "b"], env=ros_env(), text=True, capture_output=True, timeout=60)
-    assert jam.returncode == 0, jam.stdout + jam.stderr
+    # (spinning meanwhile: a reader left unspun for seconds falls more than its history
+    # depth behind two services stepping at full speed, and loses their oldest states)
+    jam = subprocess.Popen([sys.executable, "-m", "esail_ros.ros_tools.jam", "1",
+                            "--namespace", "b"], env=ros_env(), text=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        peer.spin(60, lambda: jam.poll() is not None)
+    finally:
+        if jam.poll() is None:
+            jam.kill()
+        out = jam.communicate(timeout=10)[0]
+    assert jam.returncode == 0, out
     assert peer.spin(10, lambda: seen["b"]["status"] and seen["b"]["status"][-1][0] == 1)
     peer.spin(1.0)
     assert seen["a"]["status"] and all(s == [0, 0, 0, 0] for s in seen["a"]["status"])
@@ -78,8 +92,7 @@ def test_two_namespaced_services_on_one_domain_do_not_cross(tmp_path, procs, pee
         procs.stop(f"simulator_{ns}")
     peer.spin(1.0)
     for ns in speeds:
-        states = [conv.stamp_ns(m.header.stamp) for m in seen[ns]["odom"]]
-        answers = [conv.stamp_ns(m.header.stamp) for m in seen[ns]["torque"]]
+        states, answers = seen[ns]["odom"], seen[ns]["torque"]
         assert len(states) >= 60 and set(answers) <= set(states), ns
         assert abs(len(answers) - len(states)) <= 5, (ns, len(answers), len(states))
     # tether 2 (not jammed) has deployed at its own service's speed all along
