@@ -61,6 +61,19 @@ def message_class(type_name: str) -> type:
 
 
 # ---------------------------------------------------------------- time
+def tf_message_class() -> type | None:
+    """``tf2_msgs/msg/TFMessage`` if tf2_msgs is importable (a full ROS install), else None.
+
+    The one place that tries the import: the simulator publishes ``/tf`` live and the
+    recorder subscribes to it only with this class; without it (the pip wheels have no
+    tf2_msgs) the recorder synthesises ``/tf`` from the odometry (`msgs_util.tf`).
+    """
+    try:
+        return message_class("tf2_msgs/msg/TFMessage")
+    except (ImportError, ValueError):
+        return None
+
+
 def ns_from_s(t_s: float) -> int:
     """Seconds -> integer nanoseconds (rounded to nearest)."""
     return int(round(float(t_s) * NS_PER_S))
@@ -126,12 +139,8 @@ def odometry(t_s: float, hub_position_m: np.ndarray, hub_quaternion_xyzw: np.nda
     x, y, z, w = (float(c) for c in hub_quaternion_xyzw)
     o = msg.pose.pose.orientation
     o.x, o.y, o.z, o.w = x, y, z, w
-    vx, vy, vz = (float(c) for c in hub_velocity_mps)
-    # v_body = R(q)^T v (plain floats: this runs at every control tick)
     lin = msg.twist.twist.linear
-    lin.x = (1 - 2 * (y * y + z * z)) * vx + 2 * (x * y + z * w) * vy + 2 * (x * z - y * w) * vz
-    lin.y = 2 * (x * y - z * w) * vx + (1 - 2 * (x * x + z * z)) * vy + 2 * (y * z + x * w) * vz
-    lin.z = 2 * (x * z + y * w) * vx + 2 * (y * z - x * w) * vy + (1 - 2 * (x * x + y * y)) * vz
+    lin.x, lin.y, lin.z = wire.velocity_in_body((x, y, z, w), hub_velocity_mps)
     ang = msg.twist.twist.angular
     ang.x, ang.y, ang.z = (float(c) for c in hub_omega_body_radps)
     return msg

@@ -12,18 +12,26 @@ functions below, which import no rclpy:
   endian, the encapsulation ``00 01 00 00`` that rmw_fastrtps writes);
 * `odometry_transforms` gives the two transforms of the service's frames
   (`FRAME_HUB_INERTIAL`): ``heliocentric`` -> ``esail_hub_inertial`` (the hub's
-  position, no rotation) -> ``esail_body`` (the hub's attitude).
+  position, no rotation) -> ``esail_body`` (the hub's attitude);
+* `odometry_tf_cdr` is the same bytes from one precomputed layout (every tick);
+* `odometry_pose_from_cdr` reads the stamp and pose of a serialized
+  ``nav_msgs/Odometry`` without deserializing it, and `tf_message_from_odometry_cdr`
+  turns such a message into the CDR of its ``/tf`` (the recorder and the bridge);
+* `recorded_tf_source` is the recorder's choice between the simulator's live ``/tf``
+  (a full ROS install, where tf2_msgs is importable) and the one synthesised here.
+
+The frames and which way the quaternion maps are in docs/service.md (Frames).
 """
 
 from __future__ import annotations
 
 import functools
 import struct
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from . import names, schemas
-from .wire import ENCAPSULATION_CDR_LE
+from .wire import ENCAPSULATION_CDR_LE, odometry_from_cdr
 
 TF_TOPIC = "/tf"
 TF_MESSAGE_TYPE = "tf2_msgs/msg/TFMessage"
@@ -31,6 +39,9 @@ TF_MESSAGE_TYPE = "tf2_msgs/msg/TFMessage"
 TF_MESSAGE_DEFINITION = "geometry_msgs/TransformStamped[] transforms\n"
 #: Frame at the hub's centre of mass with the heliocentric axes (not rotating).
 FRAME_HUB_INERTIAL = "esail_hub_inertial"
+#: `recorded_tf_source`: the simulator's own /tf is recorded / /tf is made from odometry.
+TF_LIVE = "live"
+TF_SYNTHESISED = "synthesised"
 
 
 @functools.lru_cache(maxsize=1)
@@ -108,6 +119,52 @@ def encode_tf_message(transforms: Sequence[Transform]) -> bytes:
     return ENCAPSULATION_CDR_LE + bytes(w.body)
 
 
+@functools.lru_cache(maxsize=8)
+def _tree_layout(frames: tuple[tuple[str, str], ...]) -> tuple[struct.Struct, tuple[bytes, ...]]:
+    """A `struct.Struct` for a TFMessage of transforms between fixed ``frames`` (parent,
+    child) and the frame ids' bytes it takes: the layout of `encode_tf_message`, padding
+    included, so that one ``pack`` writes a message (~1 us instead of ~40)."""
+    fmt, size, strings = ["<I"], 4, []
+
+    def pad(to: int) -> None:
+        nonlocal size
+        n = -size % to
+        if n:
+            fmt.append(f"{n}x")
+            size += n
+
+    for parent, child in frames:
+        pad(4)
+        fmt.append("iI")
+        size += 8
+        for name in (parent, child):
+            data = name.encode("utf-8") + b"\x00"
+            pad(4)
+            fmt.append(f"I{len(data)}s")
+            size += 4 + len(data)
+            strings.append(data)
+        pad(8)
+        fmt.append("7d")
+        size += 56
+    return struct.Struct("".join(fmt)), tuple(strings)
+
+
+def odometry_tf_cdr(stamp_ns: int, hub_position_m: Sequence[float],
+                    hub_quaternion_xyzw: Sequence[float]) -> bytes:
+    """`encode_tf_message` of `odometry_transforms`, byte for byte, from one precomputed
+    layout: what the simulator and the recorder send and write at every tick."""
+    if stamp_ns < 0:
+        raise ValueError(f"negative stamp {stamp_ns} ns")
+    layout, (helio, hub1, hub2, body) = _tree_layout(
+        ((names.FRAME_HELIOCENTRIC, FRAME_HUB_INERTIAL), (FRAME_HUB_INERTIAL, names.FRAME_BODY)))
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    x, y, z = (float(v) for v in hub_position_m)
+    qx, qy, qz, qw = (float(v) for v in hub_quaternion_xyzw)
+    return ENCAPSULATION_CDR_LE + layout.pack(
+        2, sec, nanosec, len(helio), helio, len(hub1), hub1, x, y, z, 0.0, 0.0, 0.0, 1.0,
+        sec, nanosec, len(hub2), hub2, len(body), body, 0.0, 0.0, 0.0, qx, qy, qz, qw)
+
+
 def odometry_transforms(stamp_ns: int, hub_position_m: Sequence[float],
                         hub_quaternion_xyzw: Sequence[float]) -> list[Transform]:
     """The service's transform tree at one odometry message.
@@ -122,3 +179,46 @@ def odometry_transforms(stamp_ns: int, hub_position_m: Sequence[float],
         Transform(stamp_ns, FRAME_HUB_INERTIAL, names.FRAME_BODY, (0.0, 0.0, 0.0),
                   tuple(hub_quaternion_xyzw)),
     ]
+
+
+def odometry_pose_from_cdr(data: bytes) -> tuple[int, tuple[float, ...], tuple[float, ...]] | None:
+    """(stamp ns, position (x, y, z) m, orientation (x, y, z, w)) of a serialized Odometry
+    (`msgs_util.wire.odometry_from_cdr`); None if ``data`` cannot be read."""
+    odom = odometry_from_cdr(data)
+    return None if odom is None else (odom.stamp_ns, odom.position_m, odom.quaternion_xyzw)
+
+
+def tf_message_from_odometry_cdr(data: bytes) -> bytes | None:
+    """CDR of the ``/tf`` message (`odometry_transforms`) of one serialized Odometry.
+
+    Stamped with the odometry's stamp; None if ``data`` cannot be read or its stamp is
+    negative (the service's stamps are simulation times >= 0).
+    """
+    pose = odometry_pose_from_cdr(data)
+    if pose is None or pose[0] < 0:
+        return None
+    return odometry_tf_cdr(*pose)
+
+
+def recorded_tf_source(live_subscribed: bool,
+                       tf_publishers: Iterable[tuple[str, str, str]],
+                       namespace: str = names.DEFAULT_NAMESPACE,
+                       simulator_node: str = names.SIMULATOR_NODE) -> str:
+    """Where the recorder of ``namespace`` takes ``/tf`` from: `TF_LIVE` or `TF_SYNTHESISED`.
+
+    Live when the recorder subscribes to ``/tf`` (tf2_msgs is importable) and the graph
+    shows the service's own simulator (``simulator_node`` in ``namespace``) publishing
+    ``tf2_msgs/msg/TFMessage`` there: that /tf is recorded and none is made from the
+    odometry, so the file holds one /tf per state. Otherwise (the pip-only install, or a
+    simulator that does not publish it) /tf is synthesised from each odometry.
+
+    Parameters
+    ----------
+    live_subscribed : whether the recorder has a subscription on ``/tf``.
+    tf_publishers : (node name, node namespace, topic type) of each ``/tf`` publisher.
+    """
+    ns = names.namespace_of(namespace)
+    ours = any(node == simulator_node and names.namespace_of(node_ns) == ns
+               and topic_type == TF_MESSAGE_TYPE
+               for node, node_ns, topic_type in tf_publishers)
+    return TF_LIVE if live_subscribed and ours else TF_SYNTHESISED

@@ -7,6 +7,12 @@ stamp, which is what the simulator waits for in lockstep. With ``thrust_law:
 feedback`` it answers a tick once it has the odometry, /esail/tethers/libration and
 /esail/tethers/reels of that stamp (the simulator then sends all three every tick). A
 tether reported jammed on /esail/fault/status gets zero thrust.
+
+The odometry is taken serialized and read with `msgs_util.wire.odometry_from_cdr`, and
+the commands are published serialized (`wire.wrench_stamped_cdr`, `wire.joint_state_cdr`):
+the same float64 values as typed messages, without rclpy building the odometry's two
+36-element covariances or converting messages in Python at every tick (hundreds of us
+on a busy machine, all on the lockstep's round trip).
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from msgs_util import conversions as conv
-from msgs_util import names, qos
+from msgs_util import names, qos, wire
 
 from . import (
     bare_name_overrides,
@@ -53,6 +59,7 @@ def make_node(argv: Sequence[str]):
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
     from rclpy.parameter import Parameter
+    from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     from std_msgs.msg import UInt8MultiArray
 
@@ -86,7 +93,8 @@ def make_node(argv: Sequence[str]):
             self.pending: dict[int, dict[str, object]] = {}
             self._joints = [names.tether_joint_name(j) for j in range(self.m)]
             self._in_plane = [names.libration_joint_names(j)[0] for j in range(self.m)]
-            self.create_subscription(Odometry, names.HUB_ODOM, self._on_odom, qos.STATE)
+            self.create_subscription(Odometry, names.HUB_ODOM, self._on_odom, qos.STATE,
+                                     raw=True)
             if self.feedback:
                 self.create_subscription(JointState, names.TETHER_LIBRATION,
                                          lambda msg: self._offer("libration", msg), qos.STATE)
@@ -95,8 +103,7 @@ def make_node(argv: Sequence[str]):
             self.create_subscription(UInt8MultiArray, names.FAULT_STATUS, self._on_status,
                                      qos.FAULT_STATUS)
             self.answered = 0
-            self._torque_msg = conv.torque_command(0.0, np.zeros(3))
-            self._thrust_msg = conv.thrust_command(0.0, np.zeros(self.m))
+            self.joint_names = [names.tether_joint_name(j) for j in range(self.m)]
             self.get_logger().info(f"sampled PD for {self.m} tethers, period "
                                    f"{self.params.control_period_s} s, "
                                    f"{self.params.thrust_law} thrust")
@@ -107,15 +114,20 @@ def make_node(argv: Sequence[str]):
                 self.get_logger().info(f"tether {j + 1} jammed: its thrust is off")
             self.jammed = jammed
 
-        def _on_odom(self, msg) -> None:
+        def _on_odom(self, data: bytes) -> None:
+            odom = wire.odometry_from_cdr(data)
+            if odom is None:  # not plain CDR (another encoding): rclpy reads it
+                hub = conv.hub_state_from_odometry(deserialize_message(data, Odometry))
+                odom = wire.OdometryFields(hub["t_ns"], *(tuple(hub[k].tolist()) for k in (
+                    "position_m", "quaternion_xyzw", "velocity_body_mps", "omega_body_radps")))
             if self.feedback:
-                self._offer("odom", msg)
+                self._offer("odom", odom)
             else:
-                self._answer(msg, None)
+                self._answer(odom, None)
 
         def _offer(self, kind: str, msg) -> None:
             """A message of the tick it is stamped with: answer once all three are in."""
-            t_ns = conv.stamp_ns(msg.header.stamp)
+            t_ns = msg.stamp_ns if kind == "odom" else conv.stamp_ns(msg.header.stamp)
             got = self.pending.setdefault(t_ns, {})
             got[kind] = msg
             if len(got) < 3:
@@ -135,18 +147,18 @@ def make_node(argv: Sequence[str]):
                 return
             self._answer(got["odom"], tethers)
 
-        def _answer(self, msg, tethers) -> None:
-            hub = conv.hub_state_from_odometry(msg)
+        def _answer(self, odom, tethers) -> None:
+            # the arrays and t_s of conv.hub_state_from_odometry, so the law's input is
+            # what the batch run and the simulator's prediction use, bit for bit
             torque, thrust = sampled_commands(
-                self.law, self.params, hub["t_s"], hub["quaternion_xyzw"],
-                hub["omega_body_radps"], hub["position_m"], self.jammed, tethers)
-            out_t, out_f = self._torque_msg, self._thrust_msg  # reused: this runs every tick
-            out_t.header.stamp = out_f.header.stamp = msg.header.stamp
-            tq = out_t.wrench.torque
-            tq.x, tq.y, tq.z = float(torque[0]), float(torque[1]), float(torque[2])
-            out_f.effort = thrust.tolist()
-            self.pub_thrust.publish(out_f)
-            self.pub_torque.publish(out_t)
+                self.law, self.params, odom.stamp_ns / wire.NS_PER_S,
+                np.array(odom.quaternion_xyzw), np.array(odom.omega_radps),
+                np.array(odom.position_m), self.jammed, tethers)
+            # both stamped with the state's stamp, the torque in esail_body, force zero
+            self.pub_thrust.publish(wire.joint_state_cdr(odom.stamp_ns, "", self.joint_names,
+                                                         effort=thrust.tolist()))
+            self.pub_torque.publish(wire.wrench_stamped_cdr(
+                odom.stamp_ns, names.FRAME_BODY, (0.0, 0.0, 0.0), torque.tolist()))
             self.answered += 1
 
     return ControllerNode()

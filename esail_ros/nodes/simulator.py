@@ -10,7 +10,10 @@ and thrust commands stamped t_k, then advances one period holding them. Free run
 Odometry and /clock go out at every control tick (they are the controller's input);
 the other state topics at ``publish_rate_hz`` in simulation time, except that with
 ``thrust_law: feedback`` /esail/tethers/libration and /esail/tethers/reels go with the
-odometry at every tick (the feedback thrust law's input, docs/model.md §17).
+odometry at every tick (the feedback thrust law's input, docs/model.md §17). In a full
+ROS install (tf2_msgs importable) /tf goes out with each odometry, the frames of
+docs/service.md stamped with its simulation time; without tf2_msgs the recorder writes
+that /tf into the recording from the odometry instead (`esail_ros.nodes.recorder`).
 
 The lockstep bookkeeping is ROS-free (`esail_ros.lockstep`): `TickCommands` matches
 the commands to the tick, `SpeculativeStepper` integrates the period ahead on the
@@ -34,6 +37,7 @@ from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import UInt8, UInt8MultiArray
@@ -55,7 +59,7 @@ from esail_ros.model.parameters import ParameterError
 from esail_ros.service_core import OK, WARN
 from esail_ros.simulation import Simulation
 from msgs_util import conversions as conv
-from msgs_util import names, qos
+from msgs_util import names, qos, tf, wire
 
 from . import (
     bare_name_overrides,
@@ -168,10 +172,19 @@ class SimulatorNode(Node):
             names.FAULT_STATUS: self.create_publisher(
                 UInt8MultiArray, names.FAULT_STATUS, qos.FAULT_STATUS),
         }
+        #: type of every published topic (the start gate's view of the graph)
+        self.topic_types = dict(names.TOPIC_TYPES)
+        tf_class = conv.tf_message_class()
+        if tf_class is not None:  # a full ROS install: live /tf (the recorder waits for it)
+            self.pub[tf.TF_TOPIC] = self.create_publisher(
+                tf_class, tf.TF_TOPIC, qos.profile_for(tf.TF_TOPIC))
+            self.topic_types[tf.TF_TOPIC] = tf.TF_MESSAGE_TYPE
+        # commands taken serialized and read by msgs_util.wire (every tick, on the
+        # lockstep's round trip), rclpy's deserialization for what is not plain CDR
         self.create_subscription(WrenchStamped, names.CMD_TORQUE, self._on_torque,
-                                 qos.COMMAND)
+                                 qos.COMMAND, raw=True)
         self.create_subscription(JointState, names.CMD_THRUST, self._on_thrust,
-                                 qos.COMMAND)
+                                 qos.COMMAND, raw=True)
         self.create_subscription(UInt8, names.FAULT_JAM, self._on_jam, qos.FAULT_JAM)
         self.create_service(SetBool, names.SRV_PAUSE, self._srv_pause)
         self.create_service(Trigger, names.SRV_STEP, self._srv_step)
@@ -195,9 +208,9 @@ class SimulatorNode(Node):
         self._hold_ticker = self.create_timer(
             self.tc_s / (pace if pace else 1.0), self._on_ticker, clock=wall)
         self._hold_ticker.cancel()
-        self._odom_msg = conv.odometry(0.0, np.zeros(3), np.array([0, 0, 0, 1.0]),
-                                       np.zeros(3), np.zeros(3))
-        self._clock_msg = conv.clock_msg(0.0)
+        #: the values of the odometry last sent (its prediction and its /tf read them)
+        self._odom = wire.OdometryFields(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0),
+                                         (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self._markers_msg = None  # reused while no tether divides
         self.run = core.RunState()
         self._reset_run_state()
@@ -264,12 +277,17 @@ class SimulatorNode(Node):
         return conv.ns_from_s(self.sim.t_s)
 
     def _publish_odom(self) -> None:
+        """The odometry (frame heliocentric, child esail_body; twist in the body frame),
+        published serialized from one precomputed layout (`msgs_util.wire.odometry_cdr`:
+        what rclpy would serialize, without a typed fill and conversion every tick)."""
         st = self.sim.state
-        t = self.sim.t_s
+        quat = tuple(float(c) for c in hub_quaternion_xyzw(st))
+        self._odom = odom = wire.OdometryFields(
+            self.t_ns, tuple(float(c) for c in st.hub[0:3]), quat,
+            wire.velocity_in_body(quat, st.hub[3:6]), tuple(float(c) for c in st.hub[9:12]))
         # odometry first: the controller answers it while /clock goes out
-        self.pub[names.HUB_ODOM].publish(conv.odometry(
-            t, st.hub[0:3], hub_quaternion_xyzw(st), st.hub[3:6], st.hub[9:12],
-            out=self._odom_msg))
+        self.pub[names.HUB_ODOM].publish(wire.odometry_cdr(
+            odom.stamp_ns, names.FRAME_HELIOCENTRIC, names.FRAME_BODY, *odom[1:]))
         if self.feedback_thrust:
             self._publish_tether_readings()
         self.last_odom_wall = time.monotonic()
@@ -289,16 +307,24 @@ class SimulatorNode(Node):
             out.libration_in_plane_rad, out.libration_in_plane_rate_rad_s,
             out.deployed_length_m, reel_rate)
 
+    def _publish_tf(self) -> None:
+        """/tf of the odometry just sent (same stamp, same pose), if published live: the
+        CDR of `msgs_util.tf`, the one the recorder synthesises without tf2_msgs."""
+        odom = self._odom
+        self.pub[tf.TF_TOPIC].publish(tf.odometry_tf_cdr(odom.stamp_ns, odom.position_m,
+                                                         odom.quaternion_xyzw))
+
     def _publish_clock(self) -> None:
-        self.pub[names.CLOCK].publish(conv.clock_msg(self.sim.t_s, self._clock_msg))
+        self.pub[names.CLOCK].publish(wire.clock_cdr(self.t_ns))
 
     def _predict_commands(self) -> tuple[np.ndarray, np.ndarray]:
         """What the controller answers to the odometry just sent (same laws, same
         messages, the jam status it was sent)."""
-        hub = conv.hub_state_from_odometry(self._odom_msg)
-        return sampled_commands(self._law, self.params, hub["t_s"], hub["quaternion_xyzw"],
-                                hub["omega_body_radps"], hub["position_m"],
-                                self.sim.jammed, self._tethers_sent)
+        odom = self._odom  # the float64s the controller reads (wire.odometry_from_cdr)
+        return sampled_commands(self._law, self.params, odom.stamp_ns / wire.NS_PER_S,
+                                np.array(odom.quaternion_xyzw), np.array(odom.omega_radps),
+                                np.array(odom.position_m), self.sim.jammed,
+                                self._tethers_sent)
 
     def _publish_tick(self, force_all: bool = False, clock_sent: bool = False) -> None:
         """State of tick t_k: odometry always, the rest when due (or forced); /clock
@@ -311,6 +337,8 @@ class SimulatorNode(Node):
             self.stepper.start_ahead()  # integrates while the commands travel
         if self.clock_due.due(self.sim.t_s, force_all) and not clock_sent:
             self._publish_clock()  # after the odometry: off the round trip's path
+        if tf.TF_TOPIC in self.pub:
+            self._publish_tf()
         if self.rate_topics_due.due(self.sim.t_s, force_all):
             self._publish_rate_topics()
         if force_all:
@@ -510,16 +538,24 @@ class SimulatorNode(Node):
         if not self.lockstep and self.watch.timed_out:
             self._resume_after_timeout()
 
-    def _on_torque(self, msg) -> None:
-        t = msg.wrench.torque
-        stamp_ns = conv.stamp_ns(msg.header.stamp)
+    def _on_torque(self, data: bytes) -> None:
+        cmd = wire.wrench_stamped_from_cdr(data)
+        if cmd is None:
+            msg = deserialize_message(data, WrenchStamped)
+            t = msg.wrench.torque
+            cmd = (conv.stamp_ns(msg.header.stamp), msg.header.frame_id, (), (t.x, t.y, t.z))
+        stamp_ns, frame_id, _force, torque = cmd
         self._on_command("torque", stamp_ns, self.gate.check_torque(
-            stamp_ns, msg.header.frame_id, (t.x, t.y, t.z), self.commands.tick_ns))
+            stamp_ns, frame_id, torque, self.commands.tick_ns))
 
-    def _on_thrust(self, msg) -> None:
-        stamp_ns = conv.stamp_ns(msg.header.stamp)
+    def _on_thrust(self, data: bytes) -> None:
+        cmd = wire.joint_state_from_cdr(data)
+        if cmd is None:
+            msg = deserialize_message(data, JointState)
+            cmd = (conv.stamp_ns(msg.header.stamp), "", list(msg.name), (), (), msg.effort)
+        stamp_ns, _frame, joint_names, _position, _velocity, effort = cmd
         self._on_command("thrust", stamp_ns, self.gate.check_thrust(
-            stamp_ns, msg.name, msg.effort, self.commands.tick_ns))
+            stamp_ns, joint_names, effort, self.commands.tick_ns))
 
     def _on_command(self, kind: str, stamp_ns: int, value) -> None:
         """A command checked by the gate: a refused one never reaches the simulation;
@@ -592,7 +628,7 @@ class SimulatorNode(Node):
         (`service_core.missing_for_start`)."""
         return core.missing_for_start(
             self._graph(), published=tuple(self.pub), commands=names.CONTROLLER_TOPICS,
-            topic_types=names.TOPIC_TYPES, controller_inputs=(names.HUB_ODOM,
+            topic_types=self.topic_types, controller_inputs=(names.HUB_ODOM,
                                                               names.FAULT_STATUS),
             lockstep=self.lockstep, recorder=names.RECORDER_NODE,
             controller=self.controller_node, namespace=self.get_namespace())
