@@ -10,6 +10,7 @@ is written, with ``stop_reason: interrupted``.
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -47,6 +48,32 @@ SERIES = {
     "control_torque": "control_torque_body_nm",
     "thrust": "thrust_n",
 }
+
+
+#: Output and snapshot intervals scale with the run's length so that a long run's files
+#: stay small and its recording stays cheap (about 0.7 ms of Python per output sample,
+#: docs/results.md): at most OUTPUT_SAMPLES_MAX samples and SNAPSHOTS_MAX node snapshots
+#: per run, never finer than the case's intervals. A 40,000-s run samples every 4 s and
+#: snapshots every 400 s; a run of 1,000 s or less keeps the case's 0.1 s and 10 s.
+OUTPUT_SAMPLES_MAX = 10_000
+SNAPSHOTS_MAX = 100
+
+
+def scaled_intervals(params: ModelParameters, duration_s: float) -> dict[str, float]:
+    """The output and snapshot intervals (s) of a run of duration_s under the rule above.
+
+    Each is max(case value, duration_s / limit); a scaled value is rounded up to a whole
+    control period (the recorder samples between periods), a case value is kept as is.
+    """
+    period = params.control_period_s
+    out: dict[str, float] = {}
+    for name, limit in (("output_interval_s", OUTPUT_SAMPLES_MAX),
+                        ("snapshot_interval_s", SNAPSHOTS_MAX)):
+        case_value = getattr(params, name)
+        value = duration_s / limit
+        out[name] = (math.ceil(value / period - 1e-9) * period if value > case_value
+                     else case_value)
+    return out
 
 
 @dataclass
@@ -219,6 +246,9 @@ def run_case(case_or_yaml: str | Path | ModelParameters, duration_s: float | Non
     ----------
     case_or_yaml : case letter A..J, parameter-file path, or ModelParameters.
     duration_s : simulated time (s); default the case's end_time_s.
+        The output and snapshot intervals scale with the duration (`scaled_intervals`)
+        unless ``output_interval_s`` / ``snapshot_interval_s`` are given as overrides:
+        a value set by the user is used as it is.
     dt_s : integration step (s); default the case's.
     control : "continuous" | "sampled" | "off"; default the case's.
     out_path : NPZ path to write (a .json summary is written beside it), checked before
@@ -247,6 +277,10 @@ def run_case(case_or_yaml: str | Path | ModelParameters, duration_s: float | Non
         changes["end_time_s"] = float(duration_s)
     if changes:
         params = params.replace(**changes)
+    scaled = {k: v for k, v in scaled_intervals(params, params.end_time_s).items()
+              if k not in overrides and v != getattr(params, k)}
+    if scaled:
+        params = params.replace(**scaled)
     if out_path is not None:
         out_path = result_path(out_path, params.case)
     sim = Simulation(params)

@@ -1,6 +1,7 @@
 """`esail`: batch runs, launching the ROS service, live inspection, analysis.
 
-    esail run CASE_OR_YAML [--duration S] [--dt S] [--control MODE] [--set NAME=V] [--out PATH]
+    esail run CASE_OR_YAML [--duration S | --until wrap|length=L|time=T] [--dt S]
+              [--control MODE] [--set NAME=V] [--out PATH]
     esail launch CASE_OR_YAML ...        the three nodes as processes (esail_ros.ros_tools)
     esail topic list | echo TOPIC | hz TOPIC
     esail jam J
@@ -25,12 +26,57 @@ from pathlib import Path
 from .model.parameters import ParameterError
 
 
+def _until_duration(args: argparse.Namespace, overrides: dict) -> float | None:
+    """The run's simulated time (s) from --duration or --until/--max-time/--max-length.
+
+    Raises
+    ------
+    SweepInputError, ParameterError
+        Conflicting options, or a case that cannot be loaded.
+    """
+    from .sweep.spec import SweepInputError, parse_until
+
+    caps = {"--max-time": args.max_time, "--max-length": args.max_length}
+    for name, value in [("--duration", args.duration), *caps.items()]:
+        if value is not None and not value > 0:
+            raise SweepInputError(f"{name}: {value}: must be > 0")
+    if args.until is None:
+        given = [n for n, v in caps.items() if v is not None]
+        if given:
+            raise SweepInputError(f"{given[0]} applies to --until wrap only")
+        return args.duration
+    if args.duration is not None:
+        raise SweepInputError("--duration and --until: give one")
+    rule = parse_until(args.until)
+    if rule.kind != "wrap" and any(v is not None for v in caps.values()):
+        raise SweepInputError("--max-time/--max-length apply to --until wrap only")
+    if args.max_time is not None and args.max_length is not None:
+        raise SweepInputError("--max-time and --max-length: give one cap")
+    from .model.parameters import load_parameter_file
+
+    params = load_parameter_file(args.case)
+    if overrides:
+        params = params.replace(**overrides)
+    try:
+        return rule.end_time_s(params, args.max_time, args.max_length)
+    except ValueError as exc:  # length never reached: no deployment
+        raise SweepInputError(f"--until: {exc}") from None
+
+
 def _run(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="esail run", description="Run one case in batch (no ROS).")
     ap.add_argument("case", help="case letter A..J or a parameter file (YAML)")
     ap.add_argument("--duration", type=float, default=None, help="simulated time, s")
     ap.add_argument("--dt", type=float, default=None, help="integration step, s")
     ap.add_argument("--control", choices=["continuous", "sampled", "off"], default=None)
+    ap.add_argument("--until", default=None, metavar="wrap|length=L|time=T",
+                    help="instead of --duration: wrap, until the wrap or a cap (--max-time, "
+                         "--max-length; default the time to deploy 20 km); length=L, until "
+                         "L m are deployed; time=T, T s")
+    ap.add_argument("--max-time", type=float, default=None, metavar="S",
+                    help="cap of --until wrap, s of simulated time")
+    ap.add_argument("--max-length", type=float, default=None, metavar="M",
+                    help="cap of --until wrap, m of deployed tether (default 20000)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a model parameter for this run (several allowed), e.g. "
                          "thrust_law=feedback")
@@ -49,7 +95,8 @@ def _run(argv: list[str]) -> int:
             if len(values) != 1 or name in overrides:
                 raise SweepInputError(f"--set: {text!r}: one value per parameter")
             overrides[name] = values[0]
-    except SweepInputError as exc:
+        duration = _until_duration(args, overrides)
+    except (SweepInputError, ParameterError) as exc:
         print(f"esail run: {exc}", file=sys.stderr)
         return 2
     stem = args.case.upper() if len(args.case) == 1 else Path(args.case).stem
@@ -63,7 +110,7 @@ def _run(argv: list[str]) -> int:
         from .batch import run_case
 
         try:
-            result = run_case(args.case, duration_s=args.duration, dt_s=args.dt,
+            result = run_case(args.case, duration_s=duration, dt_s=args.dt,
                               control=args.control, out_path=out,
                               progress=not args.no_progress, stop=interrupted,
                               **overrides)

@@ -5,7 +5,8 @@ Both are plain functions of ``argv`` returning an exit status, so that
 
 * :func:`analyze_main`: ``esail analyze INPUT... [--out DIR]``;
 * :func:`study_main`: ``esail study [CASES] [--out DIR] [--duration S]
-  [--dt S] [--jobs N]``.
+  [--dt S] [--jobs N] [--scheduler ADDRESS]``, or ``esail study deployment [--out DIR]``
+  (:mod:`esail_ros.analysis.deployment`).
 
 Exit status: 0 on success, 2 when an input or an argument is refused (the
 message names the file or the argument), 1 when a study case failed.
@@ -166,8 +167,10 @@ def build_study_parser(prog: str = "esail study") -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog=prog,
         description=(
-            "Run the paper's cases in batch, several at once, and write one Markdown "
-            "report (figures and summary table): A, B vs C, D vs E, E-I, E vs J."
+            "Run the paper's cases in batch through the sweep engine (a LocalCluster or "
+            "--scheduler) and write one Markdown report (figures and summary table): A, "
+            "B vs C, D vs E, E-I, E vs J. `esail study deployment --help`: the deployment "
+            "report."
         ),
     )
     ap.add_argument(
@@ -213,6 +216,13 @@ def build_study_parser(prog: str = "esail study") -> argparse.ArgumentParser:
         action="store_true",
         help="reuse result files already in DIR/runs instead of running again",
     )
+    ap.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS",
+        help="run on an existing Dask scheduler (tcp://host:port); default a LocalCluster",
+    )  # fmt: skip
+    ap.add_argument(
+        "--no-figures", action="store_true", help="tables only, no figures (faster)",
+    )  # fmt: skip
     return ap  # fmt: skip
 
 
@@ -224,11 +234,16 @@ def study_main(argv: Sequence[str] | None = None) -> int:
     int
         0 if every case ran, 1 if a case failed, 2 on a bad argument.
     """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["deployment"]:  # the deployment report, its own options
+        from esail_ros.analysis.deployment import deployment_main
+
+        return deployment_main(argv[1:])
     from esail_ros.analysis.study import parse_cases, run_study
     from esail_ros.analysis.summary import DEFAULT_LENGTHS_M
 
     ap = build_study_parser()
-    args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
+    args = ap.parse_args(argv)
     try:
         cases = parse_cases(args.cases or None)
     except ValueError as exc:
@@ -244,5 +259,7 @@ def study_main(argv: Sequence[str] | None = None) -> int:
         jobs=args.jobs,
         lengths_m=args.lengths or list(DEFAULT_LENGTHS_M),
         reuse=args.reuse,
+        scheduler=args.scheduler,
+        figures=not args.no_figures,
     )
     return 0 if all(oc.ok for oc in result.outcomes) else 1

@@ -1,9 +1,10 @@
 """The paper's case study: run cases in batch in parallel, then one report.
 
-:func:`run_study` runs the chosen cases (default A..J) with
-:func:`esail_ros.batch.run_case`, several at once in worker processes, prints
-a progress line as each case finishes, then writes ``report.md`` with the
-figures embedded and the summary table, organised as the paper's study:
+:func:`run_study` runs the chosen cases (default A..J) through the sweep engine
+(:func:`esail_ros.sweep.engine.run_sweep`: a LocalCluster of worker processes, or
+a Dask scheduler), prints a progress line as each case finishes, then writes
+``report.md`` with the figures embedded and the summary table, organised as the
+paper's study:
 
 * A: validation (no deployment: the spin is held and the remote units
   co-rotate);
@@ -15,7 +16,6 @@ figures embedded and the summary table, organised as the paper's study:
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import os
@@ -23,15 +23,14 @@ import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 from typing import TextIO
 
 from esail_ros.analysis.plots import plot_all
 from esail_ros.analysis.reader import RunSeries, read_batch_result
 from esail_ros.analysis.summary import DEFAULT_LENGTHS_M, summary_markdown, write_summary
+from esail_ros.sweep.spec import RunSpec, StopRule, build_runs
 
 __all__ = [
     "ALL_CASES",
@@ -177,43 +176,22 @@ def parse_cases(spec: str | Sequence[str] | None) -> list[str]:
     return out or list(ALL_CASES)
 
 
-def _run_one(
-    case: str,
-    out_path: str,
-    duration_s: float | None,
-    dt_s: float | None,
-    control: str | None,
-) -> dict:
-    """Worker: one batch run. Returns plain data (pickled back to the parent)."""
-    from esail_ros.batch import run_case
+def _case_run(case: str, duration_s: float | None, dt_s: float | None,
+              control: str | None) -> RunSpec:
+    """The sweep engine's RunSpec of one study case (its own end time unless duration_s).
 
-    kwargs = {
-        "duration_s": duration_s,
-        "dt_s": dt_s,
-        "control": control,
-        "out_path": out_path,
-        "progress": False,
-    }
-    accepted = inspect.signature(run_case).parameters
-    kwargs = {k: v for k, v in kwargs.items() if k in accepted}
-    t0 = time.perf_counter()
-    result = run_case(case, **kwargs)
-    wall = time.perf_counter() - t0
-    summary = getattr(result, "summary", None)
-    if not isinstance(summary, dict):
-        summary = {}
+    Raises
+    ------
+    ValueError
+        The case cannot be loaded (ParameterError, a missing file).
+    """
+    from esail_ros.model.parameters import load_parameter_file
 
-    def pick(name: str, default: object = None) -> object:
-        if name in summary:
-            return summary[name]
-        return getattr(result, name, default)
-
-    return {
-        "stop_reason": pick("stop_reason"),
-        "stop_time_s": float(pick("stop_time_s", math.nan)),
-        "wall_time_s": float(pick("wall_time_s", wall)),
-        "real_time_factor": float(pick("real_time_factor", math.nan)),
-    }
+    try:
+        end = duration_s if duration_s is not None else load_parameter_file(case).end_time_s
+    except OSError as exc:
+        raise ValueError(f"{type(exc).__name__}: {exc}") from None
+    return build_runs(case, [{}], StopRule("time", float(end)), dt_s=dt_s, control=control)[0]
 
 
 def run_cases(
@@ -225,87 +203,103 @@ def run_cases(
     jobs: int | None = None,
     reuse: bool = False,
     stream: TextIO | None = None,
+    scheduler: str | None = None,
 ) -> list[CaseOutcome]:
-    """Run cases in batch, ``jobs`` at a time, one progress line per case.
+    """Run cases in batch through the sweep engine, one progress line per case.
 
     Parameters
     ----------
     cases : sequence of str
         Case letters (or parameter-file paths).
     out_dir : str or Path
-        Result files go to ``out_dir/case_X.npz`` (+ ``.json``).
+        The sweep directory: the table ``sweep.parquet``/``.csv`` and the result files
+        ``runs/<run_id>.npz`` (+ ``.json``).
     duration_s, dt_s : float, optional
         Override the cases' T_end and step, s.
     control : str, optional
         ``"continuous"`` or ``"sampled"``; default: the case's.
     jobs : int, optional
-        Worker processes; default ``os.cpu_count()``.
+        LocalCluster worker processes; default ``os.cpu_count()`` (at most one per case).
     reuse : bool
-        Keep an existing result file of a case instead of running it again.
+        Keep an existing result file of a case (same case, duration, step and control)
+        instead of running it again.
     stream : text stream, optional
         Where progress lines go; default ``sys.stdout``.
+    scheduler : str, optional
+        Address of a Dask scheduler to run on instead of a LocalCluster.
 
     Returns
     -------
     list of CaseOutcome
         In the order of ``cases``.
     """
+    from esail_ros.sweep.engine import RUNS_DIR, run_sweep
+
     stream = stream or sys.stdout
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    jobs = max(1, int(jobs or os.cpu_count() or 1))
+    runs_dir = out / RUNS_DIR
     total = len(cases)
     outcomes: dict[str, CaseOutcome] = {}
-    todo: list[tuple[str, Path]] = []
+    specs: dict[str, RunSpec] = {}
     for case in cases:
-        path = out / f"case_{Path(case).stem if len(case) > 1 else case}.npz"
-        if reuse and path.exists() and path.with_suffix(".json").exists():
-            outcomes[case] = CaseOutcome(case, path, ok=True, reused=True)
-        else:
-            todo.append((case, path))
+        try:
+            specs[case] = _case_run(case, duration_s, dt_s, control)
+        except ValueError as exc:  # a case that cannot be loaded must not stop the study
+            outcomes[case] = CaseOutcome(case, runs_dir, ok=False, message=str(exc))
     done = 0
     for case, oc in outcomes.items():
         done += 1
-        print(f"[{done}/{total}] case {case}: reusing {oc.result_path}", file=stream, flush=True)
+        print(f"[{done}/{total}] case {case}: FAILED ({oc.message})", file=stream, flush=True)
+    todo = []
+    for case, spec in specs.items():
+        npz, js = runs_dir / f"{spec.run_id}.npz", runs_dir / f"{spec.run_id}.json"
+        if reuse and npz.exists() and js.exists():
+            done += 1
+            print(f"[{done}/{total}] case {case}: reusing {npz}", file=stream, flush=True)
+        else:  # not reused: run again (the engine would skip a finished run)
+            npz.unlink(missing_ok=True)
+            js.unlink(missing_ok=True)
+            todo.append(case)
     if todo:
-        print(
-            f"running {len(todo)} case(s) on {min(jobs, len(todo))} process(es): "
-            f"{' '.join(c for c, _ in todo)}",
-            file=stream,
-            flush=True,
-        )
-    ctx = get_context("spawn")  # no fork of a parent holding threads (numba, BLAS)
+        where = scheduler or f"{min(jobs or os.cpu_count() or 1, len(todo))} process(es)"
+        print(f"running {len(todo)} case(s) on {where}: {' '.join(todo)}", file=stream,
+              flush=True)
+    case_of = {spec.run_id: case for case, spec in specs.items()}
     t_start = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=min(jobs, max(1, len(todo))), mp_context=ctx) as pool:
-        pending: dict[Future, tuple[str, Path]] = {
-            pool.submit(_run_one, case, str(path), duration_s, dt_s, control): (case, path)
-            for case, path in todo
-        }
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in finished:
-                case, path = pending.pop(fut)
-                done += 1
-                elapsed = time.perf_counter() - t_start
-                try:
-                    info = fut.result()
-                except Exception as exc:  # a failed case must not stop the study
-                    outcomes[case] = CaseOutcome(case, path, ok=False, message=repr(exc))
-                    print(
-                        f"[{done}/{total}] case {case}: FAILED ({exc!r}) [{elapsed:.0f} s]",
-                        file=stream,
-                        flush=True,
-                    )
-                    continue
-                oc = CaseOutcome(case, path, ok=True, **info)
-                outcomes[case] = oc
-                print(
-                    f"[{done}/{total}] case {case}: {oc.stop_reason} at t = "
-                    f"{oc.stop_time_s:.1f} s, wall {oc.wall_time_s:.1f} s, "
-                    f"RTF {oc.real_time_factor:.2f} [{elapsed:.0f} s elapsed]",
-                    file=stream,
-                    flush=True,
-                )
+
+    def progress_line(row: dict) -> None:
+        nonlocal done
+        done += 1
+        case = case_of[row["run_id"]]
+        elapsed = time.perf_counter() - t_start
+        if row["status"] == "ok":
+            print(f"[{done}/{total}] case {case}: {row['stop_reason']} at t = "
+                  f"{row['stop_time_s']:.1f} s, wall {row['wall_time_s']:.1f} s, "
+                  f"RTF {row['real_time_factor']:.2f} [{elapsed:.0f} s elapsed]",
+                  file=stream, flush=True)
+        else:
+            print(f"[{done}/{total}] case {case}: FAILED ({row['error']}) "
+                  f"[{elapsed:.0f} s elapsed]", file=stream, flush=True)
+
+    rows: dict[str, dict] = {}
+    if specs:
+        n_workers = max(1, min(int(jobs or os.cpu_count() or 1), max(1, len(todo))))
+        meta = {"report": "study", "swept": [], "cases": list(specs)}
+        result = run_sweep(list(specs.values()), out, meta, scheduler=scheduler,
+                           n_workers=n_workers, progress=False, on_row=progress_line)
+        rows = {r["run_id"]: r for r in result.rows}
+    for case, spec in specs.items():
+        row = rows.get(spec.run_id)
+        path = runs_dir / f"{spec.run_id}.npz"
+        if row is None or row["status"] != "ok":
+            outcomes[case] = CaseOutcome(case, path, ok=False,
+                                         message=(row or {}).get("error") or "not run")
+            continue
+        outcomes[case] = CaseOutcome(
+            case, path, ok=True, stop_reason=row["stop_reason"],
+            stop_time_s=float(row["stop_time_s"]), wall_time_s=float(row["wall_time_s"]),
+            real_time_factor=float(row["real_time_factor"] or math.nan),
+            reused=case not in todo)
     return [outcomes[c] for c in cases]
 
 
@@ -320,10 +314,12 @@ def write_report(
     header_lines: Sequence[str] = (),
     failures: Sequence[CaseOutcome] = (),
     sections: Sequence[StudySection] = STUDY_SECTIONS,
+    figures: bool = True,
 ) -> Path:
     """Write ``report.md`` (figures in ``figures/``) and the summary table.
 
-    Sections whose cases are all missing are left out; a section missing
+    ``figures=False`` writes the tables without drawing. Sections whose cases are all
+    missing are left out; a section missing
     some of its cases is drawn with the others and says which are missing.
 
     Returns
@@ -354,6 +350,8 @@ def write_report(
         if missing:
             lines += [f"*Not run: {', '.join(missing)}.*", ""]
         lines += [summary_markdown(present, lengths_m)]
+        if not figures:
+            continue
         figs = plot_all(present, figdir, prefix=f"{sec.key}_", names=sec.figures)
         for name, path in figs.items():
             lines += [f"![{sec.key}: {name}]({_rel(path, out)})", ""]
@@ -405,6 +403,8 @@ def run_study(
     reuse: bool = False,
     stream: TextIO | None = None,
     runner: Callable[..., list[CaseOutcome]] = run_cases,
+    scheduler: str | None = None,
+    figures: bool = True,
 ) -> StudyResult:
     """Run the study and write its report.
 
@@ -428,6 +428,10 @@ def run_study(
         Progress output; default ``sys.stdout``.
     runner : callable
         Runs the cases (the default :func:`run_cases`).
+    scheduler : str, optional
+        Dask scheduler address; default a LocalCluster of ``jobs`` processes.
+    figures : bool
+        Draw the figures (False: the report's tables only, much faster).
 
     Returns
     -------
@@ -439,13 +443,14 @@ def run_study(
     t0 = time.perf_counter()
     outcomes = runner(
         chosen,
-        out / "runs",
+        out,
         duration_s=duration_s,
         dt_s=dt_s,
         control=control,
         jobs=jobs,
         reuse=reuse,
         stream=stream,
+        scheduler=scheduler,
     )
     t_runs = time.perf_counter() - t0
     runs: list[RunSeries] = []
@@ -464,10 +469,12 @@ def run_study(
         f"{'case default' if duration_s is None else f'{duration_s:g} s'}; step: "
         f"{'case default' if dt_s is None else f'{dt_s:g} s'}; "
         f"control: {control or 'case default'}; "
-        f"parallel jobs: {jobs or os.cpu_count()}.",
+        f"runs on: {scheduler or f'a LocalCluster of {jobs or os.cpu_count()} processes'} "
+        "(the sweep engine).",
         _timing_line(out, outcomes, t_runs, jobs),
     ]
-    report = write_report(runs, out, lengths_m, header_lines=header, failures=failures)
+    report = write_report(runs, out, lengths_m, header_lines=header, failures=failures,
+                          figures=figures)
     total = time.perf_counter() - t0
     print(f"report: {report} ({total:.0f} s in all)", file=stream, flush=True)
     return StudyResult(report_path=report, outcomes=outcomes, runs=runs, wall_time_s=total)

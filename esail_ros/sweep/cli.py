@@ -33,10 +33,13 @@ def build_sweep_parser(prog: str = "esail sweep") -> argparse.ArgumentParser:
                     help="range of one parameter for --sample")
     ap.add_argument("--seed", type=int, default=0, help="seed of --sample (default 0)")
     ap.add_argument("--until", default="wrap", metavar="wrap|length=L|time=T",
-                    help="wrap: to the case's end time (or --max-time), stopping at wrap; "
-                         "length=L: until the deployed length reaches L m; time=T: T s")
+                    help="wrap: until the wrap or a cap (--max-time, --max-length; default "
+                         "the time to deploy 20 km); length=L: until the deployed length "
+                         "reaches L m; time=T: T s")
     ap.add_argument("--max-time", type=float, default=None, metavar="S",
-                    help="end-time cap of --until wrap, s")
+                    help="cap of --until wrap, s of simulated time")
+    ap.add_argument("--max-length", type=float, default=None, metavar="M",
+                    help="cap of --until wrap, m of deployed tether (default 20000)")
     ap.add_argument("--dt", type=float, default=None, metavar="S", help="time step, s")
     ap.add_argument("--control", choices=["continuous", "sampled", "off"], default=None)
     ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -86,11 +89,15 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
             raise SweepInputError("--range needs --sample N")
         if args.sample is not None and not ranges:
             raise SweepInputError("--sample needs at least one --range")
-        for name, value in (("--dt", args.dt), ("--max-time", args.max_time)):
+        for name, value in (("--dt", args.dt), ("--max-time", args.max_time),
+                            ("--max-length", args.max_length)):
             if value is not None and not value > 0:
                 raise SweepInputError(f"{name}: {value}: must be > 0")
-        if args.max_time is not None and until.kind != "wrap":
-            raise SweepInputError("--max-time applies to --until wrap only")
+        for name, value in (("--max-time", args.max_time), ("--max-length", args.max_length)):
+            if value is not None and until.kind != "wrap":
+                raise SweepInputError(f"{name} applies to --until wrap only")
+        if args.max_time is not None and args.max_length is not None:
+            raise SweepInputError("--max-time and --max-length: give one cap")
         if args.workers is not None and args.workers < 1:
             raise SweepInputError(f"--workers: {args.workers}: need at least 1")
         points = grid_points(sets)
@@ -100,15 +107,16 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
             if clash:
                 raise SweepInputError(f"--set and --range both give {sorted(clash)}")
             points = [{**g, **s} for g in points for s in lhs]
-        runs = build_runs(args.case, points, until, args.max_time, args.dt, args.control)
+        runs = build_runs(args.case, points, until, args.max_time, args.dt, args.control,
+                          max_length_m=args.max_length)
     except (SweepInputError, ParameterError) as exc:
         return _bad(str(exc))
     names = [n for n, _ in sets] + [n for n, _, _ in ranges]
     from esail_ros.sweep.engine import run_sweep, spec_meta
 
     meta = spec_meta(args.case, names, until.label(), dt_s=args.dt, control=args.control,
-                     max_time_s=args.max_time, seed=args.seed if ranges else None,
-                     sample=args.sample)
+                     max_time_s=args.max_time, max_length_m=args.max_length,
+                     seed=args.seed if ranges else None, sample=args.sample)
 
     terminated = []
 

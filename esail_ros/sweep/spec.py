@@ -23,6 +23,7 @@ __all__ = [
     "SweepInputError",
     "RunSpec",
     "StopRule",
+    "WRAP_CAP_LENGTH_M",
     "parse_set",
     "parse_range",
     "parse_until",
@@ -47,31 +48,48 @@ class SweepInputError(ValueError):
     """Bad sweep input; the message is one line naming the option and the value."""
 
 
+#: Default cap of ``--until wrap``: the time the reel takes to pay out this much tether (m)
+WRAP_CAP_LENGTH_M = 20_000.0
+
+
+def _time_to_length_s(params: ModelParameters, length_m: float, option: str) -> float:
+    """Time (s) at which the prescribed reel-out reaches length_m, rounded up to a whole
+    control period plus one period of margin (the batch runner has no length callback:
+    the reel pays out at ``deploy_speed_m_s``, so L is reached at (L − L₀)/v)."""
+    v = params.deploy_speed_m_s
+    if v <= 0.0:
+        raise ValueError(f"{option}={length_m:g}: deploy_speed_m_s is {v:g}, "
+                         "the length is never reached")
+    t = max(0.0, (float(length_m) - params.initial_length_m) / v)
+    period = params.control_period_s
+    return (math.ceil(t / period - 1e-9) + 1) * period
+
+
 @dataclass(frozen=True)
 class StopRule:
-    """When a run stops: ``wrap`` (end time = cap), ``length`` (L m) or ``time`` (T s)."""
+    """When a run stops: ``wrap`` (at the wrap or a cap), ``length`` (L m) or ``time`` (T s).
+
+    The cap of ``wrap`` is ``max_time_s`` if given, else the time to deploy
+    ``max_length_m`` (default :data:`WRAP_CAP_LENGTH_M`, 20 km); a case that does not
+    deploy (``deploy_speed_m_s`` 0) keeps its own end time.
+    """
 
     kind: str
     value: float | None = None
 
-    def end_time_s(self, params: ModelParameters, max_time_s: float | None) -> float:
-        """Simulated end time of one run under this rule (s).
-
-        ``length=L`` has no callback in the batch runner: the reel pays out at the
-        prescribed ``deploy_speed_m_s``, so L is reached at (L − L₀)/v; the end time is
-        that rounded up to a whole control period plus one period of margin.
-        """
+    def end_time_s(self, params: ModelParameters, max_time_s: float | None = None,
+                   max_length_m: float | None = None) -> float:
+        """Simulated end time of one run under this rule (s)."""
         if self.kind == "time":
             return float(self.value)
         if self.kind == "wrap":
-            return float(max_time_s) if max_time_s is not None else params.end_time_s
-        v = params.deploy_speed_m_s
-        if v <= 0.0:
-            raise ValueError(f"--until length={self.value:g}: deploy_speed_m_s is {v:g}, "
-                             "the length is never reached")
-        t = max(0.0, (float(self.value) - params.initial_length_m) / v)
-        period = params.control_period_s
-        return (math.ceil(t / period - 1e-9) + 1) * period
+            if max_time_s is not None:
+                return float(max_time_s)
+            if params.deploy_speed_m_s <= 0.0:
+                return params.end_time_s
+            return _time_to_length_s(params, max_length_m or WRAP_CAP_LENGTH_M,
+                                     "--max-length")
+        return _time_to_length_s(params, float(self.value), "--until length")
 
     def label(self) -> str:
         return self.kind if self.value is None else f"{self.kind}={self.value:g}"
@@ -216,7 +234,8 @@ def run_id(case_identity: str, overrides: dict, end_time_s: float | None,
 
 def build_runs(case: str, points: list[dict[str, Any]], until: StopRule,
                max_time_s: float | None = None, dt_s: float | None = None,
-               control: str | None = None) -> list[RunSpec]:
+               control: str | None = None,
+               max_length_m: float | None = None) -> list[RunSpec]:
     """The runs of a sweep, in order, with their end times and ids.
 
     A parameter set the model refuses (ParameterError) becomes a RunSpec with ``error``
@@ -237,7 +256,7 @@ def build_runs(case: str, points: list[dict[str, Any]], until: StopRule,
         end_time: float | None = None
         try:
             params = base.replace(**point)
-            end_time = until.end_time_s(params, max_time_s)
+            end_time = until.end_time_s(params, max_time_s, max_length_m)
         except ValueError as exc:  # ParameterError is a ValueError
             error = str(exc)
         rid = run_id(identity, point, end_time, dt_s, control)

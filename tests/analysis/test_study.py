@@ -18,6 +18,7 @@ from esail_ros.analysis.study import (
     run_study,
     write_report,
 )
+from esail_ros.sweep.engine import read_table
 
 
 def test_parse_cases():
@@ -43,10 +44,12 @@ def test_study_main_refuses_bad_arguments(tmp_path):
 
 @pytest.mark.timeout(120)
 def test_report_has_every_section_with_its_figures(synthetic_result, tmp_path):
+    # three runs are enough to make every section (each has A, B or E in it): each
+    # figure is drawn once, with one run, instead of with up to five
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         runs = []
-        for case in "ABCDEFGHIJ":
+        for case in "ABE":
             run = read_run(synthetic_result, label=case)
             run.case = case
             runs.append(run)
@@ -54,11 +57,12 @@ def test_report_has_every_section_with_its_figures(synthetic_result, tmp_path):
     text = report.read_text()
     for sec in STUDY_SECTIONS:
         assert f"## {sec.title}" in text
+    assert "*Not run: C.*" in text and "*Not run: F, G, H, I.*" in text
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
     assert len(links) == sum(len(sec.figures) for sec in STUDY_SECTIONS)
     for link in links:
         assert (tmp_path / link).stat().st_size > 10_000
-    assert "| A |" in text and "| J |" in text
+    assert "| A |" in text and "| E |" in text and "| J |" not in text
     assert (tmp_path / "summary.csv").exists()
     # sections come in the paper's order
     order = [text.index(f"## {sec.title}") for sec in STUDY_SECTIONS]
@@ -66,26 +70,32 @@ def test_report_has_every_section_with_its_figures(synthetic_result, tmp_path):
 
 
 @pytest.mark.timeout(240)
-def test_study_runs_cases_in_parallel_and_writes_the_report(batch_result, tmp_path):
-    """Two real short cases on two processes (batch_result: the runner exists)."""
+def test_study_runs_cases_on_the_sweep_engine_and_writes_the_report(batch_result, tmp_path):
+    """Two real short cases on a LocalCluster of two processes; the report's tables
+    (its figures are the test above's)."""
     stream = io.StringIO()
-    result = run_study(
-        ["A", "E"], out_dir=tmp_path, duration_s=0.5, dt_s=SHORT_DT_S, jobs=2, stream=stream
-    )
+    result = run_study(["A", "E"], out_dir=tmp_path, duration_s=0.5, dt_s=SHORT_DT_S,
+                       jobs=2, stream=stream, figures=False)
     log = stream.getvalue()
-    assert re.search(r"\[\d/2\] case A: end_time", log), log
-    assert re.search(r"\[\d/2\] case E: end_time", log), log
-    assert all(oc.ok for oc in result.outcomes)
+    assert "running 2 case(s) on 2 process(es)" in log, log
+    assert re.search(r"\[\d/2\] case A: end_time at t = 0\.5 s", log), log
+    assert re.search(r"\[\d/2\] case E: end_time at t = 0\.5 s", log), log
+    assert all(oc.ok and oc.stop_time_s == pytest.approx(0.5) for oc in result.outcomes)
     text = result.report_path.read_text()
     assert "## Case A: validation" in text
     assert "## Cases D and E" in text and "*Not run: D.*" in text
-    for link in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
-        assert (tmp_path / link).stat().st_size > 0
-    assert (tmp_path / "runs" / "case_A.npz").exists()
+    assert "| A |" in text and "| E |" in text and "![" not in text
+    # the engine's table and run files
+    rows, meta = read_table(tmp_path)
+    assert sorted(r["case"] for r in rows) == ["A", "E"] and meta["report"] == "study"
+    for oc in result.outcomes:
+        assert oc.result_path.parent == tmp_path / "runs" and oc.result_path.exists()
     # a second call reuses the result files instead of running again
     stream = io.StringIO()
-    run_study(["A"], out_dir=tmp_path, duration_s=0.5, dt_s=SHORT_DT_S, reuse=True, stream=stream)
-    assert "reusing" in stream.getvalue()
+    again = run_study(["A"], out_dir=tmp_path, duration_s=0.5, dt_s=SHORT_DT_S, reuse=True,
+                      stream=stream, figures=False)
+    assert "reusing" in stream.getvalue() and "running" not in stream.getvalue()
+    assert again.outcomes[0].result_path == result.outcomes[0].result_path
 
 
 @pytest.mark.timeout(120)
