@@ -19,6 +19,7 @@ continuous law: the libration evolves over thousands of seconds.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -264,10 +265,25 @@ def run_deployment_report(out_dir: str | Path = "results/deployment",
     wall = time.perf_counter() - t0
     where = (f"scheduler {scheduler}" if scheduler
              else f"LocalCluster, {n_workers or os.cpu_count()} workers")
+    record = out / "deployment.json"  # the sweep's wall time, quoted again on a rerun
+    if result.ran:
+        record.write_text(json.dumps({"wall_time_s": result.wall_time_s, "ran": result.ran,
+                                      "where": where, "cores": os.cpu_count(),
+                                      "load_1min": os.getloadavg()[0]}, indent=2) + "\n")
+        timing = (f"{result.ran} run now in {result.wall_time_s:.0f} s of wall time "
+                  f"({where}, {os.cpu_count()} cores, 1-min load {os.getloadavg()[0]:.1f})")
+    else:
+        try:
+            rec = json.loads(record.read_text())
+            timing = (f"reused; when they ran: {rec['wall_time_s']:.0f} s of wall time "
+                      f"({rec['where']}, {rec['cores']} cores, 1-min load "
+                      f"{rec['load_1min']:.1f})")
+        except (OSError, ValueError, KeyError):
+            timing = "reused"
+    longest = max((r["wall_time_s"] or 0.0 for r in result.rows), default=0.0)
     lines = ["# E-sail deployment to the real end", "", settings.describe(), "",
-             f"{len(result.rows)} runs through the sweep engine ({result.ran} run now, "
-             f"{result.skipped} done before), {wall:.0f} s of wall time "
-             f"({where}, {os.cpu_count()} cores); all runs: [sweep.csv](sweep.csv).", ""]
+             f"{len(result.rows)} runs through the sweep engine, {timing}; the longest "
+             f"run took {longest:.0f} s. All runs: [sweep.csv](sweep.csv).", ""]
     if result.failed:
         lines += [f"**Failed runs:** {', '.join(result.failed)} (see sweep.csv).", ""]
     lines += constant_lines + grid_lines + feedback_lines

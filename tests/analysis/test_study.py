@@ -43,30 +43,32 @@ def test_study_main_refuses_bad_arguments(tmp_path):
 
 
 @pytest.mark.timeout(120)
-def test_report_has_every_section_with_its_figures(synthetic_result, tmp_path):
-    # three runs are enough to make every section (each has A, B or E in it): each
-    # figure is drawn once, with one run, instead of with up to five
+def test_report_has_every_section_and_its_figures(synthetic_result, tmp_path):
+    # drawing is the cost (~1.5 s a figure): every section's text and tables without
+    # figures, then the figures of one section (B vs C: four, the snapshot ones too)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         runs = []
-        for case in "ABE":
+        for case in "ABE":  # enough to make every section: each has A, B or E in it
             run = read_run(synthetic_result, label=case)
             run.case = case
             runs.append(run)
-    report = write_report(runs, tmp_path)
-    text = report.read_text()
+    text = write_report(runs, tmp_path, figures=False).read_text()
     for sec in STUDY_SECTIONS:
         assert f"## {sec.title}" in text
     assert "*Not run: C.*" in text and "*Not run: F, G, H, I.*" in text
-    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
-    assert len(links) == sum(len(sec.figures) for sec in STUDY_SECTIONS)
-    for link in links:
-        assert (tmp_path / link).stat().st_size > 10_000
-    assert "| A |" in text and "| E |" in text and "| J |" not in text
+    assert "| A |" in text and "| E |" in text and "| J |" not in text and "![" not in text
     assert (tmp_path / "summary.csv").exists()
     # sections come in the paper's order
     order = [text.index(f"## {sec.title}") for sec in STUDY_SECTIONS]
     assert order == sorted(order)
+
+    bc = next(sec for sec in STUDY_SECTIONS if sec.key == "BC")
+    text = write_report(runs, tmp_path / "bc", sections=[bc]).read_text()
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert len(links) == len(bc.figures) == 4
+    for link in links:
+        assert link.startswith("figures/BC_") and (tmp_path / "bc" / link).stat().st_size > 10_000
 
 
 @pytest.mark.timeout(240)
