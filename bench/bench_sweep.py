@@ -1,10 +1,12 @@
 """Benchmark of the sweep engine (issue 12): throughput of an N-run sweep of Case D with
 1 and with 2 LocalCluster workers, and the engine's overhead per run against run_case.
 
-    python bench/bench_sweep.py [--runs 16] [--duration 200] [--dt 0.01]
+    python bench/bench_sweep.py [--runs 16] [--duration 2000] [--dt 0.01] [--control MODE]
 
-Case D's 2,000 s would take too long per run today: the default is 200 s of simulated
-time per run at dt 0.01 s. Prints its figures. The machine is shared: the 2-worker ratio
+The issue's figures: 16 runs of Case D, 2,000 s each, dt 0.01 s (about 22 s a run at the
+core's speed, so about 10 minutes for the whole benchmark on 2 free cores; on a shared
+machine use a larger --dt with --control sampled and say so). Prints its figures with
+the 1-minute load. The machine is shared: the 2-worker ratio
 is bounded by the cores other processes leave free (compare within one run).
 
 Overhead per run = (sweep wall time x workers / runs − direct run_case wall time) /
@@ -29,26 +31,31 @@ from esail_ros.sweep.spec import build_runs, parse_until
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--runs", type=int, default=16)
-    ap.add_argument("--duration", type=float, default=200.0, help="sim time per run, s")
+    ap.add_argument("--duration", type=float, default=2000.0, help="sim time per run, s")
     ap.add_argument("--dt", type=float, default=0.01)
+    ap.add_argument("--control", default=None, help="continuous|sampled (default the case's)")
     ap.add_argument("--workers", default="1,2", help="worker counts to compare")
     args = ap.parse_args()
     # distinct thrusts so every run has its own id (and nothing is skipped)
     points = [{"thrust_n": 0.005 + 1e-5 * k} for k in range(args.runs)]
-    runs = build_runs("D", points, parse_until(f"time={args.duration:g}"), dt_s=args.dt)
+    runs = build_runs("D", points, parse_until(f"time={args.duration:g}"), dt_s=args.dt,
+                      control=args.control)
 
-    run_case("D", duration_s=1.0, dt_s=args.dt, progress=False)  # compile / load cache
+    run_case("D", duration_s=1.0, dt_s=args.dt, control=args.control,
+             progress=False)  # compile / load cache
     direct, direct_loop = [], []
     for k in range(2):
         t0 = time.perf_counter()
-        res = run_case("D", duration_s=args.duration, dt_s=args.dt, progress=False,
-                 out_path=os.path.join(tempfile.mkdtemp(), f"d{k}.npz"), **points[k])
+        res = run_case("D", duration_s=args.duration, dt_s=args.dt, control=args.control,
+                       progress=False, out_path=os.path.join(tempfile.mkdtemp(), f"d{k}.npz"),
+                       **points[k])
         direct.append(time.perf_counter() - t0)
         direct_loop.append(res.summary["wall_time_s"])
     direct_s = statistics.mean(direct)
     loop_s = statistics.mean(direct_loop)
     print(f"cores {os.cpu_count()}, load {os.getloadavg()[0]:.1f}; Case D, "
-          f"{args.duration:g} s at dt {args.dt:g} s per run, {args.runs} runs")
+          f"{args.duration:g} s at dt {args.dt:g} s ({args.control or 'case'} control) per "
+          f"run, {args.runs} runs")
     print(f"direct run_case (with NPZ/JSON): {direct_s:.2f} s per run ({direct})")
     throughput = {}
     for n in (int(w) for w in args.workers.split(",")):
@@ -59,7 +66,8 @@ def main() -> None:
         assert result.ran == args.runs and not result.failed, result.failed
         in_task = statistics.mean(r["wall_time_s"] for r in result.rows)
         throughput[n] = args.runs / wall
-        print(f"{n} worker(s): {wall:.1f} s, {throughput[n] * 3600:.0f} runs/h, "
+        print(f"{n} worker(s): {wall:.1f} s (load {os.getloadavg()[0]:.1f}), "
+              f"{throughput[n] * 3600:.0f} runs/h, "
               f"overhead per run {100 * (wall * n / args.runs - direct_s) / direct_s:+.1f} % "
               f"(stepping loop in the task {in_task:.2f} s vs {loop_s:.2f} s direct: "
               f"{100 * (in_task - loop_s) / loop_s:+.1f} %)")
