@@ -59,3 +59,27 @@ def test_a_40000_s_run_s_files_stay_small_and_a_user_set_interval_wins(tmp_path,
     with np.load(tmp_path / "user.npz") as data:
         assert data["t"].size == 51
     capsys.readouterr()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--until", "wrap", "--duration", "5"], "--duration and --until"),
+    (["--max-length", "3000"], "--until wrap only"),
+    (["--until", "time=5", "--max-time", "9"], "--until wrap only"),
+    (["--until", "wrap", "--max-time", "9", "--max-length", "30"], "one cap"),
+    (["--until", "length=-3"], "--until"),
+])
+def test_esail_run_until_refuses_conflicting_options(args, message, tmp_path, capsys):
+    assert main(["run", "D", *args, "--out", str(tmp_path / "x.npz")]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_esail_run_until_length_stops_at_that_length(tmp_path, capsys):
+    # (10.5 − 10 m) / 0.2 m/s = 2.5 s, rounded up to the 0.2-s period plus one period
+    out = tmp_path / "d.npz"
+    assert main(["run", "D", "--until", "length=10.5", "--dt", "0.2", "--control", "sampled",
+                 "--no-progress", "--out", str(out)]) == 0
+    capsys.readouterr()
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert summary["stop_time_s"] == pytest.approx(2.6)
+    assert min(summary["final_deployed_length_m"]) >= 10.5

@@ -131,6 +131,8 @@ def test_a_failing_run_is_recorded_and_the_others_finish(cluster, tmp_path, caps
     (["--sample", "4", "--range", "thrust_n=0.1"], "--range"),
     (["--range", "thrust_n=0:1"], "--range needs --sample"),
     (["--until", "length=abc"], "--until"),
+    (["--until", "time=1", "--max-length", "30"], "--max-length applies to --until wrap"),
+    (["--max-time", "9", "--max-length", "30"], "give one cap"),
 ])
 def test_bad_input_exits_2_naming_it(args, named, capsys, tmp_path):
     assert sweep_main(["D", *args, "--out", str(tmp_path)]) == 2
