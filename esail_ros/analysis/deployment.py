@@ -9,7 +9,8 @@ run_sweep`: a LocalCluster or ``--scheduler``; a rerun skips the runs already do
 * **Speed × thrust map:** the deployed length at the wrap (or at the cap) over a grid of
   ``deploy_speed_m_s`` × ``thrust_n`` around Case D, drawn by the sweep map.
 * **Feedback law** (``thrust_law: feedback``, docs/model.md §17): Case D's parameters to
-  a target length (2,000 m) without wrap, and Case E's (multi-element) to 1,000 m.
+  target lengths (2,000 m and 20 km) without wrap, and Case E's (multi-element) to
+  1,000 m.
 
 Step and control: every run uses steps of ``dt_s`` (0.2 s by default) with the sampled
 attitude law at the same period. tests/control/test_thrust.py shows that these settings
@@ -53,7 +54,7 @@ class DeploymentSettings:
     map_speeds_m_s: tuple[float, ...] = (0.1, 0.2, 0.4)
     map_thrusts_n: tuple[float, ...] = (0.002, 0.005, 0.01)
     map_cap_m: float = 2000.0  # cap of the map's runs (--until wrap)
-    feedback_length_m: float = 2000.0  # one element (Case D)
+    feedback_lengths_m: tuple[float, ...] = (2000.0, 20000.0)  # one element (Case D)
     multi_feedback_length_m: float | None = 1000.0  # Case E; None: not run
     multi_feedback_element_m: float = 100.0  # element length of that run
 
@@ -65,7 +66,8 @@ class DeploymentSettings:
         return (f"Settings: step dt = {self.dt_s:g} s, sampled attitude law at the same "
                 f"period (`--dt {self.dt_s:g} --control sampled`); constant-thrust runs "
                 f"`--until wrap` capped at {self.wrap_cap_m:g} m; map runs capped at "
-                f"{self.map_cap_m:g} m; feedback: Case D to {self.feedback_length_m:g} m, "
+                f"{self.map_cap_m:g} m; feedback: Case D to "
+                f"{' and '.join(f'{L:g}' for L in self.feedback_lengths_m)} m, "
                 f"{multi}. Output samples and snapshots scale with the run's length "
                 "(`batch.scaled_intervals`).")
 
@@ -91,8 +93,9 @@ def _runs(settings: DeploymentSettings) -> dict[str, list[RunSpec]]:
     grid = build_runs("D", [{"deploy_speed_m_s": v, "thrust_n": f}
                             for v in settings.map_speeds_m_s for f in settings.map_thrusts_n],
                       wrap, dt_s=dt, control=ctl, max_length_m=settings.map_cap_m)
-    feedback = build_runs("D", [{"thrust_law": "feedback"}],
-                          StopRule("length", settings.feedback_length_m), dt_s=dt, control=ctl)
+    feedback = [r for length in settings.feedback_lengths_m
+                for r in build_runs("D", [{"thrust_law": "feedback"}],
+                                    StopRule("length", length), dt_s=dt, control=ctl)]
     if settings.multi_feedback_length_m is not None:
         feedback += build_runs(
             "E", [{"thrust_law": "feedback",
@@ -330,8 +333,9 @@ def deployment_main(argv: Sequence[str] | None = None) -> int:
                     help="map: thrust_n values (default 0.002,0.005,0.01)")
     ap.add_argument("--map-cap", type=float, default=d.map_cap_m, metavar="M",
                     help="length cap of the map's runs, m (default %(default)s)")
-    ap.add_argument("--feedback-length", type=float, default=d.feedback_length_m, metavar="M",
-                    help="target of the feedback run, one element, m (default %(default)s)")
+    ap.add_argument("--feedback-length", type=_floats, default=d.feedback_lengths_m,
+                    metavar="M,...", help="targets of the feedback runs, one element, m "
+                                          "(default 2000,20000)")
     ap.add_argument("--multi-feedback-length", type=float, default=d.multi_feedback_length_m,
                     metavar="M", help="target of the multi-element feedback run, m; 0: "
                                       "not run (default %(default)s)")
@@ -339,14 +343,16 @@ def deployment_main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=None, metavar="N")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
-    for name in ("dt", "wrap_cap", "map_cap", "feedback_length"):
+    for name in ("dt", "wrap_cap", "map_cap"):
         if not getattr(args, name) > 0:
             ap.error(f"--{name.replace('_', '-')}: must be > 0")
+    if not all(v > 0 for v in args.feedback_length):
+        ap.error("--feedback-length: must be > 0")
     settings = DeploymentSettings(
         dt_s=args.dt, wrap_cap_m=args.wrap_cap,
         constant_cases=tuple(c.strip().upper() for c in args.cases.split(",") if c.strip()),
         map_speeds_m_s=args.speeds, map_thrusts_n=args.thrusts, map_cap_m=args.map_cap,
-        feedback_length_m=args.feedback_length,
+        feedback_lengths_m=args.feedback_length,
         multi_feedback_length_m=args.multi_feedback_length or None)
     report = run_deployment_report(args.out, settings, scheduler=args.scheduler,
                                    n_workers=args.workers, progress=not args.no_progress)

@@ -17,7 +17,7 @@ from esail_ros.sweep.engine import read_table
 CAP_M = 100.0
 SETTINGS = DeploymentSettings(dt_s=0.2, wrap_cap_m=CAP_M, constant_cases=("D",),
                               map_speeds_m_s=(0.2,), map_thrusts_n=(0.0, 0.005),
-                              map_cap_m=CAP_M, feedback_length_m=300.0,
+                              map_cap_m=CAP_M, feedback_lengths_m=(300.0,),
                               multi_feedback_length_m=None)
 
 
