@@ -20,9 +20,11 @@ from .control.laws import SampledPD, continuous_pd, jam_schedule, thrust_command
 from .integrator.gauss import (
     CONTROL_HELD,
     CONTROL_SAMPLED,
+    FAIL_REASONS,
     STATUS_END,
     PeriodPlan,
     add_stats,
+    advance_interval,
     advance_periods,
     advance_steps,
     allocate_memory,
@@ -34,7 +36,14 @@ from .integrator.gauss import (
 from .integrator.tableaux import gauss_legendre
 from .model import kernels
 from .model.frames import rotation_b2g
-from .model.kernels import Controls, KernelSetup, ModelConstants, NewtonSettings, StageTableau
+from .model.kernels import (
+    Controls,
+    KernelSetup,
+    ModelConstants,
+    NewtonSettings,
+    StageTableau,
+    StepControl,
+)
 from .model.outputs import (
     hub_inertia_kg_m2,
     hub_mass_kg,
@@ -46,6 +55,24 @@ from .model.parameters import ModelParameters
 from .model.tether import SystemState, anchor_frames, divide_first_element, initial_state
 
 CONTROL_MODES = ("continuous", "sampled", "external", "off")
+
+
+def _step_control(params: ModelParameters, nodes: np.ndarray) -> StepControl:
+    """The kernels' step-control record: tolerances, guards and the start extrapolation
+    (the Lagrange basis of the stage nodes c at τ = 0)."""
+    s = nodes.shape[0]
+    basis = np.array([np.prod([(0.0 - nodes[j]) / (nodes[i] - nodes[j])
+                               for j in range(s) if j != i]) for i in range(s)])
+    zero = np.zeros((1, 1))
+    return StepControl(
+        adaptive=params.step_control == "adaptive", rtol=float(params.rtol),
+        atol_m=float(params.atol_m), atol_rad=float(params.atol_rad),
+        dt_min_s=float(params.dt_min_s),
+        dt_max_s=float(params.dt_max_s or params.control_period_s),
+        guards=bool(params.step_guards), strain_jump_max=float(params.strain_jump_max),
+        extrapolate_to_start=basis,
+        start_tableau=StageTableau(A=zero, A2=zero.copy(), b=np.ones(1), c=np.zeros(1),
+                                   bA=np.zeros(1)))
 
 
 @dataclass
@@ -111,6 +138,7 @@ class Simulation:
         self._frames = anchor_frames(params)
         self._anchor = params.anchor_positions_body_m
         A = self.tableau.A
+        self.adaptive = params.step_control == "adaptive"
         #: the kernels' record of everything that no step changes (see model/kernels.py)
         self.setup = KernelSetup(
             tableau=StageTableau(A=A, A2=A @ A, b=self.tableau.b, c=self.tableau.c,
@@ -131,6 +159,7 @@ class Simulation:
             newton=NewtonSettings(tolerance=float(params.newton_tolerance),
                                   max_iterations=int(params.newton_max_iterations),
                                   jacobian_reuse_steps=int(params.jacobian_reuse_steps)),
+            step_control=_step_control(params, self.tableau.c),
         )
         self._plan = PeriodPlan(
             control_mode=CONTROL_SAMPLED if control == "sampled" else CONTROL_HELD,
@@ -149,6 +178,8 @@ class Simulation:
         self.jammed = np.zeros(self.params.tether_count, dtype=bool)
         self._pending_jams = sorted(jam_schedule(self.params), key=lambda jt: jt[1])
         self.stop_reason: str | None = None
+        #: why a step failed (with stop_reason step_failed), else ""
+        self.stop_detail = ""
         self.divisions = 0
         self.last_torque_body_nm = np.zeros(3)
         self.last_thrust_n = thrust_command_n(self.params, self.jammed)
@@ -169,7 +200,7 @@ class Simulation:
 
     #: The attributes that advance(), jam() and reset() change: fork() copies them,
     #: adopt() takes them over; everything else is set up once and only read.
-    EVOLVING = ("state", "jammed", "_pending_jams", "stop_reason", "divisions",
+    EVOLVING = ("state", "jammed", "_pending_jams", "stop_reason", "stop_detail", "divisions",
                 "last_torque_body_nm", "last_thrust_n", "stats", "_period_stats",
                 "_period_index", "halvings", "_memory")
 
@@ -296,7 +327,7 @@ class Simulation:
         self._handle(status, self.dt_s, thrust, self.last_torque_body_nm)
         if not self.finished:
             self._finish_period(self.steps_per_period - steps_in - (
-                1 if status == kernels.STATUS_FAILED else 0))
+                1 if status == kernels.STATUS_FAILED and not self.adaptive else 0))
         return periods + 1
 
     def _finish_period(self, steps_left: int) -> None:
@@ -304,6 +335,9 @@ class Simulation:
         land on its end."""
         thrust = self.last_thrust_n
         t_end_period = self._period_index * self.control_period_s
+        if self.adaptive:
+            self._finish_period_adaptive(t_end_period)
+            steps_left = 0
         while steps_left > 0 and not self.finished:
             n = steps_left
             jam_now = None
@@ -328,6 +362,31 @@ class Simulation:
             if self.state.t_s >= self.params.end_time_s - 0.5 * self.dt_s:
                 self.stop_reason = "end_time"
 
+    def _finish_period_adaptive(self, t_end_period: float) -> None:
+        """Adaptive steps to the period's end, landing on the jam times inside it."""
+        while not self.finished and self.state.t_s < t_end_period:
+            t_stop = t_end_period
+            if self._pending_jams:
+                j, t_jam = self._pending_jams[0]
+                if t_jam <= self.state.t_s + 1e-12 * max(1.0, abs(t_jam)):
+                    self._pending_jams.pop(0)
+                    self.jam(j)
+                    self.last_thrust_n = np.where(self.jammed, 0.0, self.last_thrust_n)
+                    continue
+                t_stop = min(t_stop, t_jam)
+            st = self.state
+            if self.before_kernel is not None:
+                self.before_kernel()
+            stats = new_stats()
+            status, t = advance_interval(
+                self.setup, kernel_state(st), Controls(self.last_thrust_n,
+                                                       self.last_torque_body_nm),
+                st.t_s, t_stop, self._memory, self._work, stats)
+            st.t_s = t
+            add_stats(self.stats, stats)
+            add_stats(self._period_stats, stats)
+            self._handle(status, 0.0, self.last_thrust_n, self.last_torque_body_nm)
+
     def _run_steps(self, n_steps: int, dt: float, thrust: np.ndarray,
                    torque: np.ndarray) -> int:
         """Run up to n_steps steps; handle division, wrap and failure. Returns steps done."""
@@ -347,8 +406,13 @@ class Simulation:
         elif status == kernels.STATUS_WRAP:
             self.stop_reason = "wrap"
         elif status == kernels.STATUS_FAILED:
-            if not self._retry_halved(dt, thrust, torque, self.params.max_step_halvings):
+            if self.adaptive or not self._retry_halved(dt, thrust, torque,
+                                                       self.params.max_step_halvings):
                 self.stop_reason = "step_failed"
+                reason = FAIL_REASONS[int(self._memory.fail_reason[0])]
+                self.stop_detail = (f"{reason} at t = {self.state.t_s:.6f} s" + (
+                    "" if self.adaptive else f" (dt {dt:g} s halved "
+                    f"{self.params.max_step_halvings} times)"))
                 return False
             return True
         return False

@@ -32,10 +32,12 @@ from ..model.kernels import (
     STATUS_OK,
     STATUS_WRAP,
     Controls,
+    KernelSetup,
     KernelState,
     Workspace,
     allocate_workspace,
     assemble,
+    element_strain,
 )
 from .block_solve import (
     Factorization,
@@ -57,7 +59,19 @@ STEP_STATS = np.dtype([
     ("newton_iterations_max", np.int64),
     ("residual_max", np.float64),  # largest accepted final RMS residual
     ("jacobian_evaluations", np.int64),
+    ("steps_rejected", np.int64),  # adaptive steps and guard failures redone smaller
+    ("dt_smallest_s", np.float64),  # smallest accepted step (0: none yet)
+    ("error_max", np.float64),  # largest accepted scaled error estimate (adaptive)
 ])
+
+#: Why a step failed (NewtonMemory.fail_reason), for the stop reason's detail.
+FAIL_NONE = 0
+FAIL_NEWTON = 1  # the stage equations did not converge
+FAIL_STRAIN_JUMP = 2  # guard: an element's strain jumped more than strain_jump_max
+FAIL_MIN_STEP = 3  # adaptive: the step needed is below dt_min_s
+FAIL_REASONS = ("", "Newton did not converge",
+                "an element's strain jumped beyond strain_jump_max in one step",
+                "the error estimate needs a step below dt_min_s")
 
 
 def new_stats() -> np.ndarray:
@@ -76,6 +90,11 @@ class NewtonMemory(NamedTuple):
     has_previous: np.ndarray  # (1,) bool: Ua_prev/Uh_prev hold the previous step's values
     Ua_prev: np.ndarray  # (s, Nn, 3)
     Uh_prev: np.ndarray  # (s, 9)
+    previous_dt_s: np.ndarray  # (1,) size of the previous step (the predictor needs equal)
+    dt_next_s: np.ndarray  # (1,) adaptive: the step the error estimate proposes (0: dt_max)
+    fail_reason: np.ndarray  # (1,) int64 FAIL_* of the last failed step
+    start_factorization: Factorization  # the mass matrix (equations at τ = 0), 1 stage
+    start_age: np.ndarray  # (1,) int64 steps since start_factorization was evaluated
 
 
 class StepWork(NamedTuple):
@@ -87,6 +106,16 @@ class StepWork(NamedTuple):
     Uh_save: np.ndarray
     du_a: np.ndarray
     du_h: np.ndarray
+    start_assembly: Workspace  # one stage: the equations at the step start
+    start_solve: SolveScratch
+    Ua0: np.ndarray  # (1, Nn, 3) the stage polynomial's acceleration at τ = 0
+    Uh0: np.ndarray  # (1, 9)
+    defect_a: np.ndarray  # (1, Nn, 3) M⁻¹ R₀: its acceleration defect
+    defect_h: np.ndarray  # (1, 9)
+    x_save: np.ndarray  # the state before a step, to undo it when a guard fails
+    v_save: np.ndarray
+    p_save: np.ndarray
+    hub_save: np.ndarray
 
 
 def allocate_memory(stages: int, node_total: int, tether_count: int,
@@ -95,23 +124,27 @@ def allocate_memory(stages: int, node_total: int, tether_count: int,
     return NewtonMemory(allocate_factorization(stages, node_total, tether_count),
                         np.full(1, reuse_limit, dtype=np.int64), np.zeros(1),
                         np.zeros(1, dtype=np.bool_), np.zeros((stages, node_total, 3)),
-                        np.zeros((stages, 9)))
+                        np.zeros((stages, 9)), np.zeros(1), np.zeros(1),
+                        np.zeros(1, dtype=np.int64),
+                        allocate_factorization(1, node_total, tether_count),
+                        np.full(1, reuse_limit, dtype=np.int64))
 
 
 def copy_memory(memory: NewtonMemory) -> NewtonMemory:
     """An independent copy (for Simulation.fork)."""
-    f = memory.factorization
-    return NewtonMemory(Factorization(*(a.copy() for a in f)),
-                        memory.jacobian_age.copy(), memory.jacobian_dt_s.copy(),
-                        memory.has_previous.copy(), memory.Ua_prev.copy(),
-                        memory.Uh_prev.copy())
+    return NewtonMemory(*(Factorization(*(a.copy() for a in value))
+                          if isinstance(value, Factorization) else value.copy()
+                          for value in memory))
 
 
 def allocate_step_work(stages: int, node_total: int, tether_count: int) -> StepWork:
     s, Nn = stages, node_total
+    z = np.zeros
     return StepWork(allocate_workspace(s, Nn, tether_count), allocate_solve_scratch(s, Nn),
-                    np.zeros((s, Nn, 3)), np.zeros((s, 9)), np.zeros((s, Nn, 3)),
-                    np.zeros((s, 9)))
+                    z((s, Nn, 3)), z((s, 9)), z((s, Nn, 3)), z((s, 9)),
+                    allocate_workspace(1, Nn, tether_count), allocate_solve_scratch(1, Nn),
+                    z((1, Nn, 3)), z((1, 9)), z((1, Nn, 3)), z((1, 9)),
+                    z((Nn, 3)), z((Nn, 3)), z(Nn), z(12))
 
 
 @njit(cache=True)
@@ -210,19 +243,22 @@ def _place_moving_nodes(model, state, dt):
             v[n1, k] = v1[k]
 
 
-@njit(cache=True, nogil=True)  # nogil: the lockstep node integrates ahead in a thread
-def advance_steps(setup, state, controls, t, dt, n_steps, memory, work, stats):
-    """Advance up to n_steps steps of size dt (s) from time t (s), in place.
+@njit(cache=True, inline="always")
+def _same_step(a, b):
+    """Steps equal up to round-off (an adaptive interval's length is a difference of
+    times)."""
+    return abs(a - b) <= 1e-9 * abs(b)
 
-    Returns (status, steps_done). Stops early after a step that makes a variable-length
-    element reach L_max (STATUS_DIVIDE), after a step that wraps a tether
-    (STATUS_WRAP), or before a step that Newton cannot solve (STATUS_FAILED, state
-    untouched). stats (a STEP_STATS record array) accumulates.
+
+@njit(cache=True)
+def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
+    """Predict and solve one step's stage equations by simplified Newton.
+
+    Returns (converged, iterations, final RMS residual). The stage values before the
+    step are kept in work.Ua_save/Uh_save; on failure they are restored.
     """
-    tab = setup.tableau
     newton = setup.newton
-    model = setup.model
-    s = tab.A.shape[0]
+    s = setup.tableau.A.shape[0]
     Nn = state.x.shape[0]
     Ua, Uh = state.Ua, state.Uh
     Ua_save, Uh_save = work.Ua_save, work.Uh_save
@@ -231,79 +267,312 @@ def advance_steps(setup, state, controls, t, dt, n_steps, memory, work, stats):
     node_start, node_count = state.node_start, state.node_count
     res_a, res_h = work.assembly.res_a, work.assembly.res_h
     factorization, scratch = memory.factorization, work.solve
+    Ua_save[:] = Ua
+    Uh_save[:] = Uh
+    if memory.has_previous[0] and _same_step(memory.previous_dt_s[0], dt):
+        # predictor: linear extrapolation of the stage values of the last two steps
+        for i in range(s):
+            for n in range(Nn):
+                for k in range(3):
+                    Ua[i, n, k] = 2.0 * Ua_save[i, n, k] - Ua_prev[i, n, k]
+            for k in range(9):
+                Uh[i, k] = 2.0 * Uh_save[i, k] - Uh_prev[i, k]
+    if (memory.jacobian_age[0] >= newton.jacobian_reuse_steps
+            or not _same_step(memory.jacobian_dt_s[0], dt)):
+        _refresh_jacobian(setup, state, controls, t, dt, memory, work, stats)  # + residual
+        memory.jacobian_age[0] = 0
+    else:
+        assemble(setup, state, controls, t, dt, False, work.assembly)
+    memory.jacobian_age[0] += 1
+    rms0 = _rms(res_a, res_h, node_start, node_count)
+    rms_prev = rms0
+    it = 0
+    rms = rms0
+    while it < newton.max_iterations:
+        solve(res_a, res_h, node_start, node_count, factorization, scratch, du_a, du_h)
+        for jt in range(node_start.shape[0]):
+            n1 = node_start[jt]
+            for n in range(n1 + 1, n1 + node_count[jt]):
+                for i in range(s):
+                    for k in range(3):
+                        Ua[i, n, k] -= du_a[i, n, k]
+        for i in range(s):
+            for k in range(9):
+                Uh[i, k] -= du_h[i, k]
+        it += 1
+        assemble(setup, state, controls, t, dt, False, work.assembly)
+        rms = _rms(res_a, res_h, node_start, node_count)
+        if rms <= newton.tolerance:
+            return True, it, rms
+        if not np.isfinite(rms) or rms > DIVERGENCE_RATIO * max(rms0, newton.tolerance):
+            break
+        refresh = rms > JACOBIAN_REFRESH_RATIO * rms_prev
+        rms_prev = rms
+        if refresh:
+            _refresh_jacobian(setup, state, controls, t, dt, memory, work, stats)
+            memory.jacobian_age[0] = 1
+    _reject_stages(setup, memory, work, state)
+    return False, it, rms
+
+
+@njit(cache=True)
+def _reject_stages(setup, memory, work, state):
+    """Back to the stage values before the step; a fresh Jacobian for the retry."""
+    state.Ua[:] = work.Ua_save
+    state.Uh[:] = work.Uh_save
+    memory.jacobian_age[0] = setup.newton.jacobian_reuse_steps
+
+
+@njit(cache=True)
+def _save_state(state, work):
+    work.x_save[:] = state.x
+    work.v_save[:] = state.v
+    work.p_save[:] = state.p
+    work.hub_save[:] = state.hub
+
+
+@njit(cache=True)
+def _restore_state(state, work):
+    state.x[:] = work.x_save
+    state.v[:] = work.v_save
+    state.p[:] = work.p_save
+    state.hub[:] = work.hub_save
+
+
+@njit(cache=True)
+def _commit(setup, state, dt, it, memory, work):
+    """Write the converged step into the state (positions, velocities, hub, reels)."""
+    memory.Ua_prev[:] = work.Ua_save
+    memory.Uh_prev[:] = work.Uh_save
+    memory.has_previous[0] = True
+    memory.previous_dt_s[0] = dt
+    if it > 2:
+        memory.jacobian_age[0] = setup.newton.jacobian_reuse_steps  # slow: fresh next step
+    _accept(setup.tableau, state, dt)
+    _place_moving_nodes(setup.model, state, dt)
+
+
+@njit(cache=True)
+def _strain_jump_exceeded(state, work, limit):
+    """Guard: True if an element's strain changed by more than `limit` over the step
+    (state before it in work.x_save/p_save). A larger jump means Newton found a root
+    that is not the continuation of the motion (the tension law is not smooth)."""
+    x0, p0, x, p = work.x_save, work.p_save, state.x, state.p
+    for jt in range(state.node_start.shape[0]):
+        n1 = state.node_start[jt]
+        for n in range(n1, n1 + state.node_count[jt] - 1):
+            eps0 = element_strain(x0[n, 0], x0[n, 1], x0[n, 2], x0[n + 1, 0], x0[n + 1, 1],
+                                  x0[n + 1, 2], p0[n + 1] - p0[n])[0]
+            eps1 = element_strain(x[n, 0], x[n, 1], x[n, 2], x[n + 1, 0], x[n + 1, 1],
+                                  x[n + 1, 2], p[n + 1] - p[n])[0]
+            if abs(eps1 - eps0) > limit:
+                return True
+    return False
+
+
+@njit(cache=True)
+def _record_step(stats, it, rms, dt, err):
+    st = stats[0]
+    st.steps += 1
+    st.newton_iterations += it
+    st.newton_iterations_max = max(st.newton_iterations_max, it)
+    st.residual_max = max(st.residual_max, rms)
+    if st.dt_smallest_s == 0.0 or dt < st.dt_smallest_s:
+        st.dt_smallest_s = dt
+    st.error_max = max(st.error_max, err)
+
+
+@njit(cache=True)
+def _event_after_step(model, state):
+    """STATUS_WRAP, STATUS_DIVIDE or STATUS_OK for the state just reached."""
+    if libration_exceeds(model, state.hub, state.x, state.node_start, state.node_count):
+        return STATUS_WRAP
+    for jt in range(state.node_start.shape[0]):
+        n1 = state.node_start[jt]
+        if state.p[n1 + 1] - state.p[n1] >= model.division_length_m[jt]:
+            return STATUS_DIVIDE
+    return STATUS_OK
+
+
+@njit(cache=True, nogil=True)  # nogil: the lockstep node integrates ahead in a thread
+def advance_steps(setup, state, controls, t, dt, n_steps, memory, work, stats):
+    """Advance up to n_steps steps of size dt (s) from time t (s), in place.
+
+    Returns (status, steps_done). Stops early after a step that makes a variable-length
+    element reach L_max (STATUS_DIVIDE), after a step that wraps a tether
+    (STATUS_WRAP), or before a step that Newton cannot solve or that fails a guard
+    (STATUS_FAILED, state untouched, memory.fail_reason says which). stats (a
+    STEP_STATS record array) accumulates.
+    """
+    guards = setup.step_control.guards
     steps = 0
     for _step in range(n_steps):
-        Ua_save[:] = Ua
-        Uh_save[:] = Uh
-        if memory.has_previous[0]:
-            # predictor: linear extrapolation of the stage values of the last two steps
-            for i in range(s):
-                for n in range(Nn):
-                    for k in range(3):
-                        Ua[i, n, k] = 2.0 * Ua_save[i, n, k] - Ua_prev[i, n, k]
-                for k in range(9):
-                    Uh[i, k] = 2.0 * Uh_save[i, k] - Uh_prev[i, k]
-        if memory.jacobian_age[0] >= newton.jacobian_reuse_steps or memory.jacobian_dt_s[0] != dt:
-            _refresh_jacobian(setup, state, controls, t, dt, memory, work, stats)  # + residual
-            memory.jacobian_age[0] = 0
-        else:
-            assemble(setup, state, controls, t, dt, False, work.assembly)
-        memory.jacobian_age[0] += 1
-        rms0 = _rms(res_a, res_h, node_start, node_count)
-        rms_prev = rms0
-        converged = False
-        it = 0
-        rms = rms0
-        while it < newton.max_iterations:
-            solve(res_a, res_h, node_start, node_count, factorization, scratch, du_a, du_h)
-            for jt in range(node_start.shape[0]):
-                n1 = node_start[jt]
-                for n in range(n1 + 1, n1 + node_count[jt]):
-                    for i in range(s):
-                        for k in range(3):
-                            Ua[i, n, k] -= du_a[i, n, k]
-            for i in range(s):
-                for k in range(9):
-                    Uh[i, k] -= du_h[i, k]
-            it += 1
-            assemble(setup, state, controls, t, dt, False, work.assembly)
-            rms = _rms(res_a, res_h, node_start, node_count)
-            if rms <= newton.tolerance:
-                converged = True
-                break
-            if not np.isfinite(rms) or rms > DIVERGENCE_RATIO * max(rms0, newton.tolerance):
-                break
-            refresh = rms > JACOBIAN_REFRESH_RATIO * rms_prev
-            rms_prev = rms
-            if refresh:
-                _refresh_jacobian(setup, state, controls, t, dt, memory, work, stats)
-                memory.jacobian_age[0] = 1
+        converged, it, rms = _solve_stages(setup, state, controls, t, dt, memory, work, stats)
         if not converged:
-            Ua[:] = Ua_save
-            Uh[:] = Uh_save
-            memory.jacobian_age[0] = newton.jacobian_reuse_steps  # fresh for a retry
+            memory.fail_reason[0] = FAIL_NEWTON
             return STATUS_FAILED, steps
-        memory.Ua_prev[:] = Ua_save
-        memory.Uh_prev[:] = Uh_save
-        memory.has_previous[0] = True
-        if it > 2:
-            memory.jacobian_age[0] = newton.jacobian_reuse_steps  # slow: fresh next step
-        _accept(tab, state, dt)
-        _place_moving_nodes(model, state, dt)
+        if guards:
+            _save_state(state, work)
+        _commit(setup, state, dt, it, memory, work)
+        if guards and _strain_jump_exceeded(state, work, setup.step_control.strain_jump_max):
+            _restore_state(state, work)
+            _reject_stages(setup, memory, work, state)
+            memory.has_previous[0] = False
+            memory.fail_reason[0] = FAIL_STRAIN_JUMP
+            stats[0].steps_rejected += 1
+            return STATUS_FAILED, steps
         t += dt
         steps += 1
-        st = stats[0]
-        st.steps += 1
-        st.newton_iterations += it
-        st.newton_iterations_max = max(st.newton_iterations_max, it)
-        st.residual_max = max(st.residual_max, rms)
-        if libration_exceeds(model, state.hub, state.x, state.node_start, state.node_count):
-            return STATUS_WRAP, steps
-        for jt in range(state.node_start.shape[0]):
-            n1 = state.node_start[jt]
-            if state.p[n1 + 1] - state.p[n1] >= model.division_length_m[jt]:
-                return STATUS_DIVIDE, steps
+        _record_step(stats, it, rms, dt, 0.0)
+        status = _event_after_step(setup.model, state)
+        if status != STATUS_OK:
+            return status, steps
     return STATUS_OK, steps
+
+
+@njit(cache=True)
+def error_estimate(setup, state, controls, t, dt, memory, work):
+    """The scaled local error of the step just solved (stage values in state.Ua/Uh,
+    start state untouched): ≤ 1 passes. See kernels.StepControl.
+
+    The stage polynomial of the accelerations, extrapolated to the step's start, is put
+    into the equations of motion there; their residual R₀, solved with the mass matrix
+    (its factorization reused like the Newton Jacobian), is the acceleration defect δ.
+    An order-s quadrature that uses the start acceleration instead of that value differs
+    from the Gauss solution by h²/2 · δ in position: the estimate, O(h^(s+2)).
+    """
+    sc = setup.step_control
+    ell = sc.extrapolate_to_start
+    s = ell.shape[0]
+    Ua, Uh, Ua0, Uh0 = state.Ua, state.Uh, work.Ua0, work.Uh0
+    node_start, node_count = state.node_start, state.node_count
+    Nn = state.x.shape[0]
+    for n in range(Nn):
+        for k in range(3):
+            acc = 0.0
+            for i in range(s):
+                acc += ell[i] * Ua[i, n, k]
+            Ua0[0, n, k] = acc
+    for k in range(9):
+        acc = 0.0
+        for i in range(s):
+            acc += ell[i] * Uh[i, k]
+        Uh0[0, k] = acc
+    start_state = KernelState(state.hub, state.x, state.v, state.p, state.pdot, node_start,
+                              node_count, state.p1_initial, Ua0, Uh0)
+    start_setup = KernelSetup(sc.start_tableau, setup.model, setup.law,
+                              setup.continuous_control, setup.newton, sc)
+    work0 = work.start_assembly
+    if memory.start_age[0] >= setup.newton.jacobian_reuse_steps:
+        assemble(start_setup, start_state, controls, t, dt, True, work0)
+        factor(work0.jacobian, node_start, node_count, memory.start_factorization,
+               work.start_solve)
+        memory.start_age[0] = 0
+    else:
+        assemble(start_setup, start_state, controls, t, dt, False, work0)
+    memory.start_age[0] += 1
+    d_a, d_h = work.defect_a, work.defect_h
+    solve(work0.res_a, work0.res_h, node_start, node_count, memory.start_factorization,
+          work.start_solve, d_a, d_h)
+    half_h2 = 0.5 * dt * dt
+    err = 0.0
+    deployed_max = 0.0
+    for jt in range(node_start.shape[0]):
+        n1 = node_start[jt]
+        last = n1 + node_count[jt] - 1
+        deployed = state.p[last] - state.p[n1]
+        deployed_max = max(deployed_max, deployed)
+        scale = sc.atol_m + sc.rtol * deployed
+        for n in range(n1 + 1, last + 1):
+            e = half_h2 * np.sqrt(d_a[0, n, 0] ** 2 + d_a[0, n, 1] ** 2 + d_a[0, n, 2] ** 2)
+            err = max(err, e / scale)
+    # hub: position against the tethers' scale; attitude from its rate and acceleration
+    e_pos = half_h2 * np.sqrt(d_h[0, 0] ** 2 + d_h[0, 1] ** 2 + d_h[0, 2] ** 2)
+    err = max(err, e_pos / (sc.atol_m + sc.rtol * deployed_max))
+    e_att = (dt * np.sqrt(d_h[0, 3] ** 2 + d_h[0, 4] ** 2 + d_h[0, 5] ** 2)
+             + half_h2 * np.sqrt(d_h[0, 6] ** 2 + d_h[0, 7] ** 2 + d_h[0, 8] ** 2))
+    err = max(err, e_att / sc.atol_rad)
+    return err
+
+
+ERROR_SAFETY = 0.9  # the step that the estimate predicts to pass, times this
+LEVELS_MAX = 40  # an interval is split into at most 2**LEVELS_MAX steps
+
+
+@njit(cache=True, nogil=True)
+def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats):
+    """Adaptive steps from t_start to exactly t_end (s), in place.
+
+    Steps are t_end − t_start halved k times (k ≥ 0), each beginning at a multiple of
+    its own size, so that they land on t_end, and the sequence depends on the state
+    alone (a lockstep run equals the batch run). A step is redone at the next level
+    when Newton fails, the error estimate exceeds 1 or a guard fails; after a step
+    whose estimate predicts that twice the step passes, the next step is doubled. The
+    step proposed last is kept in memory.dt_next_s for the next interval.
+
+    Returns (status, t): STATUS_OK at t_end, or STATUS_DIVIDE/STATUS_WRAP after the step
+    that reached t, or STATUS_FAILED at t when the step needed is below dt_min_s
+    (memory.fail_reason says why).
+    """
+    sc = setup.step_control
+    order = setup.tableau.A.shape[0] + 2  # of the error estimate in h
+    span = t_end - t_start
+    ticks_total = np.int64(1) << LEVELS_MAX
+    h_wanted = memory.dt_next_s[0] if memory.dt_next_s[0] > 0.0 else sc.dt_max_s
+    h_wanted = min(h_wanted, sc.dt_max_s)
+    level = 0
+    while level < LEVELS_MAX and span * 2.0 ** -level > h_wanted * (1.0 + 1e-6):
+        level += 1
+    ticks = np.int64(0)
+    t = t_start
+    while ticks < ticks_total:
+        # a step begins at a multiple of its size
+        while level < LEVELS_MAX and ticks % (np.int64(1) << (LEVELS_MAX - level)) != 0:
+            level += 1
+        h = span * 2.0 ** -level
+        if h < sc.dt_min_s or level >= LEVELS_MAX:
+            if memory.fail_reason[0] == FAIL_NONE:
+                memory.fail_reason[0] = FAIL_MIN_STEP
+            return STATUS_FAILED, t
+        converged, it, rms = _solve_stages(setup, state, controls, t, h, memory, work, stats)
+        if not converged:
+            memory.fail_reason[0] = FAIL_NEWTON
+            stats[0].steps_rejected += 1
+            level += 1
+            continue
+        err = error_estimate(setup, state, controls, t, h, memory, work)
+        if not err <= 1.0:  # also NaN
+            _reject_stages(setup, memory, work, state)
+            memory.fail_reason[0] = FAIL_MIN_STEP
+            stats[0].steps_rejected += 1
+            shrink = ERROR_SAFETY * err ** (-1.0 / order) if np.isfinite(err) else 0.0
+            level += 1
+            while shrink < 0.5 and level < LEVELS_MAX:
+                shrink *= 2.0
+                level += 1
+            continue
+        _save_state(state, work)
+        _commit(setup, state, h, it, memory, work)
+        if sc.guards and _strain_jump_exceeded(state, work, sc.strain_jump_max):
+            _restore_state(state, work)
+            _reject_stages(setup, memory, work, state)
+            memory.has_previous[0] = False
+            memory.fail_reason[0] = FAIL_STRAIN_JUMP
+            stats[0].steps_rejected += 1
+            level += 1
+            continue
+        memory.fail_reason[0] = FAIL_NONE
+        ticks += np.int64(1) << (LEVELS_MAX - level)
+        t = t_end if ticks == ticks_total else t_start + span * (ticks / ticks_total)
+        _record_step(stats, it, rms, h, err)
+        if level > 0 and h * 2.0 <= sc.dt_max_s * (1.0 + 1e-6) and (
+                err == 0.0 or ERROR_SAFETY * err ** (-1.0 / order) >= 2.0):
+            level -= 1
+        memory.dt_next_s[0] = span * 2.0 ** -level
+        status = _event_after_step(setup.model, state)
+        if status != STATUS_OK:
+            return status, t
+    return STATUS_OK, t_end
 
 
 CONTROL_HELD = 0  # the caller's torque, held over each period (external, off)
@@ -332,8 +601,9 @@ def advance_periods(setup, plan, state, thrust_n, t, period_index, n_periods, me
 
     Returns (status, periods_done, steps_into_the_last_period, t, torque of the last
     period). status STATUS_OK: all periods done; STATUS_END: the end time reached;
-    otherwise the advance_steps status of an event inside period periods_done + 1, after
-    steps_into_the_last_period of its steps (the caller finishes that period).
+    otherwise the status of an event inside period periods_done + 1 at the t returned,
+    after steps_into_the_last_period of its steps when the steps are fixed (the caller
+    finishes that period).
     period_stats holds the statistics of the last period begun.
     """
     torque = np.zeros(3)
@@ -341,16 +611,21 @@ def advance_periods(setup, plan, state, thrust_n, t, period_index, n_periods, me
         if plan.control_mode == CONTROL_SAMPLED:
             torque = pd_control_torque(plan.sampled_law, t, state.hub[6:9], state.hub[9:12],
                                        state.hub[0:3])
-        period_stats[0].steps = 0
-        period_stats[0].newton_iterations = 0
-        period_stats[0].newton_iterations_max = 0
-        period_stats[0].residual_max = 0.0
-        period_stats[0].jacobian_evaluations = 0
-        status, done = advance_steps(setup, state, Controls(thrust_n, torque), t, plan.dt_s,
-                                     plan.steps_per_period, memory, work, period_stats)
-        add_stats(stats, period_stats)
-        if status != STATUS_OK:
-            return status, k, done, t + done * plan.dt_s, torque
+        _zero_stats(period_stats)
+        if setup.step_control.adaptive:
+            status, t_reached = advance_interval(
+                setup, state, Controls(thrust_n, torque), t,
+                (period_index + k + 1) * plan.control_period_s, memory, work, period_stats)
+            add_stats(stats, period_stats)
+            if status != STATUS_OK:
+                return status, k, 0, t_reached, torque
+        else:
+            status, done = advance_steps(setup, state, Controls(thrust_n, torque), t,
+                                         plan.dt_s, plan.steps_per_period, memory, work,
+                                         period_stats)
+            add_stats(stats, period_stats)
+            if status != STATUS_OK:
+                return status, k, done, t + done * plan.dt_s, torque
         # land exactly on the period boundary (no accumulation of dt round-off)
         t = (period_index + k + 1) * plan.control_period_s
         if t >= plan.end_time_s - 0.5 * plan.dt_s:
@@ -368,6 +643,23 @@ def add_stats(total, part):
     a.newton_iterations_max = max(a.newton_iterations_max, b.newton_iterations_max)
     a.residual_max = max(a.residual_max, b.residual_max)
     a.jacobian_evaluations += b.jacobian_evaluations
+    a.steps_rejected += b.steps_rejected
+    if b.dt_smallest_s > 0.0 and (a.dt_smallest_s == 0.0 or b.dt_smallest_s < a.dt_smallest_s):
+        a.dt_smallest_s = b.dt_smallest_s
+    a.error_max = max(a.error_max, b.error_max)
+
+
+@njit(cache=True)
+def _zero_stats(stats):
+    st = stats[0]
+    st.steps = 0
+    st.newton_iterations = 0
+    st.newton_iterations_max = 0
+    st.residual_max = 0.0
+    st.jacobian_evaluations = 0
+    st.steps_rejected = 0
+    st.dt_smallest_s = 0.0
+    st.error_max = 0.0
 
 
 def kernel_state(state) -> KernelState:

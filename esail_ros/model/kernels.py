@@ -84,6 +84,29 @@ class NewtonSettings(NamedTuple):
     jacobian_reuse_steps: int  # age limit of a factorization, in steps
 
 
+class StepControl(NamedTuple):
+    """Step-size control and the guards against non-physical roots (docs/model.md §17).
+
+    The local error estimate of a step of size h is h²/2 · |δ|, δ = M⁻¹ R₀ the
+    acceleration defect of the stage polynomial extrapolated to the step's start (R₀:
+    the equations of motion at the start state with that acceleration; M: their
+    Jacobian, the mass matrix). Scaled by atol_m + rtol · L_j (L_j: the tether's
+    deployed length) for the nodes of tether j, and atol_rad + rtol · |ω| h for the
+    hub's attitude. A step is accepted when the largest scaled error is ≤ 1.
+    """
+
+    adaptive: bool  # steps chosen from the error estimate (else the fixed dt)
+    rtol: float  # relative tolerance of the local error
+    atol_m: float  # absolute tolerance of node positions (m)
+    atol_rad: float  # absolute tolerance of the hub attitude (rad)
+    dt_min_s: float  # below this the run stops with step_failed
+    dt_max_s: float  # the largest step (≤ the control period)
+    guards: bool  # reject steps that fail a guard (fixed and adaptive)
+    strain_jump_max: float  # the largest strain change of an element in one step
+    extrapolate_to_start: np.ndarray  # (s,) Lagrange basis of the stage nodes at τ = 0
+    start_tableau: StageTableau  # one stage at τ = 0: the equations at the step start
+
+
 class KernelSetup(NamedTuple):
     """Everything the kernels read and no step changes: built once per run."""
 
@@ -92,6 +115,7 @@ class KernelSetup(NamedTuple):
     law: PDLaw  # the continuous PD law (used when continuous_control)
     continuous_control: bool
     newton: NewtonSettings
+    step_control: StepControl
 
 
 class KernelState(NamedTuple):

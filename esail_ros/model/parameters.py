@@ -90,6 +90,15 @@ class ModelParameters:
     newton_max_iterations: int = 100
     max_step_halvings: int = 4
     jacobian_reuse_steps: int = 20
+    # step-size control (docs/model.md §17): "fixed" steps of dt_s, or "adaptive"
+    step_control: str = "fixed"
+    rtol: float = 1.0e-6
+    atol_m: float = 1.0e-6
+    atol_rad: float = 1.0e-9
+    dt_min_s: float = 1.0e-7
+    dt_max_s: float = 0.0  # 0: the control period
+    step_guards: bool = True
+    strain_jump_max: float = 1.0e-3
     wrap_angle_deg: float = 90.0
     # output sampling
     output_interval_s: float = 0.1
@@ -174,9 +183,10 @@ _POSITIVE = {
     "sun_mu_m3_s2", "initial_distance_m", "control_period_s", "standard_element_length_m",
     "dt_s", "end_time_s", "newton_tolerance", "output_interval_s", "snapshot_interval_s",
     "sampled_natural_frequency_rad_s", "sampled_damping_ratio", "wrap_angle_deg",
+    "rtol", "atol_m", "atol_rad", "dt_min_s", "strain_jump_max",
 }
 _NON_NEGATIVE = {"deploy_speed_m_s", "thrust_n", "continuous_kp", "continuous_kd",
-                 "element_length_step", "jam_time_s", "max_step_halvings"}
+                 "element_length_step", "jam_time_s", "max_step_halvings", "dt_max_s"}
 
 
 #: What each field is, for the ROS parameter descriptors (`ros2 param describe`).
@@ -219,6 +229,14 @@ DESCRIPTIONS: dict[str, str] = {
     "newton_max_iterations": "Newton iterations before a step is halved",
     "max_step_halvings": "step halvings before the run fails (step_failed)",
     "jacobian_reuse_steps": "steps one Jacobian factorization is reused (1: every step)",
+    "step_control": "fixed (steps of dt_s) | adaptive (error-controlled, rtol/atol)",
+    "rtol": "adaptive: relative tolerance of the local position error (of the deployed length)",
+    "atol_m": "adaptive: absolute tolerance of the local position error",
+    "atol_rad": "adaptive: absolute tolerance of the local hub attitude error",
+    "dt_min_s": "adaptive: smallest step; a step needing less stops the run (step_failed)",
+    "dt_max_s": "adaptive: largest step (0: the control period)",
+    "step_guards": "reject a step whose element strain jumps beyond strain_jump_max",
+    "strain_jump_max": "largest change of an element's strain over one step",
     "wrap_angle_deg": "in-plane libration at which a tether counts as wrapped (stop)",
     "output_interval_s": "sampling interval of the batch result",
     "snapshot_interval_s": "interval of the full-state snapshots of the batch result",
@@ -282,6 +300,13 @@ def validate(p: ModelParameters) -> None:
         _fail("stages", p.stages, "Gauss-Legendre stages must be 1, 2 or 3")
     if p.control not in ("continuous", "sampled", "off"):
         _fail("control", p.control, "must be 'continuous', 'sampled' or 'off'")
+    if p.step_control not in ("fixed", "adaptive"):
+        _fail("step_control", p.step_control, "must be 'fixed' or 'adaptive'")
+    if p.dt_max_s > p.control_period_s * (1.0 + 1e-12):
+        _fail("dt_max_s", p.dt_max_s,
+              f"must not exceed control_period_s = {p.control_period_s} (0: equal to it)")
+    if p.dt_min_s >= (p.dt_max_s or p.control_period_s):
+        _fail("dt_min_s", p.dt_min_s, "must be below dt_max_s (or the control period)")
     if p.division_factor <= 1.0:
         _fail("division_factor", p.division_factor, "must be > 1 (L_max > L_s)")
     if p.jacobian_reuse_steps < 1:

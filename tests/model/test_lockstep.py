@@ -2,6 +2,8 @@
 integrated ahead on predicted commands, which must change nothing but the wall time."""
 
 import numpy as np
+
+from esail_ros.integrator.block_solve import Factorization
 import pytest
 
 from esail_ros.control.laws import SampledPD, sampled_commands
@@ -40,7 +42,8 @@ def same_state(a: Simulation, b: Simulation) -> bool:
             if x.shape != y.shape or x.tobytes() != y.tobytes():
                 return False
         elif name == "_memory":  # Newton's memory: factorization, predictor, ages
-            leaves = lambda mem: [*mem.factorization, *mem[1:]]  # noqa: E731
+            leaves = lambda mem: [leaf for value in mem for leaf in (  # noqa: E731
+                value if isinstance(value, Factorization) else (value,))]
             if any(p.shape != q.shape or p.tobytes() != q.tobytes()
                    for p, q in zip(leaves(x), leaves(y), strict=True)):
                 return False
