@@ -85,7 +85,7 @@ class NewtonSettings(NamedTuple):
 
 
 class StepControl(NamedTuple):
-    """Step-size control and the guards against non-physical roots (docs/model.md §17).
+    """Step-size control and the guards against non-physical roots (docs/model.md §18).
 
     The local error estimate of a step of size h is h²/2 · |δ|, δ = M⁻¹ R₀ the
     acceleration defect of the stage polynomial extrapolated to the step's start (R₀:
