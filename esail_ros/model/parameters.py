@@ -76,7 +76,7 @@ class ModelParameters:
     # deployment, thrust, element division
     deploy_speed_m_s: float = 0.2
     thrust_n: float = 0.005
-    # thrust law: "constant" (thrust_n) or "feedback" (docs/model.md §18)
+    # thrust law: "constant" (thrust_n) or "feedback" (docs/model.md §17)
     thrust_law: str = "constant"
     max_feedback_thrust_n: float = 0.01
     feedback_natural_frequency_rad_s: float = 0.02
