@@ -34,7 +34,9 @@
     element_length_step: 0.01
     jam_tether: 0  # 1-based; 0 = no jam
     jam_time_s: 100.0
-    dt_s: 0.0005
+    step_control: "adaptive"  # adaptive (error-controlled, docs/model.md §18) | fixed (steps of dt_s)
+    rtol: 1.0e-6  # adaptive: local position error per step, relative to the deployed length
+    dt_s: 0.0005  # the fixed step (step_control: fixed; esail run --dt)
     end_time_s: 750.0
     stages: 2
     newton_tolerance: 1.0e-10

@@ -206,6 +206,13 @@ def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
             np.degrees(np.abs(arrays["libration_out_of_plane"]).max())),
         "hub_spin_rate_final_deg_s": float(np.degrees(arrays["hub_omega"][-1, 2])),
     }
+    if sim.stop_detail:
+        summary["stop_detail"] = sim.stop_detail
+    if sim.adaptive:  # (fixed-step summaries keep their keys: the goldens hold them)
+        summary.update(step_control="adaptive", rtol=params.rtol, atol_m=params.atol_m,
+                       steps_rejected=int(stats["steps_rejected"]),
+                       dt_smallest_s=float(stats["dt_smallest_s"]),
+                       dt_mean_s=float(sim.t_s / steps) if steps else None)
     return arrays, summary
 
 
@@ -219,7 +226,8 @@ def run_case(case_or_yaml: str | Path | ModelParameters, duration_s: float | Non
     ----------
     case_or_yaml : case letter A..J, parameter-file path, or ModelParameters.
     duration_s : simulated time (s); default the case's end_time_s.
-    dt_s : integration step (s); default the case's.
+    dt_s : fixed integration step (s); default the case's step control (adaptive for
+        the cases A..J, docs/model.md §18).
     control : "continuous" | "sampled" | "off"; default the case's.
     out_path : NPZ path to write (a .json summary is written beside it), checked before
         the run (`result_path`: a directory gets ``case_<case>.npz``); None: no files.
@@ -237,8 +245,9 @@ def run_case(case_or_yaml: str | Path | ModelParameters, duration_s: float | Non
     params = (case_or_yaml if isinstance(case_or_yaml, ModelParameters)
               else load_parameter_file(case_or_yaml))
     changes = dict(overrides)
-    if dt_s is not None:
+    if dt_s is not None:  # a step given is a fixed step
         changes["dt_s"] = float(dt_s)
+        changes["step_control"] = "fixed"
         if dt_s > params.control_period_s:
             changes["control_period_s"] = float(dt_s)
     if control is not None:

@@ -1,6 +1,6 @@
 """`esail`: batch runs, launching the ROS service, live inspection, analysis.
 
-    esail run CASE_OR_YAML [--duration S] [--dt S] [--control MODE] [--set NAME=V] [--out PATH]
+    esail run CASE_OR_YAML [--duration S] [--dt S | --rtol R] [--control MODE] [--set NAME=V] [--out PATH]
     esail launch CASE_OR_YAML ...        the three nodes as processes (esail_ros.ros_tools)
     esail topic list | echo TOPIC | hz TOPIC
     esail jam J
@@ -29,7 +29,11 @@ def _run(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="esail run", description="Run one case in batch (no ROS).")
     ap.add_argument("case", help="case letter A..J or a parameter file (YAML)")
     ap.add_argument("--duration", type=float, default=None, help="simulated time, s")
-    ap.add_argument("--dt", type=float, default=None, help="integration step, s")
+    steps = ap.add_mutually_exclusive_group()
+    steps.add_argument("--dt", type=float, default=None, help="fixed integration step, s")
+    steps.add_argument("--rtol", type=float, default=None,
+                       help="adaptive steps at this relative tolerance (the cases' default: "
+                            "adaptive at 1e-6)")
     ap.add_argument("--control", choices=["continuous", "sampled", "off"], default=None)
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a model parameter for this run (several allowed), e.g. "
@@ -52,6 +56,8 @@ def _run(argv: list[str]) -> int:
     except SweepInputError as exc:
         print(f"esail run: {exc}", file=sys.stderr)
         return 2
+    if args.rtol is not None:
+        overrides.update(step_control="adaptive", rtol=args.rtol)
     stem = args.case.upper() if len(args.case) == 1 else Path(args.case).stem
     try:  # before the physics is even imported: a bad --out costs nothing
         out = result_path(args.out or f"bags/case_{stem}.npz", stem)

@@ -421,9 +421,10 @@ class Simulation:
                                                        self.params.max_step_halvings):
                 self.stop_reason = "step_failed"
                 reason = FAIL_REASONS[int(self._memory.fail_reason[0])]
-                self.stop_detail = (f"{reason} at t = {self.state.t_s:.6f} s" + (
-                    "" if self.adaptive else f" (dt {dt:g} s halved "
-                    f"{self.params.max_step_halvings} times)"))
+                self.stop_detail = f"{reason} at t = {self.state.t_s:.6f} s" + (
+                    f" with steps down to dt_min_s = {self.params.dt_min_s:g} s"
+                    if self.adaptive else
+                    f" (dt {dt:g} s halved {self.params.max_step_halvings} times)")
                 return False
             return True
         return False

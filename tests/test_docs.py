@@ -38,6 +38,7 @@ MODEL_SECTIONS = {
     8: "attitude control", 9: "thrust", 10: "jam", 11: "outputs", 12: "initial state",
     13: "termination", 14: "cases", 15: "numerical traps", 16: "invariants",
     17: "feedback thrust law",  # the project's own, after the spec's sixteen
+    18: "step-size control",
 }
 
 

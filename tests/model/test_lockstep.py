@@ -2,11 +2,10 @@
 integrated ahead on predicted commands, which must change nothing but the wall time."""
 
 import numpy as np
-
-from esail_ros.integrator.block_solve import Factorization
 import pytest
 
 from esail_ros.control.laws import SampledPD, sampled_commands
+from esail_ros.integrator.block_solve import Factorization
 from esail_ros.lockstep import MISSES_BEFORE_BACKOFF, SpeculativeStepper, TickCommands
 from esail_ros.model.outputs import hub_quaternion_xyzw
 from esail_ros.model.parameters import load_parameter_file

@@ -1,0 +1,186 @@
+"""Step-size and tolerance study (issue #13): every case at fixed dt 0.0005, 0.002,
+0.005 and 0.01 s and adaptive at three tolerances, with CPU times; the work–precision
+plot of Cases E and J (error against CPU time, fixed against adaptive) and their
+adaptive step-size history.
+
+    python bench/bench_step_control.py [--cases ABCDEFGHIJ] [--duration S] [--jobs N]
+                                       [--out results/step_control]
+
+The reference of each case is its run at the paper's step, 0.0005 s. Errors: tether 1's
+in-plane libration at the end (deg), the largest tension (relative), and the stop time
+(s) for a run that wraps. Each run is timed in its own process (CPU time,
+time.process_time), so compare ratios of one run of this script.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+FIXED_DTS_S = (0.0005, 0.002, 0.005, 0.01)
+TOLERANCES = (1e-5, 1e-6, 1e-7)  # rtol; atol_m = rtol x 1 m
+REFERENCE = "fixed 0.0005"
+
+
+def _label(kind: str, value: float) -> str:
+    return f"fixed {value:g}" if kind == "fixed" else f"adaptive {value:g}"
+
+
+def _run(case: str, kind: str, value: float, duration_s: float | None) -> dict:
+    from esail_ros.batch import run_case
+
+    kw = (dict(dt_s=value) if kind == "fixed"
+          else dict(step_control="adaptive", rtol=value, atol_m=value, dt_max_s=0.01))
+    run_case(case, duration_s=0.02, progress=False, **kw)  # load the compiled code
+    cpu0 = time.process_time()
+    result = run_case(case, duration_s=duration_s, progress=False, **kw)
+    cpu = time.process_time() - cpu0
+    s, a = result.summary, result.arrays
+    return {
+        "case": case, "config": _label(kind, value), "kind": kind, "value": value,
+        "cpu_s": cpu, "stop_reason": s["stop_reason"], "stop_time_s": s["stop_time_s"],
+        "steps": s["steps"], "rejected": s.get("steps_rejected", 0),
+        "halvings": s["step_halvings"],
+        "libration_end_deg": float(np.degrees(a["libration_in_plane"][-1, 0])),
+        "libration_max_deg": s["max_abs_libration_in_plane_deg"],
+        "tension_max_n": max(s["tension_hub_max_n"], s["tension_remote_unit_max_n"]),
+    }
+
+
+def _history(case: str, duration_s: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """(t, smallest step of each control period) of the adaptive run at the default
+    tolerance."""
+    from esail_ros.model.parameters import load_parameter_file
+    from esail_ros.simulation import Simulation
+
+    params = load_parameter_file(case).replace(step_control="adaptive", dt_max_s=0.01)
+    if duration_s:
+        params = params.replace(end_time_s=duration_s)
+    sim = Simulation(params)
+    t, h = [], []
+    while not sim.finished:
+        sim.advance()
+        t.append(sim.t_s)
+        h.append(float(sim._period_stats[0]["dt_smallest_s"]))
+    return np.array(t), np.array(h)
+
+
+def _errors(rows: list[dict]) -> None:
+    ref = {r["case"]: r for r in rows if r["config"] == REFERENCE}
+    for r in rows:
+        g = ref.get(r["case"])
+        if g is None:
+            continue
+        r["err_libration_deg"] = abs(r["libration_end_deg"] - g["libration_end_deg"])
+        r["err_tension_rel"] = abs(r["tension_max_n"] - g["tension_max_n"]) / g["tension_max_n"]
+        r["err_stop_time_s"] = abs(r["stop_time_s"] - g["stop_time_s"])
+        r["speedup"] = g["cpu_s"] / r["cpu_s"]
+
+
+def _table(rows: list[dict]) -> str:
+    head = ("| case | run | stop | t stop (s) | lib. end (deg) | max tension (N) | steps "
+            "| CPU (s) | ×paper | Δlib (deg) | Δtension | Δt stop (s) |")
+    lines = [head, "|" + "---|" * 12]
+    for r in rows:
+        lines.append(
+            f"| {r['case']} | {r['config']} | {r['stop_reason']} | {r['stop_time_s']:.2f} "
+            f"| {r['libration_end_deg']:.4f} | {r['tension_max_n']:.4g} | {r['steps']} "
+            f"| {r['cpu_s']:.1f} | {r.get('speedup', float('nan')):.1f} "
+            f"| {r.get('err_libration_deg', float('nan')):.2e} "
+            f"| {r.get('err_tension_rel', float('nan')):.1e} "
+            f"| {r.get('err_stop_time_s', float('nan')):.2f} |")
+    return "\n".join(lines)
+
+
+def _plots(rows: list[dict], histories: dict, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cases = [c for c in ("E", "J") if any(r["case"] == c for r in rows)]
+    if cases:
+        fig, axes = plt.subplots(1, len(cases), figsize=(5.5 * len(cases), 4.2), squeeze=False)
+        for ax, case in zip(axes[0], cases, strict=True):
+            for kind, style in (("fixed", "o-"), ("adaptive", "s-")):
+                pts = sorted((r["cpu_s"], max(r.get("err_libration_deg", np.nan), 1e-12),
+                              r["config"]) for r in rows
+                             if r["case"] == case and r["kind"] == kind
+                             and r["config"] != REFERENCE)
+                if pts:
+                    ax.loglog([p[0] for p in pts], [p[1] for p in pts], style, label=kind)
+                    for x, y, label in pts:
+                        ax.annotate(label.split()[1], (x, y), fontsize=7,
+                                    textcoords="offset points", xytext=(3, 3))
+            ax.set_title(f"Case {case}: work–precision")
+            ax.set_xlabel("CPU time (s)")
+            ax.set_ylabel("|tether-1 libration at the end − dt 0.0005 s| (deg)")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend()
+        fig.tight_layout()
+        fig.savefig(out / "work_precision.png", dpi=110)
+        plt.close(fig)
+    if histories:
+        fig, axes = plt.subplots(len(histories), 1, figsize=(9, 2.6 * len(histories)),
+                                 squeeze=False, sharex=True)
+        for ax, (case, (t, h)) in zip(axes[:, 0], histories.items(), strict=True):
+            ax.semilogy(t, h, lw=0.7)
+            ax.set_ylabel("smallest step\nof the period (s)")
+            ax.set_title(f"Case {case}, adaptive, rtol 1e-6")
+            ax.grid(True, which="both", alpha=0.3)
+        axes[-1, 0].set_xlabel("t (s)")
+        fig.tight_layout()
+        fig.savefig(out / "step_history.png", dpi=110)
+        plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cases", default="ABCDEFGHIJ")
+    ap.add_argument("--duration", type=float, default=None, help="sim time, s (the cases')")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--out", default="results/step_control")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(c, "fixed", dt) for c in args.cases for dt in FIXED_DTS_S]
+    jobs += [(c, "adaptive", tol) for c in args.cases for tol in TOLERANCES]
+    rows: list[dict] = []
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        futures = [pool.submit(_run, c, k, v, args.duration) for c, k, v in jobs]
+        hist = {c: pool.submit(_history, c, args.duration) for c in "EJ" if c in args.cases}
+        for f in futures:
+            rows.append(f.result())
+            r = rows[-1]
+            print(f"{r['case']} {r['config']:16s} {r['stop_reason']:9s} "
+                  f"{r['stop_time_s']:8.2f} s  CPU {r['cpu_s']:7.1f} s", flush=True)
+        histories = {c: f.result() for c, f in hist.items()}
+    _errors(rows)
+    table = _table(rows)
+    print(table)
+    (out / "study.md").write_text(table + "\n")
+    with open(out / "study.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=sorted({k for r in rows for k in r}))
+        w.writeheader()
+        w.writerows(rows)
+    _plots(rows, histories, out)
+    for case in "EJ":
+        ref = next((r for r in rows if r["case"] == case and r["config"] == REFERENCE), None)
+        ada = next((r for r in rows if r["case"] == case and r["config"] == "adaptive 1e-06"),
+                   None)
+        if ref and ada:
+            print(f"Case {case}: adaptive (rtol 1e-6) {ada['cpu_s']:.1f} s CPU against "
+                  f"fixed 0.0005 s {ref['cpu_s']:.1f} s: {ref['cpu_s'] / ada['cpu_s']:.1f}x, "
+                  f"libration error {ada['err_libration_deg']:.2e} deg")
+    print(f"written: {out}/study.md, study.csv, work_precision.png, step_history.png")
+
+
+if __name__ == "__main__":
+    main()
