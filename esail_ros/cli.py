@@ -1,6 +1,7 @@
 """`esail`: batch runs, launching the ROS service, live inspection, analysis.
 
-    esail run CASE_OR_YAML [--duration S] [--dt S | --rtol R] [--control MODE] [--set NAME=V] [--out PATH]
+    esail run CASE_OR_YAML [--duration S] [--dt S | --rtol R] [--control MODE] [--set NAME=V]
+                         [--out PATH]
     esail launch CASE_OR_YAML ...        the three nodes as processes (esail_ros.ros_tools)
     esail topic list | echo TOPIC | hz TOPIC
     esail jam J
