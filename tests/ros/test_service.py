@@ -104,7 +104,12 @@ def test_lockstep_run_equals_sampled_batch_and_recording_is_complete(tmp_path, p
     from esail_ros.simulation import Simulation
 
     duration_s, rate_hz = 0.3, 50.0
-    params_file = short_params(tmp_path, shared={"dt_s": 0.002, "end_time_s": duration_s})
+    # integrated ahead: adaptive steps (issue #13; the steps of each period chosen by
+    # the error estimate, in the simulator node as in the batch run); plain: fixed
+    # steps of 0.002 s (tests/model/test_step_control.py covers step-size changes)
+    steps = ({"step_control": "adaptive"} if predict
+             else {"step_control": "fixed", "dt_s": 0.002})
+    params_file = short_params(tmp_path, shared={**steps, "end_time_s": duration_s})
     bag = tmp_path / "run.mcap"
     procs.node("recorder", "recorder", params_file, f"output:={bag}")
     procs.node("controller", "controller", params_file)
@@ -124,6 +129,7 @@ def test_lockstep_run_equals_sampled_batch_and_recording_is_complete(tmp_path, p
         ref[conv.ns_from_s(ref_sim.t_s)] = ref_sim.snapshot()
     ticks = len(ref) - 1
     assert ticks == round(duration_s / TC_S)
+    assert ref_sim.adaptive == predict
 
     summary, rec = _recording(bag)
     meta = _esail_metadata(bag)
