@@ -236,7 +236,7 @@ DESCRIPTIONS: dict[str, str] = {
     "element_length_step": "tether j uses [1 + step (j - 1)] L_s",
     "jam_tether": "tether jammed by the schedule (1-based; 0 = no jam)",
     "jam_time_s": "time of the scheduled jam",
-    "dt_s": "integration step (divides control_period_s a whole number of times)",
+    "dt_s": "fixed integration step (step_control: fixed; divides control_period_s)",
     "end_time_s": "simulated time at which the run ends",
     "stages": "Gauss-Legendre stages s (order 2s)",
     "newton_tolerance": "Newton convergence tolerance",

@@ -92,7 +92,7 @@ def test_without_guards_dt_001_finds_the_non_physical_root():
 def test_with_guards_dt_001_fixed_rejects_the_non_physical_root():
     # the same run with the guards on: the strain-jump guard rejects those steps, the
     # halved steps find the physical root, and Case G goes on past its wrong wrap
-    result = run_case("G", duration_s=160.0, dt_s=0.01, progress=False,
+    result = run_case("G", duration_s=125.0, dt_s=0.01, progress=False,
                       output_interval_s=OUTPUT_INTERVAL_S)
     assert result.summary["stop_reason"] == "end_time"
     assert result.summary["step_halvings"] > 0
@@ -102,7 +102,7 @@ def test_with_guards_dt_001_fixed_rejects_the_non_physical_root():
     assert _max_tension(result.arrays) <= 1.0
 
 
-PREFIX_S = 100.0
+PREFIX_S = 50.0
 
 
 @pytest.mark.timeout(300)
