@@ -270,8 +270,10 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
     factorization, scratch = memory.factorization, work.solve
     Ua_save[:] = Ua
     Uh_save[:] = Uh
-    if memory.has_previous[0] and _same_step(memory.previous_dt_s[0], dt):
-        # predictor: linear extrapolation of the stage values of the last two steps
+    if memory.has_previous[0] and (not setup.step_control.adaptive
+                                   or _same_step(memory.previous_dt_s[0], dt)):
+        # predictor: linear extrapolation of the stage values of the last two steps (of
+        # equal size when adaptive; fixed steps keep it across a halving, as before)
         for i in range(s):
             for n in range(Nn):
                 for k in range(3):

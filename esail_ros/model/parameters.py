@@ -175,7 +175,10 @@ class ModelParameters:
         return inertia * wn * wn, 2.0 * zeta * inertia * wn
 
     def replace(self, **changes: Any) -> ModelParameters:
-        """A copy with some fields changed, validated."""
+        """A copy with some fields changed, validated. A step given (dt_s) without a
+        step_control is a fixed step, as with `esail run --dt`."""
+        if "dt_s" in changes and "step_control" not in changes:
+            changes["step_control"] = "fixed"
         new = dataclasses.replace(self, **changes)
         validate(new)
         return new
