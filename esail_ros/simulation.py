@@ -27,6 +27,7 @@ from .control.thrust import feedback_thrust_from_state
 from .integrator.gauss import (
     CONTROL_HELD,
     CONTROL_SAMPLED,
+    DIVISION_TOLERANCE_M,
     FAIL_REASONS,
     STATUS_END,
     PeriodPlan,
@@ -452,7 +453,8 @@ class Simulation:
         divided = False
         for j in range(self.state.tether_count):
             n1 = self.state.node_start[j]
-            if self.state.p[n1 + 1] - self.state.p[n1] >= self.setup.model.division_length_m[j]:
+            if (self.state.p[n1 + 1] - self.state.p[n1]
+                    >= self.setup.model.division_length_m[j] - DIVISION_TOLERANCE_M):
                 self.state = divide_first_element(self.state, j, self._Ls[j])
                 self.divisions += 1
                 divided = True

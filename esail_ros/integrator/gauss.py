@@ -52,6 +52,9 @@ from .block_solve import (
 JACOBIAN_REFRESH_RATIO = 0.1  # refresh the Jacobian when rms_new > ratio * rms_old
 DIVERGENCE_RATIO = 1e6  # give up when the residual grows this much over its start
 STATUS_END = 4  # advance_periods: the end time was reached
+#: an element "reached" L_max within this (m): adaptive steps land on the division time,
+#: where the reeled length is L_max up to rounding
+DIVISION_TOLERANCE_M = 1e-9
 
 #: Newton statistics, accumulated by the kernels (one record).
 STEP_STATS = np.dtype([
@@ -392,9 +395,23 @@ def _event_after_step(model, state):
         return STATUS_WRAP
     for jt in range(state.node_start.shape[0]):
         n1 = state.node_start[jt]
-        if state.p[n1 + 1] - state.p[n1] >= model.division_length_m[jt]:
+        if state.p[n1 + 1] - state.p[n1] >= model.division_length_m[jt] - DIVISION_TOLERANCE_M:
             return STATUS_DIVIDE
     return STATUS_OK
+
+
+@njit(cache=True)
+def _time_to_division(model, state):
+    """Time (s) until a tether's variable-length element reaches L_max at the current
+    reel rates (inf if none grows)."""
+    tau = np.inf
+    for jt in range(state.node_start.shape[0]):
+        n1 = state.node_start[jt]
+        rate = -state.pdot[jt]  # the element grows as the moving node's p decreases
+        if rate > 0.0:
+            tau = min(tau, (model.division_length_m[jt] - (state.p[n1 + 1] - state.p[n1]))
+                      / rate)
+    return tau
 
 
 @njit(cache=True, nogil=True)  # nogil: the lockstep node integrates ahead in a thread
@@ -537,6 +554,16 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
             if memory.fail_reason[0] == FAIL_NONE:
                 memory.fail_reason[0] = FAIL_MIN_STEP
             return STATUS_FAILED, t
+        # land on an element division inside the step (its time is known in advance: the
+        # reel rates are constant); the caller divides and begins a new interval there
+        to_division = _time_to_division(setup.model, state)
+        # (a division within rounding of the step's end happens at its end, leaving no
+        # sliver of an interval behind)
+        landing = h - to_division > max(sc.dt_min_s, 1e-6 * h)
+        if landing:
+            if to_division <= sc.dt_min_s:
+                return STATUS_DIVIDE, t
+            h = to_division
         converged, it, rms = _solve_stages(setup, state, controls, t, h, memory, work, stats)
         if not converged:
             memory.fail_reason[0] = FAIL_NEWTON
@@ -565,6 +592,10 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
             level += 1
             continue
         memory.fail_reason[0] = FAIL_NONE
+        if landing:
+            _record_step(stats, it, rms, h, err)
+            status = _event_after_step(setup.model, state)
+            return (STATUS_WRAP if status == STATUS_WRAP else STATUS_DIVIDE), t + h
         ticks += np.int64(1) << (LEVELS_MAX - level)
         t = t_end if ticks == ticks_total else t_start + span * (ticks / ticks_total)
         _record_step(stats, it, rms, h, err)
