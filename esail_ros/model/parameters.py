@@ -96,6 +96,15 @@ class ModelParameters:
     newton_max_iterations: int = 100
     max_step_halvings: int = 4
     jacobian_reuse_steps: int = 20
+    # step-size control (docs/model.md §18): "fixed" steps of dt_s, or "adaptive"
+    step_control: str = "fixed"
+    rtol: float = 1.0e-6
+    atol_m: float = 1.0e-6
+    atol_rad: float = 1.0e-9
+    dt_min_s: float = 1.0e-7
+    dt_max_s: float = 0.0  # 0: the control period
+    step_guards: bool = True
+    strain_jump_max: float = 1.0e-3
     wrap_angle_deg: float = 90.0
     # output sampling
     output_interval_s: float = 0.1
@@ -166,7 +175,10 @@ class ModelParameters:
         return inertia * wn * wn, 2.0 * zeta * inertia * wn
 
     def replace(self, **changes: Any) -> ModelParameters:
-        """A copy with some fields changed, validated."""
+        """A copy with some fields changed, validated. A step given (dt_s) without a
+        step_control is a fixed step, as with `esail run --dt`."""
+        if "dt_s" in changes and "step_control" not in changes:
+            changes["step_control"] = "fixed"
         new = dataclasses.replace(self, **changes)
         validate(new)
         return new
@@ -180,10 +192,11 @@ _POSITIVE = {
     "sun_mu_m3_s2", "initial_distance_m", "control_period_s", "standard_element_length_m",
     "dt_s", "end_time_s", "newton_tolerance", "output_interval_s", "snapshot_interval_s",
     "sampled_natural_frequency_rad_s", "sampled_damping_ratio", "wrap_angle_deg",
+    "rtol", "atol_m", "atol_rad", "dt_min_s", "strain_jump_max",
     "max_feedback_thrust_n", "feedback_natural_frequency_rad_s", "feedback_damping_ratio",
 }
 _NON_NEGATIVE = {"deploy_speed_m_s", "thrust_n", "continuous_kp", "continuous_kd",
-                 "element_length_step", "jam_time_s", "max_step_halvings"}
+                 "element_length_step", "jam_time_s", "max_step_halvings", "dt_max_s"}
 
 
 #: What each field is, for the ROS parameter descriptors (`ros2 param describe`).
@@ -226,13 +239,21 @@ DESCRIPTIONS: dict[str, str] = {
     "element_length_step": "tether j uses [1 + step (j - 1)] L_s",
     "jam_tether": "tether jammed by the schedule (1-based; 0 = no jam)",
     "jam_time_s": "time of the scheduled jam",
-    "dt_s": "integration step (divides control_period_s a whole number of times)",
+    "dt_s": "fixed integration step (step_control: fixed; divides control_period_s)",
     "end_time_s": "simulated time at which the run ends",
     "stages": "Gauss-Legendre stages s (order 2s)",
     "newton_tolerance": "Newton convergence tolerance",
     "newton_max_iterations": "Newton iterations before a step is halved",
     "max_step_halvings": "step halvings before the run fails (step_failed)",
     "jacobian_reuse_steps": "steps one Jacobian factorization is reused (1: every step)",
+    "step_control": "fixed (steps of dt_s) | adaptive (error-controlled, rtol/atol)",
+    "rtol": "adaptive: relative tolerance of the local position error (of the deployed length)",
+    "atol_m": "adaptive: absolute tolerance of the local position error",
+    "atol_rad": "adaptive: absolute tolerance of the local hub attitude error",
+    "dt_min_s": "adaptive: smallest step; a step needing less stops the run (step_failed)",
+    "dt_max_s": "adaptive: largest step (0: the control period)",
+    "step_guards": "reject a step whose element strain jumps beyond strain_jump_max",
+    "strain_jump_max": "largest change of an element's strain over one step",
     "wrap_angle_deg": "in-plane libration at which a tether counts as wrapped (stop)",
     "output_interval_s": "sampling interval of the batch result",
     "snapshot_interval_s": "interval of the full-state snapshots of the batch result",
@@ -296,6 +317,13 @@ def validate(p: ModelParameters) -> None:
         _fail("stages", p.stages, "Gauss-Legendre stages must be 1, 2 or 3")
     if p.control not in ("continuous", "sampled", "off"):
         _fail("control", p.control, "must be 'continuous', 'sampled' or 'off'")
+    if p.step_control not in ("fixed", "adaptive"):
+        _fail("step_control", p.step_control, "must be 'fixed' or 'adaptive'")
+    if p.dt_max_s > p.control_period_s * (1.0 + 1e-12):
+        _fail("dt_max_s", p.dt_max_s,
+              f"must not exceed control_period_s = {p.control_period_s} (0: equal to it)")
+    if p.dt_min_s >= (p.dt_max_s or p.control_period_s):
+        _fail("dt_min_s", p.dt_min_s, "must be below dt_max_s (or the control period)")
     if p.thrust_law not in THRUST_LAWS:
         _fail("thrust_law", p.thrust_law, "must be 'constant' or 'feedback'")
     if p.division_factor <= 1.0:
