@@ -44,6 +44,8 @@ def pytest_sessionstart(session) -> None:
     # the feedback thrust law's entries from Python (the compiled loop is the same)
     run_case("A", duration_s=0.03, dt_s=0.01, control="sampled", progress=False,
              thrust_law="feedback")
-    sim = Simulation(load_parameter_file("A"), control="external")
-    sim.advance(np.zeros(3), np.zeros(sim.params.tether_count))
-    sim.snapshot()
+    # one period from Python, adaptive (the cases' default) and fixed
+    for params in (load_parameter_file("A"), load_parameter_file("A").replace(dt_s=0.01)):
+        sim = Simulation(params, control="external")
+        sim.advance(np.zeros(3), np.zeros(sim.params.tether_count))
+        sim.snapshot()
