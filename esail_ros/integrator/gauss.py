@@ -56,6 +56,11 @@ STATUS_END = 4  # advance_periods: the end time was reached
 #: where the reeled length is L_max up to rounding
 DIVISION_TOLERANCE_M = 1e-9
 
+#: assemble's want_jac as a run-time bool: a constant True/False would be typed as a
+#: literal and compile assemble twice, once per value (numba specialises on literals)
+WITH_JACOBIAN = np.bool_(True)
+RESIDUAL_ONLY = np.bool_(False)
+
 #: Newton statistics, accumulated by the kernels (one record).
 STEP_STATS = np.dtype([
     ("steps", np.int64),
@@ -189,7 +194,7 @@ def libration_exceeds(model, hub, x, node_start, node_count):
 
 @njit(cache=True)
 def _refresh_jacobian(setup, state, controls, t, dt, memory, work, stats):
-    assemble(setup, state, controls, t, dt, True, work.assembly)
+    assemble(setup, state, controls, t, dt, WITH_JACOBIAN, work.assembly)
     ok = factor(work.assembly.jacobian, state.node_start, state.node_count,
                 memory.factorization, work.solve)
     stats[0].jacobian_evaluations += 1
@@ -288,7 +293,7 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
         _refresh_jacobian(setup, state, controls, t, dt, memory, work, stats)  # + residual
         memory.jacobian_age[0] = 0
     else:
-        assemble(setup, state, controls, t, dt, False, work.assembly)
+        assemble(setup, state, controls, t, dt, RESIDUAL_ONLY, work.assembly)
     memory.jacobian_age[0] += 1
     rms0 = _rms(res_a, res_h, node_start, node_count)
     rms_prev = rms0
@@ -306,7 +311,7 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
             for k in range(9):
                 Uh[i, k] -= du_h[i, k]
         it += 1
-        assemble(setup, state, controls, t, dt, False, work.assembly)
+        assemble(setup, state, controls, t, dt, RESIDUAL_ONLY, work.assembly)
         rms = _rms(res_a, res_h, node_start, node_count)
         if rms <= newton.tolerance:
             return True, it, rms
@@ -484,12 +489,12 @@ def error_estimate(setup, state, controls, t, dt, memory, work):
                               setup.continuous_control, setup.newton, sc)
     work0 = work.start_assembly
     if memory.start_age[0] >= setup.newton.jacobian_reuse_steps:
-        assemble(start_setup, start_state, controls, t, dt, True, work0)
+        assemble(start_setup, start_state, controls, t, dt, WITH_JACOBIAN, work0)
         factor(work0.jacobian, node_start, node_count, memory.start_factorization,
                work.start_solve)
         memory.start_age[0] = 0
     else:
-        assemble(start_setup, start_state, controls, t, dt, False, work0)
+        assemble(start_setup, start_state, controls, t, dt, RESIDUAL_ONLY, work0)
     memory.start_age[0] += 1
     d_a, d_h = work.defect_a, work.defect_h
     solve(work0.res_a, work0.res_h, node_start, node_count, memory.start_factorization,
