@@ -343,11 +343,17 @@ def _save_state(state, work):
 
 
 @njit(cache=True)
-def _restore_state(state, work):
+def _undo_guarded_step(setup, state, memory, work, stats):
+    """A committed step failed the strain guard: back to the state and stage values
+    before it (saved by _save_state), the predictor restarted, the failure counted."""
     state.x[:] = work.x_save
     state.v[:] = work.v_save
     state.p[:] = work.p_save
     state.hub[:] = work.hub_save
+    _reject_stages(setup, memory, work, state)
+    memory.has_previous[0] = False
+    memory.fail_reason[0] = FAIL_STRAIN_JUMP
+    stats[0].steps_rejected += 1
 
 
 @njit(cache=True)
@@ -440,11 +446,7 @@ def advance_steps(setup, state, controls, t, dt, n_steps, memory, work, stats):
             _save_state(state, work)
         _commit(setup, state, dt, it, memory, work)
         if guards and _strain_jump_exceeded(state, work, setup.step_control.strain_jump_max):
-            _restore_state(state, work)
-            _reject_stages(setup, memory, work, state)
-            memory.has_previous[0] = False
-            memory.fail_reason[0] = FAIL_STRAIN_JUMP
-            stats[0].steps_rejected += 1
+            _undo_guarded_step(setup, state, memory, work, stats)
             return STATUS_FAILED, steps
         t += dt
         steps += 1
@@ -589,11 +591,7 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
         _save_state(state, work)
         _commit(setup, state, h, it, memory, work)
         if sc.guards and _strain_jump_exceeded(state, work, sc.strain_jump_max):
-            _restore_state(state, work)
-            _reject_stages(setup, memory, work, state)
-            memory.has_previous[0] = False
-            memory.fail_reason[0] = FAIL_STRAIN_JUMP
-            stats[0].steps_rejected += 1
+            _undo_guarded_step(setup, state, memory, work, stats)
             level += 1
             continue
         memory.fail_reason[0] = FAIL_NONE
