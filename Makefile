@@ -21,9 +21,11 @@ demo: $(BIN)/.installed
 batch: $(BIN)/.installed
 	$(BIN)/esail run E --out bags/case_E_batch.npz
 
+# The numba kernels compile once, in pytest's main process (tests/conftest.py), before
+# the workers start; then one worker per core takes whole test files (module fixtures).
 test: $(BIN)/.installed
 	$(BIN)/ruff check esail_ros msgs_util tests bench
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 bench: $(BIN)/.installed
 	$(BIN)/python bench/bench_case_e.py
