@@ -7,6 +7,9 @@ A Foxglove WebSocket server (the ``foxglove-sdk`` package, subprotocol
   ros2msg schema rosbag2 would write (`msgs_util.schemas`) and ``cdr`` encoding; the
   node subscribes to it *serialized* and forwards the CDR bytes unchanged, with the
   header stamp (else the latest /clock) as the message's log time;
+* it subscribes on demand: a topic's ROS subscription exists only while a client is
+  subscribed to its channel (the odometry also for ``/tf``; /clock always, for the
+  server time), so the DDS publishers send nothing to the bridge that nobody watches;
 * ``/tf`` (``tf2_msgs/msg/TFMessage``) is synthesised from each odometry
   (`msgs_util.tf`): ``heliocentric`` -> ``esail_hub_inertial`` -> ``esail_body``;
 * /clock is broadcast as the server time, so the app's timeline is simulation time;
@@ -53,6 +56,8 @@ NODE_PARAMETERS: dict[str, object] = {
 }
 #: Depth of the bridge's best-effort subscriptions: it forwards, it does not queue.
 SUBSCRIPTION_DEPTH = 10
+#: Period of the check of which topics clients watch, s (steady time; 13 has_sinks()).
+SUBSCRIPTION_CHECK_PERIOD_S = 0.2
 #: Longest wait for the WebSocket server to stop at exit, s.
 SERVER_STOP_TIMEOUT_S = 2.0
 #: Simulator services offered to Foxglove clients: (name, std_srvs type).
@@ -90,6 +95,7 @@ def make_node(argv: Sequence[str]):
         ServiceSchema,
     )
     from foxglove.websocket import Capability
+    from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
     from rclpy.serialization import deserialize_message, serialize_message
     from std_msgs.msg import UInt8
@@ -135,11 +141,13 @@ def make_node(argv: Sequence[str]):
             #: simulation time of the latest /clock, ns (log time of unstamped messages)
             self.sim_time_ns = 0
             self.forwarded = 0
-            self._subs = [
-                self.create_subscription(conv.message_class(type_name), topic,
-                                         lambda data, t=topic: self._on_message(t, data),
-                                         subscription_qos(topic), raw=True)
-                for topic, type_name in names.TOPIC_TYPES.items()]
+            #: topic -> its ROS subscription, while a client watches it (see _update)
+            self.subscriptions_by_topic: dict[str, object] = {}
+            self._update_subscriptions()
+            # the SDK calls on_subscribe on its own threads, the node is the executor's
+            # (and the EventsExecutor has no guard conditions): a steady-time poll
+            self.create_timer(SUBSCRIPTION_CHECK_PERIOD_S, self._update_subscriptions,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
             self.jam_publisher = self.create_publisher(UInt8, names.FAULT_JAM, qos.FAULT_JAM)
             self.sim_services = {}
             services = []
@@ -169,6 +177,24 @@ def make_node(argv: Sequence[str]):
             self.get_logger().info(f"Foxglove WebSocket server listening on {self.url}")
 
         # ---------------------------------------------------------- ROS -> Foxglove
+        def _watched(self, topic: str) -> bool:
+            """Whether the bridge needs the ROS topic now: a client watches its channel
+            (the odometry: or /tf), or it is /clock (the server time)."""
+            return (topic == names.CLOCK or self.channels[topic].has_sinks()
+                    or (topic == names.HUB_ODOM and self.tf_channel.has_sinks()))
+
+        def _update_subscriptions(self) -> None:
+            """Subscribe to the watched topics, unsubscribe from the others."""
+            for topic, type_name in names.TOPIC_TYPES.items():
+                sub = self.subscriptions_by_topic.get(topic)
+                if self._watched(topic) and sub is None:
+                    self.subscriptions_by_topic[topic] = self.create_subscription(
+                        conv.message_class(type_name), topic,
+                        lambda data, t=topic: self._on_message(t, data),
+                        subscription_qos(topic), raw=True)
+                elif sub is not None and not self._watched(topic):
+                    self.destroy_subscription(self.subscriptions_by_topic.pop(topic))
+
         def _on_message(self, topic: str, data: bytes) -> None:
             if topic == names.CLOCK:
                 clock_ns = cdr_stamp_ns(data)

@@ -357,3 +357,47 @@ def test_bridge_binds_another_address_only_when_asked(tmp_path, procs):
                             capture_output=True, text=True, timeout=60)
     assert launch.returncode == 2
     assert launch.stderr.strip() == "esail launch: --port 70000: must be 0..65535"
+
+
+def _bridge_subscribes(peer, topic: str) -> bool:
+    """Whether the bridge node has a ROS subscription on topic (the DDS graph)."""
+    return any(i.node_name == "esail_foxglove"
+               for i in peer.node.get_subscriptions_info_by_topic(names.resolve(topic)))
+
+
+@pytest.mark.timeout(180)
+def test_bridge_subscribes_to_a_topic_only_while_a_client_watches_it(tmp_path, procs, peer):
+    params = short_params(tmp_path)
+    procs.node("foxglove", "foxglove", params, "port:=0")
+    port = _bridge_port(procs)
+
+    def settles(cond, what: str) -> None:  # discovery on loopback: well within seconds
+        assert peer.spin(30.0, until=cond), f"timed out: {what}"
+
+    # no client: only /clock (the server time)
+    settles(lambda: _bridge_subscribes(peer, names.CLOCK), "the /clock subscription")
+    assert not any(_bridge_subscribes(peer, t) for t in names.TOPIC_TYPES if t != names.CLOCK)
+
+    async def session() -> None:
+        async with connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL],
+                           max_size=None, ping_interval=None) as ws:
+            c = FoxgloveClient(ws)
+            await c.until(lambda: names.TETHER_POINTS in c.channels, 30, "the channels")
+            # connected, subscribed to nothing: still nothing but /clock
+            await asyncio.sleep(1.0)
+            assert not _bridge_subscribes(peer, names.TETHER_POINTS)
+            await c.subscribe({1: names.TETHER_POINTS, 2: tf.TF_TOPIC})
+            for topic in (names.TETHER_POINTS, names.HUB_ODOM):  # /tf needs the odometry
+                await c.until(lambda t=topic: _bridge_subscribes(peer, t), 30, f"{topic} on")
+            assert not _bridge_subscribes(peer, names.TETHER_LIBRATION)
+            await ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [1, 2]}))
+            for topic in (names.TETHER_POINTS, names.HUB_ODOM):
+                await c.until(lambda t=topic: not _bridge_subscribes(peer, t), 30,
+                              f"{topic} off")
+            await c.subscribe({3: names.HUB_ODOM})
+            await c.until(lambda: _bridge_subscribes(peer, names.HUB_ODOM), 30, "odom again")
+            c.close()
+        # the client left without unsubscribing: the bridge lets the topic go
+    asyncio.run(session())
+    settles(lambda: not _bridge_subscribes(peer, names.HUB_ODOM), "odom off at disconnect")
+    assert _bridge_subscribes(peer, names.CLOCK)
