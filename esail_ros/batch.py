@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .analysis.metrics import LIBRATION_REPORT_LENGTHS_M, libration_at_lengths
+from .integrator.sampling import OutputSeries, allocate_output_series
 from .model.parameters import ModelParameters, load_parameter_file
 from .model.tether import SystemState
 from .run_guard import OutputPathError, interruption_flag, result_path  # noqa: F401 (API)
@@ -91,23 +92,28 @@ class BatchResult:
 
 
 class _Recorder:
-    """Collects output samples and node snapshots of a running simulation."""
+    """Collects output samples (rows of the compiled sampler) and node snapshots of a
+    running simulation."""
 
     def __init__(self) -> None:
-        self.series: dict[str, list] = {"t": []}
-        for key in SERIES:
-            self.series[key] = []
+        self.series: dict[str, list] = {key: [] for key in ("t", *SERIES)}
         self.snap_rows: dict[str, list] = {k: [] for k in (
             "snapshot_row_index", "node_tether", "node_index", "node_position",
             "node_position_body", "node_velocity", "node_p", "node_p_rate", "node_tension")}
         self.snap_t: list[float] = []
         self.snap_hub: list[np.ndarray] = []
         self.snap_inertia: list[np.ndarray] = []
+        self.last_t: float | None = None  # time of the last sample taken
 
-    def sample(self, snap: Snapshot) -> None:
-        self.series["t"].append(snap.t_s)
-        for key, attr in SERIES.items():
-            self.series[key].append(np.copy(getattr(snap, attr)))
+    def take_rows(self, rows: OutputSeries) -> None:
+        """Move the rows written so far into the record; the rows start again at 0."""
+        n = int(rows.rows[0])
+        if n == 0:
+            return
+        for key, column in self.series.items():
+            column.append(getattr(rows, key)[:n].copy())
+        self.last_t = float(rows.t[n - 1])
+        rows.rows[0] = 0
 
     def snapshot(self, sim: Simulation, snap: Snapshot) -> None:
         k = len(self.snap_t)
@@ -130,7 +136,7 @@ class _Recorder:
         self.snap_inertia.append(snap.extra["hub_inertia_kg_m2"])
 
     def arrays(self, params: ModelParameters) -> dict:
-        out = {k: np.asarray(v) for k, v in self.series.items()}
+        out = {k: np.concatenate(v) for k, v in self.series.items()}
         for k, v in self.snap_rows.items():
             out[k] = np.concatenate(v) if v else np.zeros(0)
         out["snapshot_t"] = np.asarray(self.snap_t)
@@ -152,46 +158,76 @@ def _progress_bar(total_s: float, enabled: bool):
                 bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s [{elapsed}<{remaining}{postfix}]")
 
 
+#: A run returns from compiled code to Python about this often (wall time, s): for the
+#: progress bar, `stop()` and the signal handlers (a SIGINT waits for the return)
+CHUNK_WALL_S = 0.25
+#: the most output rows the compiled loop fills before it returns
+CHUNK_ROWS_MAX = 1024
+
+
 def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
                    label: str = "", stop: Callable[[], bool] | None = None) -> tuple[dict, dict]:
     """Run sim until duration_s (or a stop); return (arrays, summary).
 
-    ``stop()`` (e.g. an `InterruptionFlag`) is asked at every output sample; when it
-    is true the run ends there with ``stop_reason`` ``interrupted``.
+    The output samples are taken in compiled code (`integrator.sampling`); the loop
+    returns to Python in chunks of whole output intervals: at every node snapshot, after
+    about CHUNK_WALL_S of wall time, at an event Python handles (a division, a jam, a
+    failed step) and at the end. ``stop()`` (e.g. an `InterruptionFlag`) is asked at
+    each such return at an output sample; when it is true the run ends there with
+    ``stop_reason`` ``interrupted``, with that sample and a node snapshot.
     """
     params = sim.params
     rec = _Recorder()
     out_every = max(1, int(round(params.output_interval_s / sim.control_period_s)))
     snap_every = max(1, int(round(params.snapshot_interval_s / sim.control_period_s)))
+    # node snapshots are taken at the output samples that fall on a snapshot instant
+    snap_step = math.lcm(out_every, snap_every)
     n_periods = int(round(duration_s / sim.control_period_s))
+    start_index = sim.period_index
+    rows = allocate_output_series(min(snap_step // out_every, CHUNK_ROWS_MAX) + 1,
+                                  params.tether_count, every=out_every,
+                                  phase=start_index % out_every)
     bar = _progress_bar(n_periods * sim.control_period_s, progress)
     if bar is not None and label:
         bar.set_description(label)
     wall0 = time.perf_counter()
-    snap = sim.snapshot()
-    rec.sample(snap)
-    rec.snapshot(sim, snap)
+    sim.sample_outputs(rows)
+    rec.take_rows(rows)
+    rec.snapshot(sim, sim.snapshot())
     k = 0
+    chunk = out_every  # periods per return, grown to about CHUNK_WALL_S
     last_bar_t = 0.0
     interrupted = False
     while k < n_periods and not sim.finished and not interrupted:
-        # compiled periods up to the next output sample (the same as advance() each)
-        k += sim.advance_periods(min(out_every - k % out_every, n_periods - k))
-        if k % out_every == 0 or sim.finished or k == n_periods:
-            interrupted = (stop is not None and not sim.finished and k < n_periods
-                           and bool(stop()))
-            snap = sim.snapshot()
-            rec.sample(snap)
-            if k % snap_every == 0 or sim.finished or k == n_periods or interrupted:
-                rec.snapshot(sim, snap)
-            if bar is not None and (sim.t_s - last_bar_t >= 1.0 or sim.finished):
-                wall = time.perf_counter() - wall0
-                bar.update(round(sim.t_s - last_bar_t, 3))
-                last_bar_t = sim.t_s
-                rtf = sim.t_s / max(wall, 1e-9)
-                bar.set_postfix_str(
-                    f"RTF {rtf:.2f}, L {snap.deployed_length_m.mean():.1f} m, "
-                    f"elements {int(snap.element_count.sum())}")
+        target = min(n_periods, (k // snap_step + 1) * snap_step,
+                     k // out_every * out_every + chunk)
+        wall_chunk = time.perf_counter()
+        done = sim.advance_periods(target - k, rows)
+        k += done
+        wall_chunk = time.perf_counter() - wall_chunk
+        rec.take_rows(rows)
+        if done > 0:
+            fit = int(done * CHUNK_WALL_S / max(wall_chunk, 1e-6)) // out_every * out_every
+            chunk = max(out_every, min(4 * chunk, fit))
+        at_output = k % out_every == 0
+        interrupted = (stop is not None and at_output and not sim.finished and k < n_periods
+                       and bool(stop()))
+        ending = sim.finished or k == n_periods or interrupted
+        if ending and rec.last_t != sim.t_s:
+            sim.sample_outputs(rows)  # the last state, where no output instant falls
+            rec.take_rows(rows)
+        if ending or (at_output and k % snap_every == 0):
+            rec.snapshot(sim, sim.snapshot())
+        if bar is not None and (sim.t_s - last_bar_t >= 1.0 or sim.finished):
+            wall = time.perf_counter() - wall0
+            bar.update(round(sim.t_s - last_bar_t, 3))
+            last_bar_t = sim.t_s
+            rtf = sim.t_s / max(wall, 1e-9)
+            last_length = rec.series["deployed_length"][-1][-1]
+            last_elements = rec.series["element_count"][-1][-1]
+            bar.set_postfix_str(
+                f"RTF {rtf:.2f}, L {last_length.mean():.1f} m, "
+                f"elements {int(last_elements.sum())}")
     wall = time.perf_counter() - wall0
     if bar is not None:
         bar.close()

@@ -41,9 +41,9 @@ from .integrator.gauss import (
     kernel_state,
     new_stats,
 )
+from .integrator.sampling import NO_OUTPUTS, OutputSeries, sample_outputs
 from .integrator.tableaux import gauss_legendre
 from .model import kernels
-from .model.frames import rotation_b2g
 from .model.kernels import (
     Controls,
     KernelSetup,
@@ -51,11 +51,11 @@ from .model.kernels import (
     NewtonSettings,
     StageTableau,
     StepControl,
+    hub_mass_and_inertia,
 )
 from .model.outputs import (
     TetherOutputs,
-    hub_inertia_kg_m2,
-    hub_mass_kg,
+    constraint_violation,
     hub_quaternion_xyzw,
     node_positions_body,
     tether_outputs,
@@ -303,14 +303,20 @@ class Simulation:
         self._period_index += 1
         self._finish_period(self.steps_per_period)
 
-    def advance_periods(self, n_periods: int) -> int:
+    def advance_periods(self, n_periods: int, outputs: OutputSeries | None = None) -> int:
         """Integrate up to n_periods control periods with the case's own commands, in
         compiled code: the same result, bit for bit, as n_periods calls of advance()
         without arguments (continuous, sampled and off control; external control and
         jam times fall back to advance()). Returns the periods integrated (fewer at a
-        stop)."""
+        stop, or when the rows of `outputs` are full).
+
+        outputs : an `OutputSeries` (integrator/sampling.py): at the end of every period
+            it samples, whether the compiled loop or Python finished that period, the
+            outputs are written into its next row (the values of `snapshot()`).
+        """
         done_total = 0
-        while done_total < n_periods and not self.finished:
+        while done_total < n_periods and not self.finished and not (
+                outputs is not None and outputs.rows[0] >= outputs.t.shape[0]):
             periods = n_periods - done_total
             if self.control == "external" or self._pending_jams:
                 if self._pending_jams:
@@ -320,11 +326,34 @@ class Simulation:
                 if self.control == "external" or periods <= 0:
                     self.advance()  # the period with the jam, or external commands
                     done_total += 1
+                    self._sample_if_due(outputs)
                     continue
-            done_total += self._compiled_periods(periods)
+            done_total += self._compiled_periods(periods, outputs)
         return done_total
 
-    def _compiled_periods(self, n_periods: int) -> int:
+    @property
+    def period_index(self) -> int:
+        """Control periods begun since the reset (the current one counts once begun)."""
+        return self._period_index
+
+    def sample_outputs(self, outputs: OutputSeries) -> None:
+        """Write the outputs of the current state into the next row of `outputs` (the
+        compiled sampler the period loop calls; the values of `snapshot()`)."""
+        st = self.state
+        sample_outputs(self.setup, kernel_state(st), self.last_thrust_n,
+                       self.last_torque_body_nm, self.jammed, self._period_stats,
+                       float(st.t_s), outputs)
+
+    def _sample_if_due(self, outputs: OutputSeries | None) -> None:
+        """After a period that Python finished: sample it if `outputs` samples its end
+        (not a run that stopped inside it)."""
+        if (outputs is not None and outputs.every > 0
+                and self.stop_reason in (None, "end_time")
+                and self._period_index % outputs.every == outputs.phase
+                and self.state.t_s == self._period_index * self.control_period_s):
+            self.sample_outputs(outputs)
+
+    def _compiled_periods(self, n_periods: int, outputs: OutputSeries | None = None) -> int:
         thrust = thrust_command_n(self.params, self.jammed)  # zero for a jammed tether
         st = self.state
         if self.before_kernel is not None:
@@ -332,7 +361,7 @@ class Simulation:
         status, periods, steps_in, t, torque = advance_periods(
             self.setup, self._plan, kernel_state(st), thrust, self.jammed, st.t_s,
             self._period_index, n_periods, self._memory, self._work, self.stats,
-            self._period_stats)
+            self._period_stats, NO_OUTPUTS if outputs is None else outputs)
         st.t_s = t
         self.last_thrust_n = thrust
         self.last_torque_body_nm = torque.copy() if self.control == "sampled" else np.zeros(3)
@@ -349,6 +378,7 @@ class Simulation:
         if not self.finished:
             self._finish_period(self.steps_per_period - steps_in - (
                 1 if status == kernels.STATUS_FAILED and not self.adaptive else 0))
+            self._sample_if_due(outputs)
         return periods + 1
 
     def _finish_period(self, steps_left: int) -> None:
@@ -511,14 +541,12 @@ class Simulation:
     def constraint_violation_m(self) -> float:
         """max_j |x₁,j − T_b2g(Θ) X_anc,j| (m): C1 on the stored moving nodes."""
         st = self.state
-        R = rotation_b2g(st.hub[6:9])
-        x1 = st.x[st.node_start]
-        return float(np.max(np.linalg.norm(x1 - self._anchor @ R.T, axis=1)))
+        return float(constraint_violation(self.setup.model.anchor_body_m, st.hub, st.x,
+                                          st.node_start))
 
     def snapshot(self) -> Snapshot:
         """Outputs of the current state (see Snapshot)."""
         st = self.state
-        p = self.params
         out = self.tether_outputs()
         node_tether = np.repeat(np.arange(st.tether_count), st.node_count)
         node_index = np.concatenate([np.arange(c) for c in st.node_count])
@@ -530,6 +558,9 @@ class Simulation:
             nt[1:-1] = 0.5 * (T[:-1] + T[1:])
             node_tension[sl] = nt
         ps = self._period_stats
+        # the integrator's own hub mass and inertia (kernels.hub_mass_and_inertia)
+        mass, inertia = hub_mass_and_inertia(self.setup.model, st.p[st.node_start],
+                                             st.p1_initial)
         return Snapshot(
             t_s=st.t_s,
             hub_position_m=st.hub[0:3].copy(),
@@ -537,7 +568,7 @@ class Simulation:
             hub_euler_rad=st.hub[6:9].copy(),
             hub_quaternion_xyzw=hub_quaternion_xyzw(st),
             hub_omega_radps=st.hub[9:12].copy(),
-            hub_mass_kg=hub_mass_kg(p, st),
+            hub_mass_kg=float(mass),
             node_position_body_m=node_positions_body(st),
             node_position_m=st.x.copy(),
             node_velocity_mps=st.v.copy(),
@@ -562,5 +593,5 @@ class Simulation:
             control_torque_body_nm=self.control_torque_now(),
             thrust_n=self.last_thrust_n.copy(),
             stop_reason=self.stop_reason,
-            extra={"hub_inertia_kg_m2": hub_inertia_kg_m2(p, st, self._anchor)},
+            extra={"hub_inertia_kg_m2": inertia},
         )

@@ -48,6 +48,7 @@ from .block_solve import (
     factor,
     solve,
 )
+from .sampling import sample_outputs
 
 JACOBIAN_REFRESH_RATIO = 0.1  # refresh the Jacobian when rms_new > ratio * rms_old
 DIVERGENCE_RATIO = 1e6  # give up when the residual grows this much over its start
@@ -634,17 +635,20 @@ class PeriodPlan(NamedTuple):
 
 @njit(cache=True, nogil=True)
 def advance_periods(setup, plan, state, thrust_n, jammed, t, period_index, n_periods,
-                    memory, work, stats, period_stats):
+                    memory, work, stats, period_stats, outputs):
     """Run up to n_periods whole control periods from time t (s), the end of period
     `period_index` (periods counted from 1). thrust_n (m,) is held; with the feedback
     thrust law it is overwritten at each period's start by the law's thrust (zero for
     the tethers `jammed`), so it holds the last period's on return.
 
+    At the end of each period that `outputs` (a sampling.OutputSeries) samples, its
+    outputs are written into the next row; once its rows are full the loop returns.
+
     Returns (status, periods_done, steps_into_the_last_period, t, torque of the last
-    period). status STATUS_OK: all periods done; STATUS_END: the end time reached;
-    otherwise the status of an event inside period periods_done + 1 at the t returned,
-    after steps_into_the_last_period of its steps when the steps are fixed (the caller
-    finishes that period).
+    period). status STATUS_OK: all periods done, or the output rows full; STATUS_END:
+    the end time reached; otherwise the status of an event inside period
+    periods_done + 1 at the t returned, after steps_into_the_last_period of its steps
+    when the steps are fixed (the caller finishes that period).
     period_stats holds the statistics of the last period begun.
     """
     torque = np.zeros(3)
@@ -673,8 +677,14 @@ def advance_periods(setup, plan, state, thrust_n, jammed, t, period_index, n_per
                 return status, k, done, t + done * plan.dt_s, torque
         # land exactly on the period boundary (no accumulation of dt round-off)
         t = (period_index + k + 1) * plan.control_period_s
+        full = False
+        if outputs.every > 0 and (period_index + k + 1) % outputs.every == outputs.phase:
+            sample_outputs(setup, state, thrust_n, torque, jammed, period_stats, t, outputs)
+            full = outputs.rows[0] >= outputs.t.shape[0]
         if t >= plan.end_time_s - 0.5 * plan.dt_s:
             return STATUS_END, k + 1, 0, t, torque
+        if full:
+            return STATUS_OK, k + 1, 0, t, torque
     return STATUS_OK, n_periods, 0, t, torque
 
 

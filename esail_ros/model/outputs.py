@@ -104,6 +104,18 @@ def _tether_kinematics(hub, x, v, p, node_start, node_count, frames, ea):
     return out, tension
 
 
+@njit(cache=True)
+def constraint_violation(anchor_body, hub, x, node_start):
+    """max_j |x₁,j − T_b2g(Θ) X_anc,j| (m): constraint C1 on the stored moving nodes
+    (zero up to rounding: the integrator places them there)."""
+    R = rotation_b2g(hub[6:9])
+    worst = 0.0
+    for j in range(node_start.shape[0]):
+        d = sub3(x[node_start[j]], mv3(R, anchor_body[j]))
+        worst = max(worst, np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))
+    return worst
+
+
 def tether_outputs(params: ModelParameters, state: SystemState,
                    frames: np.ndarray | None = None) -> TetherOutputs:
     """Libration angles and rates (Eq. 37-38), spin rate, tensions and lengths.

@@ -66,25 +66,30 @@ def test_out_directory_gets_case_file_inside(tmp_path):
 
 
 def test_stop_callable_ends_the_run_at_that_output_sample():
-    """The loop asks ``stop`` at every output sample; true on the 3rd ends the run there,
-    with the sample and a node snapshot of that time."""
+    """The loop asks ``stop`` whenever it returns from compiled code at an output sample
+    (in chunks of output intervals, about CHUNK_WALL_S of wall time each); true on the
+    3rd ends the run there, with the sample and a node snapshot of that time."""
     from esail_ros.batch import run_simulation
     from esail_ros.model.parameters import load_parameter_file
     from esail_ros.simulation import Simulation
 
     params = load_parameter_file("E").replace(end_time_s=5.0)
+    sim = Simulation(params)
     asked = []
 
     def stop() -> bool:
-        asked.append(1)
+        asked.append(sim.t_s)
         return len(asked) >= 3
 
-    arrays, summary = run_simulation(Simulation(params), params.end_time_s, stop=stop)
-    stopped_s = 3 * params.output_interval_s
+    arrays, summary = run_simulation(sim, params.end_time_s, stop=stop)
+    stopped_s = asked[-1]
+    assert len(asked) == 3 and 0.0 < asked[0] < asked[1] < stopped_s < params.end_time_s
+    periods = stopped_s / params.output_interval_s
+    assert periods == pytest.approx(round(periods), abs=1e-9)  # at an output sample
     assert summary["stop_reason"] == "interrupted"
-    assert summary["stop_time_s"] == pytest.approx(stopped_s)
-    assert arrays["t"][-1] == pytest.approx(stopped_s) and arrays["t"].size == 4
-    assert arrays["snapshot_t"][-1] == pytest.approx(stopped_s)
+    assert summary["stop_time_s"] == stopped_s
+    assert arrays["t"][-1] == stopped_s and arrays["t"].size == round(periods) + 1
+    assert arrays["snapshot_t"][-1] == stopped_s
 
 
 _PROGRESS = re.compile(r"\|\s*(\d+\.\d)/750 s")
