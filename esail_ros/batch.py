@@ -1,10 +1,11 @@
 """Batch runner: one case, no ROS, the same stepping loop and control laws as the node.
 
-Writes the result file (NPZ, arrays documented in README.md) and a summary (JSON) with
-the headline figures. The output path is checked before the run
-(`run_guard.result_path`); a run interrupted by SIGINT/SIGTERM
-(`run_guard.interruption_flag`) stops at the next output sample and its result so far
-is written, with ``stop_reason: interrupted``.
+Writes the result file (NPZ, arrays documented in docs/results.md) and a summary (JSON)
+with the headline figures. The output samples are taken in compiled code
+(`integrator.sampling`); the loop returns to Python in chunks (`run_simulation`). The
+output path is checked before the run (`run_guard.result_path`); a run interrupted by
+SIGINT/SIGTERM (`run_guard.interruption_flag`) stops at the next return to Python, an
+output sample, and its result so far is written, with ``stop_reason: interrupted``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from .model.tether import SystemState
 from .run_guard import OutputPathError, interruption_flag, result_path  # noqa: F401 (API)
 from .simulation import Simulation, Snapshot
 
-# time series recorded at every output sample: result key -> Snapshot attribute
+# time series recorded at every output sample: result key -> Snapshot attribute (the
+# compiled sampler's OutputSeries has the same keys, in this order)
 SERIES = {
     "hub_position": "hub_position_m",
     "hub_velocity": "hub_velocity_mps",
@@ -52,8 +54,7 @@ SERIES = {
 
 
 #: Output and snapshot intervals scale with the run's length so that a long run's files
-#: stay small and its recording stays cheap (about 0.7 ms of Python per output sample,
-#: docs/results.md): at most OUTPUT_SAMPLES_MAX samples and SNAPSHOTS_MAX node snapshots
+#: stay small (docs/sweep.md): at most OUTPUT_SAMPLES_MAX samples and SNAPSHOTS_MAX node snapshots
 #: per run, never finer than the case's intervals. A 40,000-s run samples every 4 s and
 #: snapshots every 400 s; a run of 1,000 s or less keeps the case's 0.1 s and 10 s.
 OUTPUT_SAMPLES_MAX = 10_000

@@ -111,7 +111,8 @@ def _run(argv: list[str]) -> int:
     except OutputPathError as exc:
         print(f"esail run: {exc}", file=sys.stderr)
         return 2
-    # SIGINT/SIGTERM from here on end the run at its next output sample, result written
+    # SIGINT/SIGTERM from here on end the run at its next return from compiled code (an
+    # output sample, about every 0.25 s of wall time), result written
     with interruption_flag() as interrupted:
         from .batch import run_case
 

@@ -104,8 +104,9 @@ class InterruptionFlag:
 def interruption_flag() -> Iterator[InterruptionFlag]:
     """Catch SIGINT and SIGTERM in a flag instead of raising or dying, for the block.
 
-    The loop checks the flag at its output samples and stops cleanly; the previous
-    handlers are restored at the end. Outside the main thread (signals can only be
+    The batch loop checks the flag whenever it returns from compiled code at an output
+    sample (about every `batch.CHUNK_WALL_S` of wall time: the handler itself runs only
+    then) and stops cleanly; the previous handlers are restored at the end. Outside the main thread (signals can only be
     handled there) the flag is never set.
     """
     flag = InterruptionFlag()

@@ -266,34 +266,32 @@ def tension_from_strain(ea, eps):
 # assemble: residual and Jacobian of the stage equations
 # ----------------------------------------------------------------------------
 @njit(cache=True)
-def _zero_workspace(work, want_jac):
-    work.res_a[:] = 0.0
-    work.res_h[:] = 0.0
-    if want_jac:
-        jac = work.jacobian
-        jac.Dg[:] = 0.0
-        jac.Up[:] = 0.0
-        jac.Bm[:] = 0.0
-        jac.Cm[:] = 0.0
-        jac.Hh[:] = 0.0
-        lo = work.local
-        lo.Kd[:] = 0.0
-        lo.Ko[:] = 0.0
-        lo.Md[:] = 0.0
-        lo.Mo[:] = 0.0
-        lo.Cv2[:] = 0.0
-        lo.msum[:] = 0.0
-        lo.dRow_dTh[:] = 0.0
-        lo.dRow_dOm[:] = 0.0
-        lo.dRow_dKom[:] = 0.0
-        lo.dHub_dx2[:] = 0.0
-        lo.dHub_dv2[:] = 0.0
-        lo.dHub_da2[:] = 0.0
-        lo.dHub_dTh[:] = 0.0
-        lo.dHub_dOm[:] = 0.0
-        lo.dHub_dKom[:] = 0.0
-        lo.dHub_db[:] = 0.0
-        lo.dHub_dKth[:] = 0.0
+def _zero_jacobian(jac, lo):
+    """The Jacobian blocks and local derivatives to zero (assemble with want_jac; a
+    residual-only call zeroes just the residual: every record a call binds costs an
+    atomic reference count per array, a few microseconds for a whole Workspace)."""
+    jac.Dg[:] = 0.0
+    jac.Up[:] = 0.0
+    jac.Bm[:] = 0.0
+    jac.Cm[:] = 0.0
+    jac.Hh[:] = 0.0
+    lo.Kd[:] = 0.0
+    lo.Ko[:] = 0.0
+    lo.Md[:] = 0.0
+    lo.Mo[:] = 0.0
+    lo.Cv2[:] = 0.0
+    lo.msum[:] = 0.0
+    lo.dRow_dTh[:] = 0.0
+    lo.dRow_dOm[:] = 0.0
+    lo.dRow_dKom[:] = 0.0
+    lo.dHub_dx2[:] = 0.0
+    lo.dHub_dv2[:] = 0.0
+    lo.dHub_da2[:] = 0.0
+    lo.dHub_dTh[:] = 0.0
+    lo.dHub_dOm[:] = 0.0
+    lo.dHub_dKom[:] = 0.0
+    lo.dHub_db[:] = 0.0
+    lo.dHub_dKth[:] = 0.0
 
 
 @njit(cache=True, inline="always")
@@ -313,7 +311,7 @@ def _stage_nodes(A, A2, ci, Ua, x0, v0, i, dt, xs, vs):
 
 @njit(cache=True, inline="always")
 def _tether_rows(model, state, thrust_n, i, b, G, R, dR, om, Kom, ci_dt, r_Vs, want_jac,
-                 res_a, stage, local):
+                 res_a, xs, vs, acc, local):
     """Rows of every tether's free nodes at stage i (docs/model.md §4, §9), the anchor
     reactions on the hub (added to r_Vs; their torque Σ r × T_b2gᵀ F_a returned) and,
     with want_jac, the local derivatives.
@@ -330,7 +328,6 @@ def _tether_rows(model, state, thrust_n, i, b, G, R, dR, om, Kom, ci_dt, r_Vs, w
     anchor, thrust_axis = model.anchor_body_m, model.thrust_axis_body
     node_start, node_count, p0, pdot, Ua = (state.node_start, state.node_count, state.p,
                                             state.pdot, state.Ua)
-    xs, vs, acc = stage.xs, stage.vs, stage.acc
     Kd, Ko, Md, Mo, msum = local.Kd, local.Ko, local.Md, local.Mo, local.msum
     dRow_dTh, dHub_dTh = local.dRow_dTh, local.dHub_dTh
     torque_sum = (0.0, 0.0, 0.0)
@@ -566,20 +563,22 @@ def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, k
 
 @njit(cache=True, inline="always")
 def _hub_rows(law, continuous_control, mu, i, ti, th, om, Xs, Kth, Kom, ms, H, torque_sum,
-              r_Vs, held_torque, want_jac, res_h, stage, local):
+              r_Vs, held_torque, want_jac, res_h, desired, desired_t_s, dHub_dTh, dHub_dOm,
+              dHub_db, dHub_dKom, dHub_dKth):
     """Hub rows of stage i: r_Vs (already holding m_s b − Σ F_h), r_Θ = K_Θ − J(Θ) ω and
-    r_ω = H K_ω + ω × Hω − τ_c − M_g − Σ r × T_b2gᵀ F_a."""
+    r_ω = H K_ω + ω × Hω − τ_c − M_g − Σ r × T_b2gᵀ F_a. (The arrays of StageWork and
+    LocalDerivatives it uses, not the records: a record binds all its arrays.)"""
     Hom = mv3(H, om)
     r_om = sub3(add3(mv3(H, Kom), cross3(om, Hom)), torque_sum)
     if continuous_control:
-        th_d, thd_d, thdd_d = _desired_at_stage(law, i, ti, stage.desired, stage.desired_t_s)
+        th_d, thd_d, thdd_d = _desired_at_stage(law, i, ti, desired, desired_t_s)
         r_om = sub3(r_om, pd_net_torque(th, om, th_d, thd_d, thdd_d, law.kp, law.kd,
                                         law.inertia_kg_m2))
         if want_jac:
             dTc, dOc = pd_net_torque_jacobian(th, om, th_d, thd_d, thdd_d, law.kp, law.kd,
                                               law.inertia_kg_m2)
-            local.dHub_dTh[i, 6:9] -= dTc
-            local.dHub_dOm[i, 6:9] -= dOc
+            dHub_dTh[i, 6:9] -= dTc
+            dHub_dOm[i, 6:9] -= dOc
     else:
         r_om = sub3(sub3(r_om, held_torque), gravity_gradient_torque_body(th, Xs, H, mu))
     Jk = kinematic_matrix(th)
@@ -590,14 +589,14 @@ def _hub_rows(law, continuous_control, mu, i, ti, th, om, Xs, Kth, Kom, ms, H, t
         res_h[i, 6 + k] = r_om[k]
     if want_jac:
         for a_ in range(3):
-            local.dHub_db[i, a_, a_] += ms
-        local.dHub_dKom[i, 6:9] += H
+            dHub_db[i, a_, a_] += ms
+        dHub_dKom[i, 6:9] += H
         # gyroscopic ∂(ω × Hω)/∂ω = S(ω) H − S(Hω)
-        local.dHub_dOm[i, 6:9] += mm(skew3(om), H) - skew3(np.array([Hom[0], Hom[1], Hom[2]]))
-        local.dHub_dTh[i, 3:6] -= _kinematic_rate_jacobian(th, om)
-        local.dHub_dOm[i, 3:6] -= Jk
+        dHub_dOm[i, 6:9] += mm(skew3(om), H) - skew3(np.array([Hom[0], Hom[1], Hom[2]]))
+        dHub_dTh[i, 3:6] -= _kinematic_rate_jacobian(th, om)
+        dHub_dOm[i, 3:6] -= Jk
         for a_ in range(3):
-            local.dHub_dKth[i, 3 + a_, a_] = 1.0
+            dHub_dKth[i, 3 + a_, a_] = 1.0
 
 
 @njit(cache=True, inline="always")
@@ -712,7 +711,10 @@ def assemble(setup, state, controls, t0, dt, want_jac, work):
     hub0, Uh, p, pdot, node_start = state.hub, state.Uh, state.p, state.pdot, state.node_start
     res_a, res_h, stage, local = work.res_a, work.res_h, work.stage, work.local
     mu = model.sun_mu_m3_s2
-    _zero_workspace(work, want_jac)
+    res_a[:] = 0.0
+    res_h[:] = 0.0
+    if want_jac:
+        _zero_jacobian(work.jacobian, local)
     p1 = np.empty(m)
     Xs = np.empty(3)
     th = np.empty(3)
@@ -745,9 +747,11 @@ def assemble(setup, state, controls, t0, dt, want_jac, work):
             r_Vs[k] = ms * b[k]
         Kom = Uh[i, 6:9]
         torque_sum = _tether_rows(model, state, controls.thrust_n, i, b, G, R, dR, om, Kom,
-                                  ci_dt, r_Vs, want_jac, res_a, stage, local)
+                                  ci_dt, r_Vs, want_jac, res_a, stage.xs, stage.vs,
+                                  stage.acc, local)
         _hub_rows(law, setup.continuous_control, mu, i, ti, th, om, Xs, Uh[i, 3:6], Kom, ms,
-                  H, torque_sum, r_Vs, controls.torque_body_nm, want_jac, res_h, stage,
-                  local)
+                  H, torque_sum, r_Vs, controls.torque_body_nm, want_jac, res_h,
+                  stage.desired, stage.desired_t_s, local.dHub_dTh, local.dHub_dOm,
+                  local.dHub_db, local.dHub_dKom, local.dHub_dKth)
     if want_jac:
         _couple_stages(tab, state, dt, work.jacobian, local, stage.Gs)
