@@ -106,8 +106,8 @@ def interruption_flag() -> Iterator[InterruptionFlag]:
 
     The batch loop checks the flag whenever it returns from compiled code at an output
     sample (about every `batch.CHUNK_WALL_S` of wall time: the handler itself runs only
-    then) and stops cleanly; the previous handlers are restored at the end. Outside the main thread (signals can only be
-    handled there) the flag is never set.
+    then) and stops cleanly; the previous handlers are restored at the end. Outside the
+    main thread (signals can only be handled there) the flag is never set.
     """
     flag = InterruptionFlag()
     if threading.current_thread() is not threading.main_thread():
