@@ -11,8 +11,6 @@ Newton statistics, the jams, the last sample and the node snapshots.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -134,4 +132,4 @@ def test_batch_loop_equals_the_per_sample_loop(overrides):
     for key, attr in SERIES.items():
         _agree(key, arrays[key], [getattr(s, attr) for s in samples])
     _agree("snapshot_t", arrays["snapshot_t"], snapshot_t)
-    assert math.isclose(arrays["t"][-1], sim.t_s, rel_tol=0, abs_tol=0)
+    assert arrays["t"][-1] == sim.t_s  # the last state sampled, exactly
