@@ -10,7 +10,6 @@ stop conditions (end time, wrap, failed step) are handled here, once.
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -47,10 +46,10 @@ from .model.frames import rotation_b2g
 from .model.kernels import (
     Controls,
     KernelSetup,
-    ModelConstants,
     NewtonSettings,
     StageTableau,
     StepControl,
+    model_constants,
 )
 from .model.outputs import (
     TetherOutputs,
@@ -66,7 +65,20 @@ from .model.tether import SystemState, anchor_frames, divide_first_element, init
 CONTROL_MODES = ("continuous", "sampled", "external", "off")
 
 
-def _step_control(params: ModelParameters, nodes: np.ndarray) -> StepControl:
+def conservative(params: ModelParameters, control: str) -> bool:
+    """True when nothing in the configuration does work on the system, so that its
+    energy (`outputs.energy_j`) is conserved and the energy guard applies (docs/model.md
+    §18): no Sun (`sun_gravity: false`: the energy has no gravitational potential), no
+    attitude control (`control` off: continuous, sampled and external control apply a
+    torque), no thrust (the constant law with `thrust_n` 0; the feedback law thrusts),
+    no reeling (`deploy_speed_m_s` 0, hence no deployment and no element division). The
+    model has no damping and no other external force. The kernels also check, per step,
+    that the commands and reel rates are zero (a caller may pass commands in any mode)."""
+    return (not params.sun_gravity and control == "off" and params.thrust_law == "constant"
+            and params.thrust_n == 0.0 and params.deploy_speed_m_s == 0.0)
+
+
+def _step_control(params: ModelParameters, nodes: np.ndarray, control: str) -> StepControl:
     """The kernels' step-control record: tolerances, guards and the start extrapolation
     (the Lagrange basis of the stage nodes c at τ = 0)."""
     s = nodes.shape[0]
@@ -79,6 +91,9 @@ def _step_control(params: ModelParameters, nodes: np.ndarray) -> StepControl:
         dt_min_s=float(params.dt_min_s),
         dt_max_s=float(params.dt_max_s or params.control_period_s),
         guards=bool(params.step_guards), strain_jump_max=float(params.strain_jump_max),
+        predictor_distance_max=float(params.predictor_distance_max),
+        conservative=conservative(params, control),
+        energy_jump_max=float(params.energy_jump_max),
         extrapolate_to_start=basis,
         start_tableau=StageTableau(A=zero, A2=zero.copy(), b=np.ones(1), c=np.zeros(1),
                                    bA=np.zeros(1)))
@@ -153,23 +168,13 @@ class Simulation:
         self.setup = KernelSetup(
             tableau=StageTableau(A=A, A2=A @ A, b=self.tableau.b, c=self.tableau.c,
                                  bA=self.tableau.b @ A),
-            model=ModelConstants(
-                rho_a_kg_m=float(params.rho_a_kg_m), ea_n=float(params.ea_n),
-                remote_unit_mass_kg=float(params.remote_unit_mass_kg),
-                sun_mu_m3_s2=float(params.sun_mu_m3_s2 if params.sun_gravity else 0.0),
-                hub_mass0_kg=float(params.hub_mass_kg),
-                hub_inertia0_kg_m2=np.ascontiguousarray(params.hub_inertia_kg_m2, dtype=float),
-                anchor_body_m=np.ascontiguousarray(self._anchor, dtype=float),
-                thrust_axis_body=self._frames[:, 1, :].copy(),
-                anchor_frames=np.ascontiguousarray(self._frames),
-                division_length_m=np.asarray(params.division_lengths_m, dtype=float).copy(),
-                wrap_rad=math.radians(params.wrap_angle_deg)),
+            model=model_constants(params),
             law=self._continuous_law,
             continuous_control=control == "continuous",
             newton=NewtonSettings(tolerance=float(params.newton_tolerance),
                                   max_iterations=int(params.newton_max_iterations),
                                   jacobian_reuse_steps=int(params.jacobian_reuse_steps)),
-            step_control=_step_control(params, self.tableau.c),
+            step_control=_step_control(params, self.tableau.c, control),
         )
         self._plan = PeriodPlan(
             control_mode=CONTROL_SAMPLED if control == "sampled" else CONTROL_HELD,

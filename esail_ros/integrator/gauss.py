@@ -7,7 +7,9 @@ returns to Python only at an event (a division, a wrap, a failed step, the end t
 after the periods asked for. Both release the GIL.
 
 A step is a transaction: the state arrays are written only when Newton has converged
-(RMS residual ≤ tolerance after at least one correction). The Jacobian is evaluated at
+(RMS residual ≤ tolerance after at least one correction), and a written step that fails
+a guard against non-physical roots (strain jump, predictor–corrector distance, energy
+of a conservative configuration: docs/model.md §18) is undone. The Jacobian is evaluated at
 the predicted stage values and its factorization reused over the iterations and over up
 to `jacobian_reuse_steps` steps, across calls and control periods (`NewtonMemory` keeps
 it); it is re-evaluated at the current iterate when an iteration contracts the residual
@@ -39,6 +41,7 @@ from ..model.kernels import (
     allocate_workspace,
     assemble,
     element_strain,
+    system_energy_j,
 )
 from .block_solve import (
     Factorization,
@@ -71,6 +74,16 @@ STEP_STATS = np.dtype([
     ("steps_rejected", np.int64),  # adaptive steps and guard failures redone smaller
     ("dt_smallest_s", np.float64),  # smallest accepted step (0: none yet)
     ("error_max", np.float64),  # largest accepted scaled error estimate (adaptive)
+    # steps rejected, by reason (fixed steps: each one is redone as two halves)
+    ("rejected_newton", np.int64),  # Newton did not converge
+    ("rejected_error", np.int64),  # adaptive: the error estimate exceeded 1
+    ("rejected_strain", np.int64),  # guard (a): strain jump
+    ("rejected_predictor", np.int64),  # guard (b): predictor–corrector distance
+    ("rejected_energy", np.int64),  # guard (c): energy of a conservative configuration
+    # the largest values the guards (b) and (c) saw in accepted steps, in units of their
+    # bounds' scales (predictor_distance_max, energy_jump_max)
+    ("predictor_distance_max", np.float64),
+    ("energy_change_max", np.float64),
 ])
 
 #: Why a step failed (NewtonMemory.fail_reason), for the stop reason's detail.
@@ -78,9 +91,15 @@ FAIL_NONE = 0
 FAIL_NEWTON = 1  # the stage equations did not converge
 FAIL_STRAIN_JUMP = 2  # guard: an element's strain jumped more than strain_jump_max
 FAIL_MIN_STEP = 3  # adaptive: the step needed is below dt_min_s
+FAIL_PREDICTOR = 4  # guard: the converged stages lie far from the predictor (another root)
+FAIL_ENERGY = 5  # guard: the energy of a conservative configuration jumped
 FAIL_REASONS = ("", "Newton did not converge",
                 "an element's strain jumped beyond strain_jump_max in one step",
-                "the error estimate needs a step below dt_min_s")
+                "the error estimate needs a step below dt_min_s",
+                "the converged stage positions lie beyond predictor_distance_max from the "
+                "predictor (a jump to another root)",
+                "the energy of the conservative configuration changed beyond "
+                "energy_jump_max in one step")
 
 
 def new_stats() -> np.ndarray:
@@ -125,6 +144,7 @@ class StepWork(NamedTuple):
     v_save: np.ndarray
     p_save: np.ndarray
     hub_save: np.ndarray
+    Ua_pred: np.ndarray  # (s, Nn, 3) the predictor of the step's stage accelerations
 
 
 def allocate_memory(stages: int, node_total: int, tether_count: int,
@@ -153,7 +173,7 @@ def allocate_step_work(stages: int, node_total: int, tether_count: int) -> StepW
                     z((s, Nn, 3)), z((s, 9)), z((s, Nn, 3)), z((s, 9)),
                     allocate_workspace(1, Nn, tether_count), allocate_solve_scratch(1, Nn),
                     z((1, Nn, 3)), z((1, 9)), z((1, Nn, 3)), z((1, 9)),
-                    z((Nn, 3)), z((Nn, 3)), z(Nn), z(12))
+                    z((Nn, 3)), z((Nn, 3)), z(Nn), z(12), z((s, Nn, 3)))
 
 
 @njit(cache=True)
@@ -288,6 +308,8 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
                     Ua[i, n, k] = 2.0 * Ua_save[i, n, k] - Ua_prev[i, n, k]
             for k in range(9):
                 Uh[i, k] = 2.0 * Uh_save[i, k] - Uh_prev[i, k]
+    if setup.step_control.guards and setup.step_control.predictor_distance_max > 0.0:
+        work.Ua_pred[:] = Ua  # for the predictor–corrector guard
     if (memory.jacobian_age[0] >= newton.jacobian_reuse_steps
             or not _same_step(memory.jacobian_dt_s[0], dt)):
         _refresh_jacobian(setup, state, controls, t, dt, memory, work, stats)  # + residual
@@ -334,26 +356,36 @@ def _reject_stages(setup, memory, work, state):
     memory.jacobian_age[0] = setup.newton.jacobian_reuse_steps
 
 
+# The step's helpers take arrays, not the records: a call binds every array of the
+# records it takes (~17 ns each; StepWork alone holds ~70 arrays).
 @njit(cache=True)
-def _save_state(state, work):
-    work.x_save[:] = state.x
-    work.v_save[:] = state.v
-    work.p_save[:] = state.p
-    work.hub_save[:] = state.hub
+def _save_state(x, v, p, hub, x_save, v_save, p_save, hub_save):
+    x_save[:] = x
+    v_save[:] = v
+    p_save[:] = p
+    hub_save[:] = hub
 
 
 @njit(cache=True)
-def _undo_guarded_step(setup, state, memory, work, stats):
-    """A committed step failed the strain guard: back to the state and stage values
-    before it (saved by _save_state), the predictor restarted, the failure counted."""
+def _undo_guarded_step(setup, state, memory, work, stats, reason):
+    """A committed step failed a guard (`reason`, a FAIL_*): back to the state and stage
+    values before it (saved by _save_state), the predictor restarted, the failure
+    counted."""
     state.x[:] = work.x_save
     state.v[:] = work.v_save
     state.p[:] = work.p_save
     state.hub[:] = work.hub_save
     _reject_stages(setup, memory, work, state)
     memory.has_previous[0] = False
-    memory.fail_reason[0] = FAIL_STRAIN_JUMP
-    stats[0].steps_rejected += 1
+    memory.fail_reason[0] = reason
+    st = stats[0]
+    st.steps_rejected += 1
+    if reason == FAIL_STRAIN_JUMP:
+        st.rejected_strain += 1
+    elif reason == FAIL_PREDICTOR:
+        st.rejected_predictor += 1
+    else:
+        st.rejected_energy += 1
 
 
 @njit(cache=True)
@@ -370,14 +402,13 @@ def _commit(setup, state, dt, it, memory, work):
 
 
 @njit(cache=True)
-def _strain_jump_exceeded(state, work, limit):
-    """Guard: True if an element's strain changed by more than `limit` over the step
-    (state before it in work.x_save/p_save). A larger jump means Newton found a root
-    that is not the continuation of the motion (the tension law is not smooth)."""
-    x0, p0, x, p = work.x_save, work.p_save, state.x, state.p
-    for jt in range(state.node_start.shape[0]):
-        n1 = state.node_start[jt]
-        for n in range(n1, n1 + state.node_count[jt] - 1):
+def _strain_jump_exceeded(x0, p0, x, p, node_start, node_count, limit):
+    """Guard (a): True if an element's strain changed by more than `limit` over the step
+    (x0, p0 before it). A larger jump means Newton found a root that is not the
+    continuation of the motion (the tension law is not smooth)."""
+    for jt in range(node_start.shape[0]):
+        n1 = node_start[jt]
+        for n in range(n1, n1 + node_count[jt] - 1):
             eps0 = element_strain(x0[n, 0], x0[n, 1], x0[n, 2], x0[n + 1, 0], x0[n + 1, 1],
                                   x0[n + 1, 2], p0[n + 1] - p0[n])[0]
             eps1 = element_strain(x[n, 0], x[n, 1], x[n, 2], x[n + 1, 0], x[n + 1, 1],
@@ -385,6 +416,85 @@ def _strain_jump_exceeded(state, work, limit):
             if abs(eps1 - eps0) > limit:
                 return True
     return False
+
+
+@njit(cache=True)
+def _predictor_distance(A2, Ua, Ua_pred, p0, node_start, node_count, atol_m, rtol, dt):
+    """Guard (b): the largest distance of the converged stage positions from the
+    predicted ones, x_i − x_i,pred = Δt² Σ_k (A²)_ik (a_k − a_k,pred), over the free nodes,
+    each scaled like the error estimate by atol_m + rtol · L_j (L_j the tether's deployed
+    length before the step, from p0). A converged corrector many scales away from its
+    predictor has jumped to another root of the non-smooth stage equations."""
+    s = A2.shape[0]
+    h2 = dt * dt
+    dmax = 0.0
+    for jt in range(node_start.shape[0]):
+        n1 = node_start[jt]
+        last = n1 + node_count[jt] - 1
+        scale = atol_m + rtol * (p0[last] - p0[n1])
+        for n in range(n1 + 1, last + 1):
+            for i in range(s):
+                d0 = 0.0
+                d1 = 0.0
+                d2 = 0.0
+                for k in range(s):
+                    w = h2 * A2[i, k]
+                    d0 += w * (Ua[k, n, 0] - Ua_pred[k, n, 0])
+                    d1 += w * (Ua[k, n, 1] - Ua_pred[k, n, 1])
+                    d2 += w * (Ua[k, n, 2] - Ua_pred[k, n, 2])
+                dmax = max(dmax, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / scale)
+    return dmax
+
+
+@njit(cache=True)
+def _energy_before(sc, model, state, controls):
+    """Guard (c): the energy (J) at the step's start when the guard applies to this
+    step, else −1: guards on, energy_jump_max > 0, a configuration conservative at setup
+    (StepControl.conservative, `simulation.conservative`) whose commands and reel rates
+    are zero in this step (nothing does work)."""
+    if not (sc.guards and sc.conservative and sc.energy_jump_max > 0.0):
+        return -1.0
+    pdot, thrust, torque = state.pdot, controls.thrust_n, controls.torque_body_nm
+    for jt in range(pdot.shape[0]):
+        if pdot[jt] != 0.0 or thrust[jt] != 0.0:
+            return -1.0
+    for k in range(3):
+        if torque[k] != 0.0:
+            return -1.0
+    return system_energy_j(model, state.hub, state.x, state.v, state.p, pdot,
+                           state.node_start, state.node_count, state.p1_initial)
+
+
+@njit(cache=True)
+def _guard_failure(sc, A2, model, state, x_save, p_save, Ua_pred, dt, energy_before,
+                   stats):
+    """The guards on a committed step (state before it in x_save, p_save; Ua_pred the
+    predictor): FAIL_NONE, or the FAIL_* of the first that fails, in the order (a)
+    strain jump, (b) predictor distance, (c) energy (when energy_before ≥ 0). An
+    accepted step's values of (b) and (c) go into stats (their largest)."""
+    x, p, node_start, node_count = state.x, state.p, state.node_start, state.node_count
+    if sc.strain_jump_max > 0.0 and _strain_jump_exceeded(
+            x_save, p_save, x, p, node_start, node_count, sc.strain_jump_max):
+        return FAIL_STRAIN_JUMP
+    distance = 0.0
+    if sc.predictor_distance_max > 0.0:
+        distance = _predictor_distance(A2, state.Ua, Ua_pred, p_save, node_start,
+                                       node_count, sc.atol_m, sc.rtol, dt)
+        if not distance <= sc.predictor_distance_max:  # also NaN
+            return FAIL_PREDICTOR
+    change = 0.0
+    if energy_before >= 0.0:
+        energy = system_energy_j(model, state.hub, x, state.v, p, state.pdot, node_start,
+                                 node_count, state.p1_initial)
+        unit = sc.rtol * energy_before
+        jump = abs(energy - energy_before)
+        if not jump <= sc.energy_jump_max * unit:  # also NaN
+            return FAIL_ENERGY
+        change = jump / unit if unit > 0.0 else 0.0
+    st = stats[0]
+    st.predictor_distance_max = max(st.predictor_distance_max, distance)
+    st.energy_change_max = max(st.energy_change_max, change)
+    return FAIL_NONE
 
 
 @njit(cache=True)
@@ -435,19 +545,28 @@ def advance_steps(setup, state, controls, t, dt, n_steps, memory, work, stats):
     (STATUS_FAILED, state untouched, memory.fail_reason says which). stats (a
     STEP_STATS record array) accumulates.
     """
-    guards = setup.step_control.guards
+    sc = setup.step_control
+    guards = sc.guards
     steps = 0
     for _step in range(n_steps):
         converged, it, rms = _solve_stages(setup, state, controls, t, dt, memory, work, stats)
         if not converged:
             memory.fail_reason[0] = FAIL_NEWTON
+            stats[0].rejected_newton += 1
             return STATUS_FAILED, steps
+        energy_before = -1.0
         if guards:
-            _save_state(state, work)
+            if sc.conservative:
+                energy_before = _energy_before(sc, setup.model, state, controls)
+            _save_state(state.x, state.v, state.p, state.hub, work.x_save, work.v_save,
+                        work.p_save, work.hub_save)
         _commit(setup, state, dt, it, memory, work)
-        if guards and _strain_jump_exceeded(state, work, setup.step_control.strain_jump_max):
-            _undo_guarded_step(setup, state, memory, work, stats)
-            return STATUS_FAILED, steps
+        if guards:
+            reason = _guard_failure(sc, setup.tableau.A2, setup.model, state, work.x_save,
+                                    work.p_save, work.Ua_pred, dt, energy_before, stats)
+            if reason != FAIL_NONE:
+                _undo_guarded_step(setup, state, memory, work, stats, reason)
+                return STATUS_FAILED, steps
         t += dt
         steps += 1
         _record_step(stats, it, rms, dt, 0.0)
@@ -575,6 +694,7 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
         if not converged:
             memory.fail_reason[0] = FAIL_NEWTON
             stats[0].steps_rejected += 1
+            stats[0].rejected_newton += 1
             level += 1
             continue
         err = error_estimate(setup, state, controls, t, h, memory, work)
@@ -582,18 +702,26 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
             _reject_stages(setup, memory, work, state)
             memory.fail_reason[0] = FAIL_MIN_STEP
             stats[0].steps_rejected += 1
+            stats[0].rejected_error += 1
             shrink = ERROR_SAFETY * err ** (-1.0 / order) if np.isfinite(err) else 0.0
             level += 1
             while shrink < 0.5 and level < LEVELS_MAX:
                 shrink *= 2.0
                 level += 1
             continue
-        _save_state(state, work)
+        energy_before = -1.0
+        if sc.guards and sc.conservative:
+            energy_before = _energy_before(sc, setup.model, state, controls)
+        _save_state(state.x, state.v, state.p, state.hub, work.x_save, work.v_save,
+                    work.p_save, work.hub_save)
         _commit(setup, state, h, it, memory, work)
-        if sc.guards and _strain_jump_exceeded(state, work, sc.strain_jump_max):
-            _undo_guarded_step(setup, state, memory, work, stats)
-            level += 1
-            continue
+        if sc.guards:
+            reason = _guard_failure(sc, setup.tableau.A2, setup.model, state, work.x_save,
+                                    work.p_save, work.Ua_pred, h, energy_before, stats)
+            if reason != FAIL_NONE:
+                _undo_guarded_step(setup, state, memory, work, stats, reason)
+                level += 1
+                continue
         memory.fail_reason[0] = FAIL_NONE
         if landing:
             _record_step(stats, it, rms, h, err)
@@ -692,6 +820,13 @@ def add_stats(total, part):
     if b.dt_smallest_s > 0.0 and (a.dt_smallest_s == 0.0 or b.dt_smallest_s < a.dt_smallest_s):
         a.dt_smallest_s = b.dt_smallest_s
     a.error_max = max(a.error_max, b.error_max)
+    a.rejected_newton += b.rejected_newton
+    a.rejected_error += b.rejected_error
+    a.rejected_strain += b.rejected_strain
+    a.rejected_predictor += b.rejected_predictor
+    a.rejected_energy += b.rejected_energy
+    a.predictor_distance_max = max(a.predictor_distance_max, b.predictor_distance_max)
+    a.energy_change_max = max(a.energy_change_max, b.energy_change_max)
 
 
 @njit(cache=True)
@@ -705,6 +840,13 @@ def _zero_stats(stats):
     st.steps_rejected = 0
     st.dt_smallest_s = 0.0
     st.error_max = 0.0
+    st.rejected_newton = 0
+    st.rejected_error = 0
+    st.rejected_strain = 0
+    st.rejected_predictor = 0
+    st.rejected_energy = 0
+    st.predictor_distance_max = 0.0
+    st.energy_change_max = 0.0
 
 
 def kernel_state(state) -> KernelState:

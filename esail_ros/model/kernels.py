@@ -29,6 +29,7 @@ Notation inside kernels follows docs/model.md (X, p, L_p, eps, T); units are SI.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -38,6 +39,7 @@ from ..control.pd import PDLaw, desired_attitude, pd_net_torque, pd_net_torque_j
 from .dense import add3, cross3, mm, mmt, mtv3, mv3, skew3, sub3
 from .frames import kinematic_matrix, rotation_b2g, rotation_b2g_derivatives
 from .gravity import gravity_gradient_torque_body, sun_gravity, tidal_tensor_into
+from .tether import anchor_frames
 
 STATUS_OK = 0
 STATUS_DIVIDE = 1  # a tether's variable-length element reached L_max
@@ -76,6 +78,23 @@ class ModelConstants(NamedTuple):
     wrap_rad: float
 
 
+def model_constants(params) -> ModelConstants:
+    """The ModelConstants record of a run's parameters (a ModelParameters): the one
+    place that builds it (the simulation's kernels and `outputs.energy_j` use it)."""
+    frames = anchor_frames(params)
+    return ModelConstants(
+        rho_a_kg_m=float(params.rho_a_kg_m), ea_n=float(params.ea_n),
+        remote_unit_mass_kg=float(params.remote_unit_mass_kg),
+        sun_mu_m3_s2=float(params.sun_mu_m3_s2 if params.sun_gravity else 0.0),
+        hub_mass0_kg=float(params.hub_mass_kg),
+        hub_inertia0_kg_m2=np.ascontiguousarray(params.hub_inertia_kg_m2, dtype=float),
+        anchor_body_m=np.ascontiguousarray(params.anchor_positions_body_m, dtype=float),
+        thrust_axis_body=frames[:, 1, :].copy(),
+        anchor_frames=np.ascontiguousarray(frames),
+        division_length_m=np.asarray(params.division_lengths_m, dtype=float).copy(),
+        wrap_rad=math.radians(params.wrap_angle_deg))
+
+
 class NewtonSettings(NamedTuple):
     """Stopping and reuse rules of the simplified Newton iteration (docs/model.md §7)."""
 
@@ -93,6 +112,12 @@ class StepControl(NamedTuple):
     Jacobian, the mass matrix). Scaled by atol_m + rtol · L_j (L_j: the tether's
     deployed length) for the nodes of tether j, and atol_rad + rtol · |ω| h for the
     hub's attitude. A step is accepted when the largest scaled error is ≤ 1.
+
+    The guards (with `guards`, fixed and adaptive steps) reject a committed step whose
+    element strain jumps by more than strain_jump_max, whose converged stage positions
+    lie farther than predictor_distance_max error scales from the predicted ones, or,
+    in a conservative configuration, whose energy changes by more than
+    energy_jump_max · rtol · E.
     """
 
     adaptive: bool  # steps chosen from the error estimate (else the fixed dt)
@@ -102,7 +127,14 @@ class StepControl(NamedTuple):
     dt_min_s: float  # below this the run stops with step_failed
     dt_max_s: float  # the largest step (≤ the control period)
     guards: bool  # reject steps that fail a guard (fixed and adaptive)
-    strain_jump_max: float  # the largest strain change of an element in one step
+    strain_jump_max: float  # the largest strain change of an element in one step (0: off)
+    #: the largest distance of the converged stage positions from the predictor's, in
+    #: units of the error scale atol_m + rtol · L_j (0: off)
+    predictor_distance_max: float
+    #: the configuration does no work (no thrust, torque, reeling or Sun): the energy
+    #: guard applies (it also checks each step's commands and reel rates)
+    conservative: bool
+    energy_jump_max: float  # the largest |ΔE| of one step, in units of rtol · E (0: off)
     extrapolate_to_start: np.ndarray  # (s,) Lagrange basis of the stage nodes at τ = 0
     start_tableau: StageTableau  # one stage at τ = 0: the equations at the step start
 
@@ -260,6 +292,88 @@ def element_strain(xA0, xA1, xA2, xB0, xB1, xB2, Lp):
 def tension_from_strain(ea, eps):
     """T = EA max(ε, 0) (N): no compression (docs/model.md §4)."""
     return ea * eps if eps > 0.0 else 0.0
+
+
+@njit(cache=True, inline="always")
+def _gauss_point_velocity(v, n, n1, k, N1, N2, vm1):
+    """Component k of the material velocity at N1, N2 of the element from node n (its
+    first node's material velocity vm1 when n is the moving node n1)."""
+    va = vm1[k] if n == n1 else v[n, k]
+    return N1 * va + N2 * v[n + 1, k]
+
+
+@njit(cache=True)
+def system_energy_j(model, hub, x, v, p, pdot, node_start, node_count, p1_initial):
+    """Kinetic + elastic energy (J) in the frame of the system's centre of mass, from
+    relative coordinates: the one computation of the energy (`outputs.energy_j`, the energy
+    guard of docs/model.md §18).
+
+    Masses as in `outputs.point_masses`: the hub with its stored tether at the origin, each
+    element's mass ρA L_p split over its two Gauss points with the material velocity
+    (linear over the element; at the moving node the node velocity − ṗ₁ (x₂ − x₁)/L₁),
+    the remote units at the tips; exact for linear elements (the consistent mass).
+    Kinetic energy about the CoM, plus ½ ωᵀ H ω of the hub; elastic ½ T ε L_p with
+    T = EA max(ε, 0). Without the Sun, thrust, torque and reeling it is conserved.
+    """
+    m = node_start.shape[0]
+    p1 = np.empty(m)
+    for j in range(m):
+        p1[j] = p[node_start[j]]
+    ms, H = hub_mass_and_inertia(model, p1, p1_initial)
+    rhoA, ea, mRU = model.rho_a_kg_m, model.ea_n, model.remote_unit_mass_kg
+    g = 0.5 / np.sqrt(3.0)  # the Gauss points at ξ = ∓1/√3: N = ½ ± g
+    vm1 = np.empty(3)
+    # two passes: the CoM velocity, then the kinetic energy about it
+    M = ms  # the hub (and the stored tether) at rest at the origin
+    P0 = P1 = P2 = 0.0
+    for j in range(m):
+        n1 = node_start[j]
+        nt = n1 + node_count[j] - 1
+        L1 = p[n1 + 1] - p[n1]
+        for k in range(3):
+            vm1[k] = v[n1, k] - pdot[j] * (x[n1 + 1, k] - x[n1, k]) / L1
+        for n in range(n1, nt):
+            half = 0.5 * rhoA * (p[n + 1] - p[n])
+            for N1 in (0.5 + g, 0.5 - g):
+                M += half
+                P0 += half * _gauss_point_velocity(v, n, n1, 0, N1, 1.0 - N1, vm1)
+                P1 += half * _gauss_point_velocity(v, n, n1, 1, N1, 1.0 - N1, vm1)
+                P2 += half * _gauss_point_velocity(v, n, n1, 2, N1, 1.0 - N1, vm1)
+        M += mRU
+        P0 += mRU * v[nt, 0]
+        P1 += mRU * v[nt, 1]
+        P2 += mRU * v[nt, 2]
+    vc = (P0 / M, P1 / M, P2 / M)
+    kinetic = 0.5 * ms * (vc[0] * vc[0] + vc[1] * vc[1] + vc[2] * vc[2])
+    elastic = 0.0
+    for j in range(m):
+        n1 = node_start[j]
+        nt = n1 + node_count[j] - 1
+        L1 = p[n1 + 1] - p[n1]
+        for k in range(3):
+            vm1[k] = v[n1, k] - pdot[j] * (x[n1 + 1, k] - x[n1, k]) / L1
+        for n in range(n1, nt):
+            Lp = p[n + 1] - p[n]
+            half = 0.5 * rhoA * Lp
+            for N1 in (0.5 + g, 0.5 - g):
+                w2 = 0.0
+                for k in range(3):
+                    w = _gauss_point_velocity(v, n, n1, k, N1, 1.0 - N1, vm1) - vc[k]
+                    w2 += w * w
+                kinetic += 0.5 * half * w2
+            eps = element_strain(x[n, 0], x[n, 1], x[n, 2], x[n + 1, 0], x[n + 1, 1],
+                                 x[n + 1, 2], Lp)[0]
+            elastic += 0.5 * tension_from_strain(ea, eps) * eps * Lp
+        w2 = 0.0
+        for k in range(3):
+            w = v[nt, k] - vc[k]
+            w2 += w * w
+        kinetic += 0.5 * mRU * w2
+    om = hub[9:12]
+    for a in range(3):
+        for c in range(3):
+            kinetic += 0.5 * om[a] * H[a, c] * om[c]
+    return kinetic + elastic
 
 
 # ----------------------------------------------------------------------------

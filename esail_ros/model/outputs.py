@@ -1,5 +1,7 @@
 """Derived outputs of a state (docs/model.md §11) and the invariants of §16: energy, linear
-and angular momentum, mass. Plain numpy, evaluated at output times only."""
+and angular momentum, mass. Evaluated at output times; the energy is compiled
+(`kernels.system_energy_j`), since the energy guard of the integrator evaluates it at every step
+(docs/model.md §18)."""
 
 from __future__ import annotations
 
@@ -201,24 +203,21 @@ def momentum_about_com(params: ModelParameters, state: SystemState):
     return P, L_orb + L_spin
 
 
-def energy_j(params: ModelParameters, state: SystemState) -> float:
-    """Kinetic + elastic energy in the hub's translating frame (J), plus the hub's
-    translational kinetic energy relative to the system CoM. Without the Sun and without
-    external torque this is the conserved total energy in the CoM frame."""
-    m, x, v = point_masses(params, state)
-    M = m.sum()
-    v_cm = (m[:, None] * v).sum(axis=0) / M
-    kinetic = 0.5 * np.sum(m * np.sum((v - v_cm) ** 2, axis=1))
-    omega = state.hub[9:12]
-    kinetic += 0.5 * omega @ hub_inertia_kg_m2(params, state) @ omega
-    elastic = 0.0
-    for j in range(state.tether_count):
-        sl = state.nodes_of(j)
-        Lp = np.diff(state.p[sl])
-        Le = np.linalg.norm(np.diff(state.x[sl], axis=0), axis=1)
-        eps = np.maximum((Le - Lp) / Lp, 0.0)
-        elastic += 0.5 * params.ea_n * np.sum(Lp * eps**2)
-    return float(kinetic + elastic)
+def energy_j(params: ModelParameters, state: SystemState, model=None) -> float:
+    """Kinetic + elastic energy in the frame of the system's CoM (J):
+    `kernels.system_energy_j` (compiled, the one computation). Without the Sun and
+    without external torque, thrust or reeling this is the conserved total energy.
+
+    model : the run's `kernels.ModelConstants` if at hand (else built from params).
+    """
+    # imported here: kernels imports control.pd, whose package imports control.thrust,
+    # which imports this module (a module-level import would close the circle)
+    from .kernels import model_constants, system_energy_j
+
+    if model is None:
+        model = model_constants(params)
+    return float(system_energy_j(model, state.hub, state.x, state.v, state.p, state.pdot,
+                                 state.node_start, state.node_count, state.p1_initial))
 
 
 def node_positions_body(state: SystemState) -> np.ndarray:

@@ -104,7 +104,9 @@ class ModelParameters:
     dt_min_s: float = 1.0e-7
     dt_max_s: float = 0.0  # 0: the control period
     step_guards: bool = True
-    strain_jump_max: float = 1.0e-3
+    strain_jump_max: float = 1.0e-3  # guard (a); 0: off
+    predictor_distance_max: float = 1.0e3  # guard (b), in error scales; 0: off
+    energy_jump_max: float = 1.0e3  # guard (c), conservative only, in rtol · E; 0: off
     wrap_angle_deg: float = 90.0
     # output sampling
     output_interval_s: float = 0.1
@@ -192,11 +194,12 @@ _POSITIVE = {
     "sun_mu_m3_s2", "initial_distance_m", "control_period_s", "standard_element_length_m",
     "dt_s", "end_time_s", "newton_tolerance", "output_interval_s", "snapshot_interval_s",
     "sampled_natural_frequency_rad_s", "sampled_damping_ratio", "wrap_angle_deg",
-    "rtol", "atol_m", "atol_rad", "dt_min_s", "strain_jump_max",
+    "rtol", "atol_m", "atol_rad", "dt_min_s",
     "max_feedback_thrust_n", "feedback_natural_frequency_rad_s", "feedback_damping_ratio",
 }
 _NON_NEGATIVE = {"deploy_speed_m_s", "thrust_n", "continuous_kp", "continuous_kd",
-                 "element_length_step", "jam_time_s", "max_step_halvings", "dt_max_s"}
+                 "element_length_step", "jam_time_s", "max_step_halvings", "dt_max_s",
+                 "strain_jump_max", "predictor_distance_max", "energy_jump_max"}
 
 
 #: What each field is, for the ROS parameter descriptors (`ros2 param describe`).
@@ -252,8 +255,16 @@ DESCRIPTIONS: dict[str, str] = {
     "atol_rad": "adaptive: absolute tolerance of the local hub attitude error",
     "dt_min_s": "adaptive: smallest step; a step needing less stops the run (step_failed)",
     "dt_max_s": "adaptive: largest step (0: the control period)",
-    "step_guards": "reject a step whose element strain jumps beyond strain_jump_max",
-    "strain_jump_max": "largest change of an element's strain over one step",
+    "step_guards": "reject and redo smaller a step that fails a guard (strain jump, "
+                   "predictor distance, energy of a conservative configuration)",
+    "strain_jump_max": "guard: largest change of an element's strain over one step "
+                       "(0: off)",
+    "predictor_distance_max": "guard: largest distance of the converged stage positions "
+                              "from the predictor's, in units of atol_m + rtol * L "
+                              "(0: off)",
+    "energy_jump_max": "guard, conservative configurations only (no Sun, control, "
+                       "thrust or reeling): largest energy change of one step, in units "
+                       "of rtol * E (0: off)",
     "wrap_angle_deg": "in-plane libration at which a tether counts as wrapped (stop)",
     "output_interval_s": "sampling interval of the batch result",
     "snapshot_interval_s": "interval of the full-state snapshots of the batch result",

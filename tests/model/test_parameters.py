@@ -40,6 +40,11 @@ def test_every_case_file_loads(letter):
         ("    control: bang_bang", "control"),
         ("    thrust_n: fast", "thrust_n"),
         ("    initial_omega_deg_s: [0.0, 0.48]", "initial_omega_deg_s"),
+        ("    strain_jump_max: -0.001", "strain_jump_max"),
+        ("    predictor_distance_max: -1.0", "predictor_distance_max"),
+        ("    predictor_distance_max: .inf", "predictor_distance_max"),
+        ("    energy_jump_max: large", "energy_jump_max"),
+        ("    energy_jump_max: -10.0", "energy_jump_max"),
     ],
 )
 def test_bad_values_are_refused_with_their_name(tmp_path, line, name):
@@ -90,6 +95,30 @@ def test_cli_run_refuses_bad_file_naming_the_parameter(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "'dt_s'" in proc.stderr
+
+
+def test_guard_bounds_load_from_a_file_and_zero_turns_a_guard_off(tmp_path):
+    path = _write(tmp_path, """\
+        /**:
+          ros__parameters:
+            case: E
+            strain_jump_max: 0.0
+            predictor_distance_max: 500
+            energy_jump_max: 2.5e+2
+        """)
+    params = load_parameter_file(path)
+    assert (params.strain_jump_max, params.predictor_distance_max,
+            params.energy_jump_max) == (0.0, 500.0, 250.0)
+    assert isinstance(params.predictor_distance_max, float)
+
+
+def test_cli_run_refuses_a_bad_guard_bound_with_exit_2(tmp_path):
+    path = _write(tmp_path, "/**:\n  ros__parameters:\n    energy_jump_max: -1.0\n")
+    proc = subprocess.run([sys.executable, "-m", "esail_ros.cli", "run", str(path)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "'energy_jump_max'" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 
 
 def test_base_of_a_case_letter_is_its_file_and_a_label_keeps_the_defaults():
