@@ -1,6 +1,7 @@
 """The guards against non-physical roots beside the strain guard (issue #13 item 3,
 docs/model.md §18): (b) the predictor–corrector distance, (c) the energy of a
-conservative configuration; and the one compiled energy they and the outputs share.
+conservative configuration; and the one compiled energy the guard and the outputs
+share.
 
 The non-physical roots: at fixed dt 0.01 s without the guards, Case G's tensions run
 away to hundreds of newtons and it "wraps" at 112.06 s, Case I at 232.57 s with 979 N
@@ -168,6 +169,35 @@ def test_the_energy_guard_is_inactive_where_forces_do_work():
     assert not sim.finished and sim.stats[0]["rejected_energy"] == 0
     sim.advance()  # no thrust: guarded again, and the bound cannot be met
     assert sim.stop_reason == "step_failed" and "energy" in sim.stop_detail
+
+
+def test_the_energy_guard_alone_stops_a_conservative_run_away():
+    # a conservative Case E whose remote units are kicked along and across the tethers
+    # (2-4 mm/s): the 100-m tethers go slack and snatch. At 0.01 s fixed without guards
+    # the energy runs away and a tether "wraps" within seconds; the energy guard alone
+    # (the strain and predictor guards off) redoes the steps that break the balance and
+    # the run goes on to its end with its energy within a few per cent
+    def run(**changes):
+        params = load_parameter_file("E").replace(initial_length_m=100.0, end_time_s=30.0,
+                                                  dt_s=0.01, **CONSERVATIVE, **changes)
+        sim = Simulation(params)
+        st = sim.state
+        for j in range(st.tether_count):
+            st.v[st.nodes_of(j).stop - 1] += np.array([0.002, -0.004, 0.001]) * (1 + 0.3 * j)
+        E0, drift = energy_j(params, st), 0.0
+        while not sim.finished:
+            sim.advance_periods(100)
+            drift = max(drift, abs(energy_j(params, sim.state) / E0 - 1.0))
+        return sim, drift
+
+    free, drift = run(step_guards=False)
+    assert free.stop_reason == "wrap" and free.t_s < 10.0 and drift > 10.0
+    guarded, drift = run(strain_jump_max=0.0, predictor_distance_max=0.0)
+    st = guarded.stats[0]
+    assert guarded.stop_reason == "end_time"
+    assert st["rejected_energy"] > 100 and st["rejected_strain"] == st["rejected_predictor"] == 0
+    assert st["energy_change_max"] <= guarded.params.energy_jump_max
+    assert drift < 0.1
 
 
 # ------------------------------------------------------------ predictor–corrector guard
