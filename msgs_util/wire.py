@@ -398,3 +398,285 @@ def joint_state_from_cdr(data: bytes) -> tuple[int, str, list, tuple, tuple, tup
     except (struct.error, UnicodeDecodeError):
         return None
     return sec * NS_PER_S + nanosec, frame, joint_names, position, velocity, effort
+
+
+# ---------------------------------------------------------------- the 20 Hz state topics
+# Packed as the tick messages are: each message's layout (alignment, constant fields) is
+# worked out once per shape and kept as bytes; a message is its template with the stamp
+# and the values written in, the arrays with numpy ``tobytes`` (float64 little endian).
+
+class _Cdr:
+    """An XCDR1 little-endian payload being laid out (alignment from after the
+    encapsulation header), recording where the values to fill go."""
+
+    def __init__(self) -> None:
+        self.buf = bytearray()
+
+    @property
+    def offset(self) -> int:
+        return len(self.buf)
+
+    def align(self, size: int) -> None:
+        self.buf += bytes(-len(self.buf) % size)
+
+    def pack(self, code: str, *values) -> int:
+        """Values of one struct code (all of one size, aligned to it); their offset."""
+        size = struct.calcsize("<" + code[-1])
+        self.align(size)
+        at = len(self.buf)
+        self.buf += struct.pack(f"<{len(values)}{code[-1]}", *values)
+        return at
+
+    def string(self, text: str) -> None:
+        data = text.encode("utf-8") + b"\x00"
+        self.pack("I", len(data))
+        self.buf += data
+
+    def stamp(self) -> int:
+        """A builtin_interfaces/Time (zero); its offset."""
+        return self.pack("i", 0, 0)
+
+    def header(self, frame_id: str) -> int:
+        """A std_msgs/Header (stamp zero); the stamp's offset."""
+        at = self.stamp()
+        self.string(frame_id)
+        return at
+
+    def doubles(self, count: int) -> int:
+        """Room for ``count`` float64 (8-aligned); their offset."""
+        self.align(8)
+        at = len(self.buf)
+        self.buf += bytes(8 * count)
+        return at
+
+    def sequence_of_doubles(self, count: int, per_item: int = 1) -> int:
+        """A sequence of ``count`` items of ``per_item`` float64 each (sequence<float64>,
+        sequence<geometry_msgs/Point>): its length, then room for the values (aligned only
+        if there are any, as Fast CDR writes it); the values' offset."""
+        self.pack("I", count)
+        return self.doubles(count * per_item) if count else self.offset
+
+    def payload(self) -> bytes:
+        return ENCAPSULATION_CDR_LE + bytes(self.buf)
+
+
+#: sensor_msgs/PointField datatypes of the point cloud.
+POINTFIELD_UINT32 = 6
+POINTFIELD_FLOAT32 = 7
+POINTFIELD_FLOAT64 = 8
+#: The fields of /esail/tethers/points: (name, offset, PointField datatype), count 1 each;
+#: positions FLOAT32 (RViz, Foxglove), tether and node UINT32, tension FLOAT64 (an extra).
+CLOUD_FIELDS: tuple[tuple[str, int, int], ...] = (
+    ("x", 0, POINTFIELD_FLOAT32), ("y", 4, POINTFIELD_FLOAT32), ("z", 8, POINTFIELD_FLOAT32),
+    ("tether", 12, POINTFIELD_UINT32), ("node", 16, POINTFIELD_UINT32),
+    ("tension", 20, POINTFIELD_FLOAT64))
+#: One point of /esail/tethers/points (28 bytes, unpadded).
+CLOUD_DTYPE = np.dtype({"names": [f[0] for f in CLOUD_FIELDS],
+                        "formats": ["<" + POINTFIELD_NUMPY[f[2]] for f in CLOUD_FIELDS],
+                        "offsets": [f[1] for f in CLOUD_FIELDS], "itemsize": 28})
+
+
+@functools.lru_cache(maxsize=8)
+def _cloud_layout(frame_id: str, width: int, fields: tuple, point_step: int) -> tuple[bytes,
+                                                                                   bytes]:
+    """(bytes after the stamp up to the data, the bytes after the data) of a one-row
+    PointCloud2 of ``width`` points."""
+    lay = _Cdr()
+    lay.header(frame_id)
+    lay.pack("I", 1, width)  # height, width
+    lay.pack("I", len(fields))
+    for name, offset, datatype in fields:
+        lay.string(name)
+        lay.pack("I", offset)
+        lay.pack("B", datatype)
+        lay.pack("I", 1)  # count
+    lay.pack("?", False)  # is_bigendian
+    lay.pack("I", point_step, point_step * width, point_step * width)  # steps, data length
+    return bytes(lay.buf[8:]), b"\x01"  # after the data: is_dense
+
+
+def point_cloud_cdr(stamp_ns: int, frame_id: str, points: np.ndarray,
+                    fields: Sequence[tuple[str, int, int]] = CLOUD_FIELDS) -> bytes:
+    """CDR of a one-row, dense, little-endian ``sensor_msgs/PointCloud2`` of ``points``
+    (a structured array whose itemsize is the point step, e.g. of `CLOUD_DTYPE`; fields
+    ``(name, offset, datatype)``, count 1)."""
+    points = np.ascontiguousarray(points)
+    head, tail = _cloud_layout(frame_id, points.shape[0], tuple(fields), points.dtype.itemsize)
+    return b"".join((ENCAPSULATION_CDR_LE, _TIME.pack(*_sec_nanosec(stamp_ns)), head,
+                     points.tobytes(), tail))
+
+
+def cloud_points(position_m: np.ndarray, tether_index: np.ndarray, node_index: np.ndarray,
+                 tension_n: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """The points of /esail/tethers/points (`CLOUD_DTYPE`): positions (N, 3) rounded to
+    float32, ``tether_index`` 0-based (written 1-based), node along its tether, tension.
+    ``out``: an array of N points to fill."""
+    n = len(tension_n)
+    arr = out if out is not None and out.shape[0] == n else np.empty(n, dtype=CLOUD_DTYPE)
+    pos = np.asarray(position_m, dtype=float).reshape(-1, 3)
+    arr["x"], arr["y"], arr["z"] = pos[:, 0], pos[:, 1], pos[:, 2]
+    arr["tether"] = np.asarray(tether_index, dtype=np.int64) + 1
+    arr["node"] = node_index
+    arr["tension"] = tension_n
+    return arr
+
+
+@functools.lru_cache(maxsize=8)
+def _joint_names(kind: str, m: int) -> tuple[str, ...]:
+    from . import names
+
+    if kind == "tether":
+        return tuple(names.tether_joint_name(j) for j in range(m))
+    if kind == "libration":
+        return tuple(n for j in range(m) for n in names.libration_joint_names(j))
+    return tuple(names.remote_unit_joint_name(j) for j in range(m))
+
+
+def _floats(values) -> list[float]:
+    return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+
+
+def reels_cdr(stamp_ns: int, deployed_length_m, reel_rate_mps, tension_hub_n) -> bytes:
+    """CDR of /esail/tethers/reels (`msgs_util.conversions.reels`): ``tether_J``,
+    position = deployed length, velocity = reel rate, effort = tension at the hub."""
+    return joint_state_cdr(stamp_ns, "", _joint_names("tether", len(deployed_length_m)),
+                           _floats(deployed_length_m), _floats(reel_rate_mps),
+                           _floats(tension_hub_n))
+
+
+def libration_cdr(stamp_ns: int, in_plane_rad, out_of_plane_rad, in_plane_rate_radps,
+                  out_of_plane_rate_radps) -> bytes:
+    """CDR of /esail/tethers/libration (`msgs_util.conversions.libration`): names
+    ``tether_J/in_plane``, ``tether_J/out_of_plane`` interleaved; angle and rate."""
+    m = len(in_plane_rad)
+    pos, vel = np.empty(2 * m), np.empty(2 * m)
+    pos[0::2], pos[1::2] = in_plane_rad, out_of_plane_rad
+    vel[0::2], vel[1::2] = in_plane_rate_radps, out_of_plane_rate_radps
+    return joint_state_cdr(stamp_ns, "", _joint_names("libration", m), pos.tolist(),
+                           vel.tolist())
+
+
+def remote_units_cdr(stamp_ns: int, spin_rate_radps, tension_remote_unit_n) -> bytes:
+    """CDR of /esail/remote_units (`msgs_util.conversions.remote_units`): ``remote_unit_J``,
+    velocity = spin rate, effort = tension at the remote unit."""
+    return joint_state_cdr(stamp_ns, "", _joint_names("remote_unit", len(spin_rate_radps)),
+                           (), _floats(spin_rate_radps), _floats(tension_remote_unit_n))
+
+
+#: visualization_msgs/Marker types and colours (r, g, b, a) of /esail/markers.
+MARKER_CYLINDER = 3
+MARKER_LINE_STRIP = 4
+MARKER_SPHERE_LIST = 7
+HUB_COLOR = (0.8, 0.8, 0.85, 1.0)
+TETHER_COLOR = (1.0, 0.75, 0.1, 1.0)
+JAMMED_COLOR = (1.0, 0.1, 0.1, 1.0)
+UNIT_COLOR = (0.2, 0.6, 1.0, 1.0)
+_COLOR = struct.Struct("<4f")
+_JAMMED_RGBA = _COLOR.pack(*JAMMED_COLOR)
+
+
+class _MarkersLayout(NamedTuple):
+    template: bytes
+    stamps: tuple[int, ...]  # offsets (in the message, header included) of the stamps
+    line_colors: tuple[int, ...]
+    line_points: tuple[int, ...]
+    unit_points: int
+
+
+def _marker(lay: _Cdr, frame_id: str, ns: str, marker_id: int, kind: int,
+            scale: tuple[float, float, float], color: tuple, points: int) -> tuple[int, ...]:
+    """One visualization_msgs/Marker (Jazzy) with ``points`` points, action ADD, identity
+    pose, the rest empty; (stamp, colour, points) offsets."""
+    stamp = lay.header(frame_id)
+    lay.string(ns)
+    lay.pack("i", marker_id, kind, 0)  # id, type, action
+    lay.pack("d", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # pose: position, orientation
+    lay.pack("d", *scale)
+    rgba = lay.pack("f", *color)
+    lay.pack("i", 0, 0)  # lifetime
+    lay.pack("?", False)  # frame_locked
+    at = lay.sequence_of_doubles(points, 3)
+    lay.pack("I", 0)  # colors
+    lay.string("")  # texture_resource
+    lay.header("")  # texture: sensor_msgs/CompressedImage
+    lay.string("")  # format
+    lay.pack("I", 0)  # data
+    lay.pack("I", 0)  # uv_coordinates
+    lay.string("")  # text
+    lay.string("")  # mesh_resource
+    lay.string("")  # mesh_file.filename
+    lay.pack("I", 0)  # mesh_file.data
+    lay.pack("?", False)  # mesh_use_embedded_materials
+    return stamp, rgba, at
+
+
+@functools.lru_cache(maxsize=8)
+def _markers_layout(frame_id: str, points_per_tether: tuple[int, ...], hub_radius_m: float,
+                    hub_height_m: float) -> _MarkersLayout:
+    lay = _Cdr()
+    m = len(points_per_tether)
+    lay.pack("I", m + 2)
+    d = 2.0 * float(hub_radius_m)
+    stamps = [_marker(lay, frame_id, "hub", 0, MARKER_CYLINDER, (d, d, float(hub_height_m)),
+                      HUB_COLOR, 0)[0]]
+    colors, points = [], []
+    for j, count in enumerate(points_per_tether):
+        stamp, rgba, at = _marker(lay, frame_id, "tethers", j + 1, MARKER_LINE_STRIP,
+                                  (0.2, 0.0, 0.0), TETHER_COLOR, count)
+        stamps.append(stamp)
+        colors.append(rgba)
+        points.append(at)
+    units = sum(1 for c in points_per_tether if c)
+    stamp, _, unit_at = _marker(lay, frame_id, "remote_units", 0, MARKER_SPHERE_LIST,
+                                (1.0, 1.0, 1.0), UNIT_COLOR, units)
+    stamps.append(stamp)
+    shift = len(ENCAPSULATION_CDR_LE)
+    return _MarkersLayout(lay.payload(), tuple(s + shift for s in stamps),
+                          tuple(c + shift for c in colors), tuple(p + shift for p in points),
+                          unit_at + shift)
+
+
+def markers_cdr(stamp_ns: int, position_m: np.ndarray, tether_index: np.ndarray,
+                jammed: np.ndarray, hub_radius_m: float = 2.0, hub_height_m: float = 2.0,
+                frame_id: str = "esail_body") -> bytes:
+    """CDR of /esail/markers (`msgs_util.conversions.markers`, the same message): the hub
+    (cylinder), each tether as a line strip of its nodes (red when jammed), the remote
+    units (sphere list, the last node of each tether), all stamped ``stamp_ns``.
+
+    ``position_m`` (N, 3) in ``frame_id``, ``tether_index`` (N,) 0-based, ``jammed`` (m,)
+    (m tethers, whether they have nodes or not).
+    """
+    tether_index = np.asarray(tether_index)
+    rows = [np.flatnonzero(tether_index == j) for j in range(np.asarray(jammed).size)]
+    return markers_cdr_of_rows(stamp_ns, position_m, rows, jammed, hub_radius_m,
+                               hub_height_m, frame_id)
+
+
+def markers_cdr_of_rows(stamp_ns: int, position_m: np.ndarray, rows: Sequence,
+                        jammed: Sequence[bool], hub_radius_m: float = 2.0,
+                        hub_height_m: float = 2.0, frame_id: str = "esail_body") -> bytes:
+    """`markers_cdr` with the rows of each tether's nodes given (index arrays or slices of
+    ``position_m``, one per tether, in the order of the line strip; e.g. kept while the
+    node layout holds)."""
+    pos = np.ascontiguousarray(position_m, dtype="<f8").reshape(-1, 3)
+    counts = tuple(len(range(*r.indices(pos.shape[0]))) if isinstance(r, slice) else len(r)
+                   for r in rows)
+    layout = _markers_layout(frame_id, counts, float(hub_radius_m), float(hub_height_m))
+    buf = bytearray(layout.template)
+    stamp = _TIME.pack(*_sec_nanosec(stamp_ns))
+    for at in layout.stamps:
+        buf[at:at + 8] = stamp
+    jammed = jammed.tolist() if isinstance(jammed, np.ndarray) else list(jammed)
+    tips = []
+    for j, (r, count) in enumerate(zip(rows, counts, strict=True)):
+        if jammed[j]:
+            at = layout.line_colors[j]
+            buf[at:at + 16] = _JAMMED_RGBA
+        if count:
+            at = layout.line_points[j]
+            buf[at:at + 24 * count] = pos[r].tobytes()
+            tips.append(pos[r][-1])
+    if tips:
+        buf[layout.unit_points:layout.unit_points + 24 * len(tips)] = b"".join(
+            t.tobytes() for t in tips)
+    return bytes(buf)

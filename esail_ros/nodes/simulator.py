@@ -71,6 +71,7 @@ from . import (
     ros_parameters,
     run_node,
 )
+from .state_topics import StateTopics
 
 #: Wall period of the watchdog (timeouts, start gate, republishing), s.
 WATCHDOG_PERIOD_S = 0.05
@@ -211,7 +212,8 @@ class SimulatorNode(Node):
         #: the values of the odometry last sent (its prediction and its /tf read them)
         self._odom = wire.OdometryFields(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0),
                                          (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-        self._markers_msg = None  # reused while no tether divides
+        #: the CDR of the state topics (`state_topics`), its node layout kept
+        self.state_topics = StateTopics(self.params.hub_radius_m, self.params.hub_height_m)
         self.run = core.RunState()
         self._reset_run_state()
         self.done = False
@@ -296,16 +298,12 @@ class SimulatorNode(Node):
         """/esail/tethers/reels and /esail/tethers/libration of this tick (feedback
         thrust law), keeping what was sent for the prediction."""
         out = self.sim.tether_outputs()
-        t = self.sim.t_s
-        reel_rate = -self.sim.state.pdot  # as Snapshot.reel_rate_mps
-        self.pub[names.TETHER_REELS].publish(
-            conv.reels(t, out.deployed_length_m, reel_rate, out.tension_hub_n))
-        self.pub[names.TETHER_LIBRATION].publish(conv.libration(
-            t, out.libration_in_plane_rad, out.libration_out_of_plane_rad,
-            out.libration_in_plane_rate_rad_s, out.libration_out_of_plane_rate_rad_s))
+        t_ns, st = self.t_ns, self.sim.state
+        self.pub[names.TETHER_REELS].publish(self.state_topics.reels(t_ns, st, out))
+        self.pub[names.TETHER_LIBRATION].publish(self.state_topics.libration(t_ns, out))
         self._tethers_sent = TetherReadings(
             out.libration_in_plane_rad, out.libration_in_plane_rate_rad_s,
-            out.deployed_length_m, reel_rate)
+            out.deployed_length_m, -st.pdot)  # the reel rate, as Snapshot.reel_rate_mps
 
     def _publish_tf(self) -> None:
         """/tf of the odometry just sent (same stamp, same pose), if published live: the
@@ -347,21 +345,18 @@ class SimulatorNode(Node):
             self._maybe_publish_diagnostics()
 
     def _publish_rate_topics(self) -> None:
-        s = self.sim.snapshot()
-        t = s.t_s
-        self.pub[names.TETHER_POINTS].publish(conv.point_cloud_from_snapshot(s))
+        """The state topics at publish_rate_hz, as CDR from the state arrays and
+        `Simulation.tether_outputs` (`StateTopics`: the messages conversions builds from a
+        snapshot, without the snapshot and the typed messages)."""
+        st, t_ns = self.sim.state, self.t_ns
+        out = self.sim.tether_outputs()
+        cloud, markers = self.state_topics.cloud_and_markers(t_ns, st, out, self.sim.jammed)
+        self.pub[names.TETHER_POINTS].publish(cloud)
         if not self.feedback_thrust:  # else sent with the odometry, every tick
-            self.pub[names.TETHER_REELS].publish(
-                conv.reels(t, s.deployed_length_m, s.reel_rate_mps, s.tension_hub_n))
-            self.pub[names.TETHER_LIBRATION].publish(conv.libration(
-                t, s.libration_in_plane_rad, s.libration_out_of_plane_rad,
-                s.libration_in_plane_rate_radps, s.libration_out_of_plane_rate_radps))
-        self.pub[names.REMOTE_UNITS].publish(
-            conv.remote_units(t, s.remote_unit_spin_rate_radps, s.tension_remote_unit_n))
-        self._markers_msg = conv.markers(
-            t, s.node_position_body_m, s.node_tether, s.jammed,
-            self.params.hub_radius_m, self.params.hub_height_m, out=self._markers_msg)
-        self.pub[names.MARKERS].publish(self._markers_msg)
+            self.pub[names.TETHER_REELS].publish(self.state_topics.reels(t_ns, st, out))
+            self.pub[names.TETHER_LIBRATION].publish(self.state_topics.libration(t_ns, out))
+        self.pub[names.REMOTE_UNITS].publish(self.state_topics.remote_units(t_ns, out))
+        self.pub[names.MARKERS].publish(markers)
 
     def _run_state(self) -> str:
         return self.run.label(lockstep=self.lockstep, timed_out=self.watch.timed_out,
