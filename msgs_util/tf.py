@@ -149,14 +149,17 @@ def _tree_layout(frames: tuple[tuple[str, str], ...]) -> tuple[struct.Struct, tu
     return struct.Struct("".join(fmt)), tuple(strings)
 
 
+#: (parent, child) of the service's two transforms
+_TREE = ((names.FRAME_HELIOCENTRIC, FRAME_HUB_INERTIAL), (FRAME_HUB_INERTIAL, names.FRAME_BODY))
+
+
 def odometry_tf_cdr(stamp_ns: int, hub_position_m: Sequence[float],
                     hub_quaternion_xyzw: Sequence[float]) -> bytes:
     """`encode_tf_message` of `odometry_transforms`, byte for byte, from one precomputed
     layout: what the simulator and the recorder send and write at every tick."""
     if stamp_ns < 0:
         raise ValueError(f"negative stamp {stamp_ns} ns")
-    layout, (helio, hub1, hub2, body) = _tree_layout(
-        ((names.FRAME_HELIOCENTRIC, FRAME_HUB_INERTIAL), (FRAME_HUB_INERTIAL, names.FRAME_BODY)))
+    layout, (helio, hub1, hub2, body) = _tree_layout(_TREE)
     sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
     x, y, z = (float(v) for v in hub_position_m)
     qx, qy, qz, qw = (float(v) for v in hub_quaternion_xyzw)
@@ -188,12 +191,35 @@ def odometry_pose_from_cdr(data: bytes) -> tuple[int, tuple[float, ...], tuple[f
     return None if odom is None else (odom.stamp_ns, odom.position_m, odom.quaternion_xyzw)
 
 
+_ODOM_HEAD = struct.Struct("<iII")  # stamp, header.frame_id's length
+_LENGTH = struct.Struct("<I")
+_POSE = struct.Struct("<7d")
+
+
 def tf_message_from_odometry_cdr(data: bytes) -> bytes | None:
     """CDR of the ``/tf`` message (`odometry_transforms`) of one serialized Odometry.
 
     Stamped with the odometry's stamp; None if ``data`` cannot be read or its stamp is
-    negative (the service's stamps are simulation times >= 0).
+    negative (the service's stamps are simulation times >= 0). Little-endian CDR (what
+    rmw writes here; the recorder's every odometry) is read in place, three unpacks.
     """
+    if len(data) >= 12 and data[0] == 0 and data[1] == 1:
+        try:
+            sec, nanosec, length = _ODOM_HEAD.unpack_from(data, 4)
+            offset = 12 + length
+            offset += -offset % 4
+            (length,) = _LENGTH.unpack_from(data, 4 + offset)
+            offset += 4 + length
+            offset += -offset % 8
+            x, y, z, qx, qy, qz, qw = _POSE.unpack_from(data, 4 + offset)
+        except struct.error:
+            return None
+        if sec < 0:
+            return None
+        layout, (helio, hub1, hub2, body) = _tree_layout(_TREE)
+        return ENCAPSULATION_CDR_LE + layout.pack(
+            2, sec, nanosec, len(helio), helio, len(hub1), hub1, x, y, z, 0.0, 0.0, 0.0, 1.0,
+            sec, nanosec, len(hub2), hub2, len(body), body, 0.0, 0.0, 0.0, qx, qy, qz, qw)
     pose = odometry_pose_from_cdr(data)
     if pose is None or pose[0] < 0:
         return None

@@ -64,6 +64,7 @@ is readable sequentially (the first ``rosbag2`` record is already there).
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from collections.abc import Sequence
@@ -279,7 +280,7 @@ def make_node(argv: Sequence[str]):
             self._stamped[topic] = schemas.header_stamp_offset(type_name) is not None
             self._sub_qos[topic] = profile
             self._subs[topic] = self.create_subscription(
-                cls, topic, lambda data, t=topic: self._on_message(t, data), profile, raw=True)
+                cls, topic, functools.partial(self._on_message, topic), profile, raw=True)
 
         def rescan(self) -> None:
             """Subscribe to recorded topics that appeared since the last scan; adapt the QoS
@@ -384,28 +385,34 @@ def make_node(argv: Sequence[str]):
                                     hashes[0] if hashes else schemas.type_hash(type_name))
 
         def _on_message(self, topic: str, data: bytes) -> None:
-            if self.writer.finished:
+            """One message of a subscription: written with the log time of receipt and its
+            stamp as publish time (the one Python call of every message recorded)."""
+            writer = self.writer
+            if writer.finished:
                 return
             if topic == names.CLOCK:
                 clock_ns = cdr_stamp_ns(data)
                 if clock_ns is not None:
                     if clock_ns < self.sim_time_ns:
                         self._next_file(clock_ns)
+                        writer = self.writer
                     self.sim_time_ns = clock_ns
-            recent = self._recent.get(topic)
-            if recent is not None:
-                key = hash(data)
-                if key in recent:
-                    return  # the other subscription's copy is written already
-                recent[key] = None
-                if len(recent) > DEDUPE_WINDOW:
-                    del recent[next(iter(recent))]
+            if self._recent:
+                recent = self._recent.get(topic)
+                if recent is not None:
+                    key = hash(data)
+                    if key in recent:
+                        return  # the other subscription's copy is written already
+                    recent[key] = None
+                    if len(recent) > DEDUPE_WINDOW:
+                        del recent[next(iter(recent))]
             log_ns = self.sim_time_ns
-            if self.writer.channel_id(topic) is None:
+            if writer.channel_id(topic) is None:
                 self._register(topic)
             pub_ns = cdr_stamp_ns(data) if self._stamped[topic] else None
-            pub_ns = pub_ns if pub_ns is not None else log_ns
-            self.writer.write(topic, data, log_ns, pub_ns)
+            if pub_ns is None:
+                pub_ns = log_ns
+            writer.write(topic, data, log_ns, pub_ns)
             if topic == self._odom_topic:
                 self._write_tf(data, log_ns, pub_ns)
 

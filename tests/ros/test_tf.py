@@ -129,6 +129,13 @@ def test_odometry_pose_from_cdr_refuses_what_it_cannot_read():
     assert tf.odometry_pose_from_cdr(data[:40]) is None  # cut inside the pose
     assert tf.odometry_pose_from_cdr(b"\x00\x02\x00\x00" + data[4:]) is None  # XCDR2
     assert tf.tf_message_from_odometry_cdr(b"") is None
+    assert tf.tf_message_from_odometry_cdr(data[:40]) is None
+    assert tf.tf_message_from_odometry_cdr(b"\x00\x02\x00\x00" + data[4:]) is None
+    from builtin_interfaces.msg import Time
+
+    msg = Odometry()
+    msg.header.stamp = Time(sec=-1, nanosec=0)
+    assert tf.tf_message_from_odometry_cdr(serialize_message(msg)) is None  # negative
 
 
 SIM = (names.SIMULATOR_NODE, names.DEFAULT_NAMESPACE, tf.TF_MESSAGE_TYPE)
