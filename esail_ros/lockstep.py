@@ -14,14 +14,17 @@ controller, a jam in between), it throws the fork away and integrates with the r
 commands. Either way the state after the period is exactly that of a plain
 ``sim.advance(torque, thrust)`` with the commands received: only the wall time
 changes. The integrator releases the GIL, so the worker runs beside the executor.
+
+The worker is one thread of its own, handed each period through a queue and two locks
+(a lock, not an Event, signals the entry into the kernel).
 """
 
 from __future__ import annotations
 
+import queue
 import sys
 import threading
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
@@ -165,6 +168,72 @@ class CommandWatchdog:
         return None
 
 
+class _Entered:
+    """The worker's signal that it entered the compiled kernel (`Simulation.before_kernel`,
+    called before each kernel call of a period: the first one counts): a lock released
+    once per period."""
+
+    __slots__ = ("_lock", "_armed")
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._lock.acquire()
+        self._armed = False
+
+    def arm(self) -> None:
+        """Before a period is handed over (the lock is held: at start, or taken by the
+        last `wait`, or released late by a worker that the last wait gave up on)."""
+        self._lock.acquire(blocking=False)
+        self._armed = True
+
+    def __call__(self) -> None:
+        if self._armed:
+            self._armed = False
+            self._lock.release()
+
+    def wait(self, timeout_s: float) -> bool:
+        return self._lock.acquire(timeout=timeout_s)
+
+
+class _Worker:
+    """One thread integrating the periods handed to it, one at a time."""
+
+    def __init__(self) -> None:
+        self._jobs: queue.SimpleQueue = queue.SimpleQueue()
+        self._done = threading.Lock()
+        self._done.acquire()
+        self._result: tuple = (None, None)
+        self._thread = threading.Thread(target=self._run, name="esail-ahead", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            fork, torque, thrust = job
+            try:
+                fork.advance(torque_body_nm=torque, thrust_n=thrust)
+                self._result = (fork, None)
+            except Exception as exc:  # noqa: BLE001 - reported by result(), never lost
+                self._result = (fork, exc)
+            del job, fork
+            self._done.release()
+
+    def submit(self, fork: Simulation, torque: np.ndarray, thrust: np.ndarray) -> None:
+        self._jobs.put((fork, torque, thrust))
+
+    def result(self) -> tuple[Simulation, Exception | None]:
+        """Wait for the period handed over last: (its fork, the exception it raised)."""
+        self._done.acquire()
+        out, self._result = self._result, (None, None)
+        return out
+
+    def close(self) -> None:
+        self._jobs.put(None)
+        self._thread.join()
+
+
 class SpeculativeStepper:
     """Advances `sim` one control period, integrating ahead on predicted commands.
 
@@ -179,12 +248,13 @@ class SpeculativeStepper:
                  predict: Callable[[], tuple[np.ndarray, np.ndarray]] | None) -> None:
         self.sim = sim
         self.predict = predict
-        self._pool = None
+        self._worker: _Worker | None = None
         self._switch_interval_s = sys.getswitchinterval()
         if predict is not None:
-            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="esail-ahead")
+            self._worker = _Worker()
             sys.setswitchinterval(min(self._switch_interval_s, GIL_SWITCH_INTERVAL_S))
-        self._ahead: Future | None = None
+        self._entered = _Entered()
+        self._ahead = False  # a period is with the worker
         self._predicted: tuple[np.ndarray, np.ndarray] | None = None
         self._valid = False
         self.reset_counters()
@@ -202,7 +272,7 @@ class SpeculativeStepper:
     def start_ahead(self) -> None:
         """The state of this tick went out: integrate the period ahead on a fork."""
         self.discard()
-        if self._pool is None or self.sim.finished:
+        if self._worker is None or self.sim.finished:
             return
         if self._backoff_left > 0:
             self._backoff_left -= 1
@@ -211,29 +281,28 @@ class SpeculativeStepper:
         torque = np.array(torque, dtype=float)
         thrust = np.array(thrust, dtype=float)
         fork = self.sim.fork()
-        entered = threading.Event()
-        fork.before_kernel = entered.set
+        self._entered.arm()
+        fork.before_kernel = self._entered
         self._predicted = (torque, thrust)
         self._valid = True
-        self._ahead = self._pool.submit(self._integrate, fork, torque, thrust)
+        self._ahead = True
+        self._worker.submit(fork, torque, thrust)
         # Hand the GIL over until the worker is in the compiled kernel: otherwise it
-        # waits for the GIL while this thread publishes (measured: ~0.9 ms late).
-        entered.wait(HANDSHAKE_TIMEOUT_S)
+        # waits for the GIL while this thread publishes (measured: ~0.9 ms late; without
+        # this wait, composed Case E 30 s: 7.5-9.9 s wall against 6.6-8.5 s with it).
+        self._entered.wait(HANDSHAKE_TIMEOUT_S)
 
-    @staticmethod
-    def _integrate(fork: Simulation, torque: np.ndarray, thrust: np.ndarray) -> Simulation:
-        fork.advance(torque_body_nm=torque, thrust_n=thrust)
-        return fork
-
-    def _collect(self, ahead: Future) -> Simulation | None:
+    def _collect(self) -> Simulation | None:
         """The fork integrated ahead, or None if the worker raised (counted, kept in
         `last_worker_error`; the period is then integrated in this thread)."""
-        try:
-            return ahead.result()
-        except Exception as exc:  # noqa: BLE001 - a fork is disposable; report, go on
+        self._ahead = False
+        fork, exc = self._worker.result()
+        fork.before_kernel = None
+        if exc is not None:
             self.worker_errors += 1
             self.last_worker_error = f"{type(exc).__name__}: {exc}"
             return None
+        return fork
 
     def invalidate(self) -> None:
         """The simulation's state changed under the fork (a jam, a reset): don't adopt it."""
@@ -241,20 +310,19 @@ class SpeculativeStepper:
 
     def discard(self) -> None:
         """Drop the period integrated ahead, if any (waits for the worker)."""
-        ahead, self._ahead = self._ahead, None
         self._predicted = None
         self._valid = False
-        if ahead is not None:
-            self._collect(ahead)
+        if self._ahead:
+            self._collect()
 
     # ------------------------------------------------------------ stepping
     def advance(self, torque: np.ndarray, thrust: np.ndarray | None) -> bool:
         """Advance one period holding (torque, thrust). Returns True if the period
         integrated ahead was adopted (its commands were these, bit for bit)."""
         ahead, predicted, valid = self._ahead, self._predicted, self._valid
-        self._ahead, self._predicted, self._valid = None, None, False
-        if ahead is not None:
-            fork = self._collect(ahead)
+        self._predicted, self._valid = None, False
+        if ahead:
+            fork = self._collect()
             if (fork is not None and valid and thrust is not None
                     and _same_bits(predicted[0], torque) and _same_bits(predicted[1], thrust)):
                 self.sim.adopt(fork)
@@ -272,9 +340,9 @@ class SpeculativeStepper:
     def close(self) -> None:
         """Stop the worker thread and restore the GIL switch interval."""
         self.discard()
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
             sys.setswitchinterval(self._switch_interval_s)
 
 
