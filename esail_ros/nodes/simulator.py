@@ -283,10 +283,11 @@ class SimulatorNode(Node):
         published serialized from one precomputed layout (`msgs_util.wire.odometry_cdr`:
         what rclpy would serialize, without a typed fill and conversion every tick)."""
         st = self.sim.state
-        quat = tuple(float(c) for c in hub_quaternion_xyzw(st))
+        hub = st.hub.tolist()  # Python floats, the same values
+        quat = tuple(hub_quaternion_xyzw(st).tolist())
         self._odom = odom = wire.OdometryFields(
-            self.t_ns, tuple(float(c) for c in st.hub[0:3]), quat,
-            wire.velocity_in_body(quat, st.hub[3:6]), tuple(float(c) for c in st.hub[9:12]))
+            self.t_ns, tuple(hub[0:3]), quat, wire.velocity_in_body(quat, hub[3:6]),
+            tuple(hub[9:12]))
         # odometry first: the controller answers it while /clock goes out
         self.pub[names.HUB_ODOM].publish(wire.odometry_cdr(
             odom.stamp_ns, names.FRAME_HELIOCENTRIC, names.FRAME_BODY, *odom[1:]))
