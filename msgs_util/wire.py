@@ -20,7 +20,13 @@ object of the same type both work.
   round trip); `velocity_in_body` is the odometry's twist;
 * `wrench_stamped_from_cdr`, `joint_state_from_cdr`: the commands as the simulator
   reads them at every tick (None for what is not plain CDR: the caller falls back to
-  rclpy's deserialization).
+  rclpy's deserialization); the layout of the last one read is remembered, so a
+  message of the same layout (a controller's every command) is two unpacks;
+* `point_cloud_cdr` (with `cloud_points`, `CLOUD_FIELDS`), `reels_cdr`,
+  `libration_cdr`, `remote_units_cdr`, `markers_cdr` (`markers_cdr_of_rows`): the state
+  topics at ``publish_rate_hz``, the messages `msgs_util.conversions` builds, as CDR;
+  each message's layout is worked out once per shape (`_Cdr`, cached), the arrays are
+  written with numpy ``tobytes`` (tests/ros/test_state_topics.py: rclpy's bytes).
 """
 
 from __future__ import annotations
@@ -366,9 +372,54 @@ def _plain_cdr(data: bytes) -> bool:
     return len(data) >= 12 and data[0] == 0 and data[1] in (0, 1)
 
 
+class _Shape(NamedTuple):
+    """What a parse learnt of one message's layout: its length, the bytes of every span
+    that is not a value (encapsulation, frame, names, counts, padding: the stamp
+    excepted), where the float64 blocks are, and the parsed non-values."""
+
+    length: int
+    spans: tuple[tuple[int, int, bytes], ...]
+    blocks: tuple[tuple[int, int], ...]  # (offset, count) of each float64 block
+    fixed: tuple
+
+
+def _shape(data: bytes, blocks: tuple[tuple[int, int], ...], fixed: tuple) -> _Shape:
+    """The `_Shape` of a message just parsed, whose float64 blocks (offsets in ``data``)
+    are ``blocks``; the stamp (bytes 4..12) is not part of the shape."""
+    spans, at = [(0, 4, bytes(data[0:4]))], 12
+    for offset, count in blocks:
+        if count:
+            if offset > at:
+                spans.append((at, offset, bytes(data[at:offset])))
+            at = offset + 8 * count
+    if len(data) > at:
+        spans.append((at, len(data), bytes(data[at:])))
+    return _Shape(len(data), tuple(spans), blocks, fixed)
+
+
+def _same_shape(data: bytes, shape: _Shape | None) -> bool:
+    """``data`` has the layout of the message that gave ``shape``, so only the stamp and
+    the float64 values need reading: same length and same bytes outside the values
+    (the structure of a CDR message is in those bytes alone)."""
+    return (shape is not None and len(data) == shape.length
+            and all(data[a:b] == text for a, b, text in shape.spans))
+
+
+#: The layout of the last WrenchStamped and JointState read (a controller sends the same
+#: layout at every tick: its commands are then read with two unpacks).
+_last_wrench: list[_Shape | None] = [None]
+_last_joint_state: list[_Shape | None] = [None]
+_FORCE_TORQUE = struct.Struct("<6d")
+
+
 def wrench_stamped_from_cdr(data: bytes) -> tuple[int, str, tuple, tuple] | None:
     """(stamp ns, frame id, force (3), torque (3)) of a serialized WrenchStamped; None if
     ``data`` is not plain CDR or too short."""
+    shape = _last_wrench[0]
+    if _same_shape(data, shape):
+        sec, nanosec = _TIME.unpack_from(data, 4)
+        wrench = _FORCE_TORQUE.unpack_from(data, shape.blocks[0][0])
+        return sec * NS_PER_S + nanosec, shape.fixed[0], wrench[0:3], wrench[3:6]
     if not _plain_cdr(data):
         return None
     try:
@@ -378,12 +429,21 @@ def wrench_stamped_from_cdr(data: bytes) -> tuple[int, str, tuple, tuple] | None
         wrench = r.values("d", 8, 6)
     except (struct.error, UnicodeDecodeError):
         return None
+    if data[1] == 1:  # little endian: what the fast path reads
+        _last_wrench[0] = _shape(data, ((4 + r.offset - 48, 6),), (frame,))
     return sec * NS_PER_S + nanosec, frame, wrench[0:3], wrench[3:6]
 
 
 def joint_state_from_cdr(data: bytes) -> tuple[int, str, list, tuple, tuple, tuple] | None:
     """(stamp ns, frame id, names, position, velocity, effort) of a serialized
     JointState; None if ``data`` is not plain CDR or too short."""
+    shape = _last_joint_state[0]
+    if _same_shape(data, shape):
+        sec, nanosec = _TIME.unpack_from(data, 4)
+        frame, joint_names = shape.fixed
+        values = [struct.unpack_from(f"<{count}d", data, offset) if count else ()
+                  for offset, count in shape.blocks]
+        return (sec * NS_PER_S + nanosec, frame, list(joint_names), *values)
     if not _plain_cdr(data):
         return None
     try:
@@ -394,10 +454,16 @@ def joint_state_from_cdr(data: bytes) -> tuple[int, str, list, tuple, tuple, tup
         if count > len(data):
             return None
         joint_names = [r.string() for _ in range(count)]
-        position, velocity, effort = r.float64s(), r.float64s(), r.float64s()
+        blocks, values = [], []
+        for _ in range(3):  # position, velocity, effort
+            seq = r.float64s()
+            values.append(seq)
+            blocks.append((4 + r.offset - 8 * len(seq), len(seq)))
     except (struct.error, UnicodeDecodeError):
         return None
-    return sec * NS_PER_S + nanosec, frame, joint_names, position, velocity, effort
+    if data[1] == 1:
+        _last_joint_state[0] = _shape(data, tuple(blocks), (frame, tuple(joint_names)))
+    return (sec * NS_PER_S + nanosec, frame, joint_names, *values)
 
 
 # ---------------------------------------------------------------- the 20 Hz state topics

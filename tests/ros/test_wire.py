@@ -320,3 +320,40 @@ def test_wire_writer_and_analysis_import_no_rclpy():
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=child_env(),
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_commands_of_a_known_layout_read_fast_read_the_same():
+    """The layout of the last command read is remembered (two unpacks for the next one of
+    that layout); what it reads must be what a full parse reads, and a message of the
+    same length but another layout (names, frame, counts) must be parsed in full."""
+    def full(reader, data):
+        wire._last_wrench[0] = wire._last_joint_state[0] = None
+        return reader(data)
+
+    rng = np.random.default_rng(5)
+    joint_states = [
+        wire.joint_state_cdr(10 ** 9 * k + 7, "", ["tether_1", "tether_2"],
+                             effort=rng.normal(size=2)) for k in range(3)]
+    joint_states += [
+        wire.joint_state_cdr(5, "", ["tether_1", "tether_3"], effort=[1.0, 2.0]),  # names
+        wire.joint_state_cdr(5, "x", ["tether_1", "tether_2"], effort=[1.0, 2.0]),
+        wire.joint_state_cdr(5, "", ["a", "b"], [1.0, 2.0], [3.0, 4.0], [5.0, 6.0]),
+        wire.joint_state_cdr(6, "", ["a", "b"], [-1.0, 2.0], [3.0, 4.5], [5.0, -0.0]),
+        wire.joint_state_cdr(6, "", ["a", "b"], [1.0, 2.0, 3.0, 4.0], [], [5.0, 6.0]),
+        serialize_message(JointState(name=["tether_1", "tether_2"], effort=[1.0, 2.0])),
+    ]
+    assert len(joint_states[3]) == len(joint_states[0])  # same length, other names
+    wrenches = [wire.wrench_stamped_cdr(k, frame, (0.0, 0.0, 0.0), rng.normal(size=3))
+                for k, frame in enumerate(["esail_body", "esail_body", "esail_bodx", "", ""])]
+    wire._last_wrench[0] = wire._last_joint_state[0] = None
+    for data in joint_states + joint_states[::-1]:
+        got = wire.joint_state_from_cdr(data)
+        assert got == full(wire.joint_state_from_cdr, data)
+        assert wire.joint_state_from_cdr(data) == got  # the layout now known
+    for data in wrenches + wrenches[::-1]:
+        got = wire.wrench_stamped_from_cdr(data)
+        assert got == full(wire.wrench_stamped_from_cdr, data)
+        assert wire.wrench_stamped_from_cdr(data) == got
+    assert wire.joint_state_from_cdr(joint_states[0][:-1]) is None  # cut: not the layout
+    assert wire.wrench_stamped_from_cdr(b"\x00\x00" + wrenches[0][2:]) != \
+        wire.wrench_stamped_from_cdr(wrenches[0])  # big endian: parsed as such
