@@ -4,8 +4,8 @@ Shared here: reading ``--ros-args --params-file`` from the command line, rclpy
 start-up with our own SIGINT/SIGTERM handling, and the spin loop.
 
 rclpy's own signal handlers are not used: with the EventsExecutor they leave
-``spin()`` busy-looping after a signal. Each node instead spins in short
-``spin_once`` slices and stops on a flag set by a Python signal handler, so the
+``spin()`` busy-looping after a signal. Each node instead spins in short slices
+(`spin_until`) and stops on a flag set by a Python signal handler, so the
 ``finally`` blocks (closing a recording, publishing a last state) always run.
 """
 
@@ -343,11 +343,21 @@ def make_executor(kind: str = "events"):
 
 def spin_until(executor, stop: StopFlag, done: Callable[[], bool] | None = None,
                slice_s: float = SPIN_SLICE_S) -> None:
-    """Spin ``executor`` until a signal arrives or ``done()`` becomes true."""
+    """Spin ``executor`` until a signal arrives or ``done()`` becomes true.
+
+    Each slice is one ``spin_until_future_complete`` on a future that nothing completes,
+    ``slice_s`` long: the executor dispatches every event of the slice without coming
+    back to this loop between them (with the EventsExecutor, 12-24 us less CPU a
+    callback than a ``spin_once`` and the checks per event, measured on this machine;
+    composed Case E 30 s: 2363-2833 against 2903-2963 us CPU a control tick, same hour).
+    The flags are checked between slices, so a stop is seen within ``slice_s``, as
+    with ``spin_once(slice_s)``.
+    """
     import rclpy
+    from rclpy.task import Future
 
     while not stop and rclpy.ok() and not (done is not None and done()):
-        executor.spin_once(timeout_sec=slice_s)
+        executor.spin_until_future_complete(Future(), timeout_sec=slice_s)
 
 
 def shutdown(node=None, executor=None) -> None:
