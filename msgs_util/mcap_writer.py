@@ -12,7 +12,8 @@ The file itself is written by `McapFileWriter`: the file `mcap.writer.Writer` wr
 (same records, same order, same bytes: tests/ros/test_mcap_file_writer.py), from the
 same record classes (`mcap.records`), except that a message is added to the open chunk
 as one packed record head and its data, without a record object, a statistics update
-and six small writes each (~20 us a message in the recorder's Python, now ~3).
+and six small writes each (a loop of `Ros2McapWriter.write` of 732-byte messages, zstd
+included, on the project's 2-core machine: 20.7 us a message over mcap's Writer, 6-8 now).
 """
 
 from __future__ import annotations
