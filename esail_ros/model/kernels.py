@@ -322,7 +322,7 @@ def system_energy_j(model, hub, x, v, p, pdot, node_start, node_count, p1_initia
     ms, H = hub_mass_and_inertia(model, p1, p1_initial)
     rhoA, ea, mRU = model.rho_a_kg_m, model.ea_n, model.remote_unit_mass_kg
     g = 0.5 / np.sqrt(3.0)  # the Gauss points at ξ = ∓1/√3: N = ½ ± g
-    vm1 = np.empty(3)
+    vm1_all = np.empty((m, 3))  # each tether's first-node material velocity
     # two passes: the CoM velocity, then the kinetic energy about it
     M = ms  # the hub (and the stored tether) at rest at the origin
     P0 = P1 = P2 = 0.0
@@ -330,6 +330,7 @@ def system_energy_j(model, hub, x, v, p, pdot, node_start, node_count, p1_initia
         n1 = node_start[j]
         nt = n1 + node_count[j] - 1
         L1 = p[n1 + 1] - p[n1]
+        vm1 = vm1_all[j]
         for k in range(3):
             vm1[k] = v[n1, k] - pdot[j] * (x[n1 + 1, k] - x[n1, k]) / L1
         for n in range(n1, nt):
@@ -349,9 +350,7 @@ def system_energy_j(model, hub, x, v, p, pdot, node_start, node_count, p1_initia
     for j in range(m):
         n1 = node_start[j]
         nt = n1 + node_count[j] - 1
-        L1 = p[n1 + 1] - p[n1]
-        for k in range(3):
-            vm1[k] = v[n1, k] - pdot[j] * (x[n1 + 1, k] - x[n1, k]) / L1
+        vm1 = vm1_all[j]
         for n in range(n1, nt):
             Lp = p[n + 1] - p[n]
             half = 0.5 * rhoA * Lp
