@@ -186,13 +186,14 @@ def make_node(argv: Sequence[str]):
         def _update_subscriptions(self) -> None:
             """Subscribe to the watched topics, unsubscribe from the others."""
             for topic, type_name in names.TOPIC_TYPES.items():
-                sub = self.subscriptions_by_topic.get(topic)
-                if self._watched(topic) and sub is None:
+                watched = self._watched(topic)
+                subscribed = topic in self.subscriptions_by_topic
+                if watched and not subscribed:
                     self.subscriptions_by_topic[topic] = self.create_subscription(
                         conv.message_class(type_name), topic,
                         lambda data, t=topic: self._on_message(t, data),
                         subscription_qos(topic), raw=True)
-                elif sub is not None and not self._watched(topic):
+                elif subscribed and not watched:
                     self.destroy_subscription(self.subscriptions_by_topic.pop(topic))
 
         def _on_message(self, topic: str, data: bytes) -> None:
