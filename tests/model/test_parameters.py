@@ -89,12 +89,14 @@ def test_node_section_is_read(tmp_path):
     assert load_node_parameters(path, "esail_simulator") == {"publish_rate_hz": 10.0}
 
 
-def test_cli_run_refuses_bad_file_naming_the_parameter(tmp_path):
-    path = _write(tmp_path, "/**:\n  ros__parameters:\n    dt_s: -1.0\n")
+@pytest.mark.parametrize("name", ["dt_s", "energy_jump_max"])
+def test_cli_run_refuses_bad_file_naming_the_parameter(tmp_path, name):
+    path = _write(tmp_path, f"/**:\n  ros__parameters:\n    {name}: -1.0\n")
     proc = subprocess.run([sys.executable, "-m", "esail_ros.cli", "run", str(path)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
-    assert "'dt_s'" in proc.stderr
+    assert f"'{name}'" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 
 
 def test_guard_bounds_load_from_a_file_and_zero_turns_a_guard_off(tmp_path):
@@ -110,15 +112,6 @@ def test_guard_bounds_load_from_a_file_and_zero_turns_a_guard_off(tmp_path):
     assert (params.strain_jump_max, params.predictor_distance_max,
             params.energy_jump_max) == (0.0, 500.0, 250.0)
     assert isinstance(params.predictor_distance_max, float)
-
-
-def test_cli_run_refuses_a_bad_guard_bound_with_exit_2(tmp_path):
-    path = _write(tmp_path, "/**:\n  ros__parameters:\n    energy_jump_max: -1.0\n")
-    proc = subprocess.run([sys.executable, "-m", "esail_ros.cli", "run", str(path)],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
-    assert "'energy_jump_max'" in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 
 
 def test_base_of_a_case_letter_is_its_file_and_a_label_keeps_the_defaults():
