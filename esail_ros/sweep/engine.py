@@ -30,7 +30,9 @@ from esail_ros.sweep.spec import RunSpec
 
 __all__ = [
     "SweepResult",
+    "QUIET_MONITORING",
     "TABLE_NAME",
+    "connect",
     "execute_run",
     "make_row",
     "read_table",
@@ -175,15 +177,35 @@ class SweepResult:
     failed: list[str] = field(default_factory=list)
 
 
-def _client(scheduler: str | None, n_workers: int | None):
+#: Dask's own monitoring in a LocalCluster, made rarer. Its defaults (a statistical
+#: profiler sampling each worker every 10 ms, event-loop checks every 20 ms, memory every
+#: 100 ms) cost the runs CPU on a machine whose every core runs one (measured: two workers'
+#: runs 19 % slower than two plain processes' on 2 cores); a run lasts seconds to hours,
+#: so second-scale monitoring loses nothing. docs/sweep.md gives the same settings for a
+#: cluster of your own.
+QUIET_MONITORING = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
+def connect(scheduler: str | None, n_workers: int | None):
+    """(client, cluster): a client of the scheduler at ``scheduler`` (cluster None), or
+    of a new LocalCluster of ``n_workers`` (default the core count) single-threaded
+    worker processes on 127.0.0.1 with `QUIET_MONITORING`. The caller closes both."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
         return Client(scheduler, timeout="30s"), None
-    # one single-threaded process per core: the kernels hold the GIL between steps
-    cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1,
-                           processes=True, host="127.0.0.1", dashboard_address=None,
-                           silence_logs=40)
+    # one single-threaded process per core: the kernels hold the GIL between steps; the
+    # workers (their nannies) take the configuration in force when they are made
+    with dask.config.set(QUIET_MONITORING):
+        cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1,
+                               threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, silence_logs=40)
     return Client(cluster), cluster
 
 
@@ -232,7 +254,7 @@ def run_sweep(runs: list[RunSpec], out_dir: str | Path, meta: dict | None = None
     if pending:
         own = client is None
         if own:
-            client, cluster = _client(scheduler, n_workers)
+            client, cluster = connect(scheduler, n_workers)
         bar = None
         try:
             if progress:

@@ -15,7 +15,7 @@ import pytest
 
 from esail_ros.batch import run_case
 from esail_ros.sweep.cli import sweep_main
-from esail_ros.sweep.engine import make_row, read_table, run_sweep
+from esail_ros.sweep.engine import QUIET_MONITORING, connect, make_row, read_table, run_sweep
 from esail_ros.sweep.spec import build_runs, grid_points, parse_set, parse_until
 
 pytestmark = pytest.mark.timeout(240)
@@ -168,3 +168,18 @@ def test_killing_a_worker_mid_sweep_completes_every_run_once(cluster, tmp_path):
     assert sorted(p.stem for p in runs_dir.glob("*.npz")) == sorted(s.run_id for s in runs)
     assert sorted(p.stem for p in runs_dir.glob("*.json")) == sorted(s.run_id for s in runs)
     assert len(read_table(tmp_path / "out")[0]) == n_runs
+
+
+def test_a_local_cluster_s_workers_run_with_the_quiet_monitoring():
+    """The LocalCluster's workers get QUIET_MONITORING (their nannies pass the
+    configuration in force when they were made): no 10-ms profiler in the runs' way."""
+    import dask
+
+    client, cluster = connect(None, 1)
+    try:
+        seen = client.run(lambda: {key: dask.config.get(key) for key in QUIET_MONITORING})
+    finally:
+        client.close()
+        cluster.close()
+    assert list(seen.values()) == [QUIET_MONITORING]
+    assert dask.config.get("distributed.worker.profile.enabled") is True  # not leaked here
