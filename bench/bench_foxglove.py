@@ -7,9 +7,10 @@ Runs ``esail launch CASE --duration D`` (simulator, controller, recorder) withou
 bridge, then with ``--foxglove`` and one client (written here with ``websockets``)
 subscribed to every channel and reading all it is sent, ``--repeat`` times
 alternately. Prints, per run, the simulator's own wall time of the run (first tick to
-stop, from its log) and, for the bridge runs, the message frames and bytes the client
-received and their rate per wall second; then the wall-time ratio with / without the
-bridge (target <= 1.1). ``--keep-recording`` keeps the last bridge run's recording
+stop, from its log), the CPU seconds of each node process and of the client's thread,
+and, for the bridge runs, the message frames and bytes the client received and their
+rate per wall second; then the wall-time ratio with / without the bridge (target
+<= 1.1). ``--keep-recording`` keeps the last bridge run's recording
 (the README's picture is rendered from such a file).
 """
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import re
 import shutil
 import socket
@@ -34,6 +36,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 SUBPROTOCOL = "foxglove.sdk.v1"
+#: Wall period of the sampling of the node processes' CPU times, s.
+CPU_SAMPLE_PERIOD_S = 0.2
+CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 #: The simulator's last log line of a run: sim time, reason, its own wall time.
 STOP_RE = re.compile(r"stopped at t = ([0-9.eE+-]+) s: (\w+) after ([0-9.]+) s wall")
 
@@ -55,12 +60,15 @@ class Client(threading.Thread):
         self.first_s = self.last_s = None
         self.stop = False
         self.error: str | None = None
+        self.cpu_s = 0.0  # this thread's CPU time over its session
 
     def run(self) -> None:
+        c0 = time.thread_time()
         try:
             asyncio.run(self._session())
         except Exception as exc:  # noqa: BLE001 - reported with the figures
             self.error = repr(exc)
+        self.cpu_s = time.thread_time() - c0
 
     async def _session(self) -> None:
         from websockets.asyncio.client import connect
@@ -102,6 +110,25 @@ class Client(threading.Thread):
                     self.last_s = now
 
 
+def _child_cpu_s(parent_pid: int) -> dict[int, tuple[str, float]]:
+    """pid -> (node module, user + system CPU s) of the live children of `parent_pid`."""
+    found = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            if int(fields[1]) != parent_pid:
+                continue
+            argv = (d / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        node = next((a.decode().rsplit(".", 1)[1] for a in argv
+                     if a.startswith(b"esail_ros.nodes.")), d.name)
+        found[int(d.name)] = (node, (int(fields[11]) + int(fields[12])) / CLOCK_TICKS_PER_S)
+    return found
+
+
 def run_launch(case: str, duration_s: float, workdir: Path, foxglove: bool) -> dict:
     """One `esail launch`; returns the simulator's wall time and the client's counts."""
     label = "bridge" if foxglove else "plain"
@@ -115,7 +142,20 @@ def run_launch(case: str, duration_s: float, workdir: Path, foxglove: bool) -> d
         client = Client(port)
         client.start()
     t0 = time.monotonic()
-    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True)
+    proc = subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    output: list[str] = []
+    reader = threading.Thread(target=lambda: output.extend(proc.communicate()), daemon=True)
+    reader.start()
+    node_cpu_s: dict[int, tuple[str, float]] = {}  # pid -> (node, latest CPU s)
+    while proc.poll() is None:
+        for pid, (node, cpu_s) in _child_cpu_s(proc.pid).items():
+            # an exited child (a zombie until reaped) has no command line: keep its name
+            node_cpu_s[pid] = (node_cpu_s[pid][0] if node.isdigit() and pid in node_cpu_s
+                               else node, cpu_s)
+        time.sleep(CPU_SAMPLE_PERIOD_S)
+    reader.join()
+    stdout, stderr = output if len(output) == 2 else ("", "")
     total = time.monotonic() - t0
     if client is not None:
         client.stop = True
@@ -123,11 +163,13 @@ def run_launch(case: str, duration_s: float, workdir: Path, foxglove: bool) -> d
     log = (workdir / f"{label}_logs" / "simulator.log").read_text()
     m = STOP_RE.search(log)
     if proc.returncode != 0 or m is None:
-        raise SystemExit(f"{label} run failed (exit {proc.returncode}):\n{proc.stdout}"
-                         f"{proc.stderr}\n{log[-2000:]}")
+        raise SystemExit(f"{label} run failed (exit {proc.returncode}):\n{stdout}"
+                         f"{stderr}\n{log[-2000:]}")
     out = {"label": label, "wall_s": float(m.group(3)), "sim_s": float(m.group(1)),
-           "stop": m.group(2), "launch_s": total, "bag": bag}
+           "stop": m.group(2), "launch_s": total, "bag": bag,
+           "cpu_s": {n: c for n, c in sorted(node_cpu_s.values())}}
     if client is not None:
+        out["cpu_s"]["client"] = client.cpu_s
         out.update(frames=client.frames, bytes=client.bytes, topics=len(client.topics),
                    client_error=client.error,
                    client_span_s=(client.last_s - client.first_s) if client.first_s else 0.0)
@@ -150,7 +192,8 @@ def main() -> int:
                 r = run_launch(args.case, args.duration, work, foxglove)
                 runs.append(r)
                 line = (f"{r['label']:<7} run {k + 1}: simulator {r['wall_s']:7.2f} s wall for "
-                        f"{r['sim_s']:.2f} s simulated ({r['stop']}), launch {r['launch_s']:.1f} s")
+                        f"{r['sim_s']:.2f} s simulated ({r['stop']}), launch {r['launch_s']:.1f} s"
+                        "; CPU s " + ", ".join(f"{n} {c:.1f}" for n, c in r["cpu_s"].items()))
                 if foxglove:
                     rate = r["frames"] / r["wall_s"]
                     line += (f"; client: {r['frames']} frames, {r['bytes'] / 1e6:.1f} MB on "

@@ -7,6 +7,15 @@ A Foxglove WebSocket server (the ``foxglove-sdk`` package, subprotocol
   ros2msg schema rosbag2 would write (`msgs_util.schemas`) and ``cdr`` encoding; the
   node subscribes to it *serialized* and forwards the CDR bytes unchanged, with the
   header stamp (else the latest /clock) as the message's log time;
+* the streams (every topic but the events /diagnostics and fault/status) are forwarded
+  at display rate: at most ``stream_rate_hz`` (30) messages per second of wall time
+  each, the latest one each time (``stream_rate_hz`` 0: every message). A lockstep run
+  faster than real time publishes 100 odometries per simulated second, which no viewer
+  draws; forwarding them all cost the lockstep 20-38 % of its speed on two cores
+  (bench/bench_foxglove.py). The stream subscriptions belong to a second node,
+  ``esail_foxglove_streams``, that no executor spins: DDS keeps each one's latest
+  message (depth 1) and a steady-time timer takes it, so a message nobody forwards
+  costs no Python;
 * it subscribes on demand: a topic's ROS subscription exists only while a client is
   subscribed to its channel (the odometry also for ``/tf``; /clock always, for the
   server time), so the DDS publishers send nothing to the bridge that nobody watches;
@@ -53,6 +62,7 @@ NODE_PARAMETERS: dict[str, object] = {
     "service_timeout_s": 5.0,
     "nice_increment": 10,
     "executor": "events",
+    "stream_rate_hz": 30.0,
 }
 #: Depth of the bridge's best-effort subscriptions: it forwards, it does not queue.
 SUBSCRIPTION_DEPTH = 10
@@ -60,6 +70,10 @@ SUBSCRIPTION_DEPTH = 10
 SUBSCRIPTION_CHECK_PERIOD_S = 0.2
 #: Longest wait for the WebSocket server to stop at exit, s.
 SERVER_STOP_TIMEOUT_S = 2.0
+#: Topics forwarded message by message whatever stream_rate_hz: events a viewer must see.
+EVENT_TOPICS = (names.DIAGNOSTICS, names.FAULT_STATUS)
+#: The unspun node that holds the stream subscriptions (see the module's docstring).
+STREAMS_NODE_NAME = f"{NODE_NAME}_streams"
 #: Simulator services offered to Foxglove clients: (name, std_srvs type).
 SIMULATOR_SERVICES = (("pause", "SetBool"), ("step", "Trigger"), ("reset", "Trigger"))
 
@@ -75,13 +89,13 @@ def service_schema_texts(srv_type: str) -> tuple[str, str]:
                               "under share/std_srvs/srv")
 
 
-def subscription_qos(topic: str):
+def subscription_qos(topic: str, depth: int = SUBSCRIPTION_DEPTH):
     """The bridge's QoS on ``topic``: best effort (latched status: reliable transient-local)."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     if topic == names.FAULT_STATUS:
         return qos.FAULT_STATUS
-    return QoSProfile(depth=SUBSCRIPTION_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def make_node(argv: Sequence[str]):
@@ -113,6 +127,10 @@ def make_node(argv: Sequence[str]):
             port = int(v["port"])
             if not 0 <= port <= 65535:
                 raise ValueError(f"parameter 'port' = {port} of {NODE_NAME}: must be 0..65535")
+            self.stream_rate_hz = float(v["stream_rate_hz"])
+            if not self.stream_rate_hz >= 0.0:
+                raise ValueError(f"parameter 'stream_rate_hz' = {v['stream_rate_hz']} of "
+                                 f"{NODE_NAME}: must be >= 0 (0: every message)")
             if int(v["message_backlog_size"]) < 1:
                 raise ValueError(f"parameter 'message_backlog_size' = "
                                  f"{v['message_backlog_size']} of {NODE_NAME}: must be >= 1")
@@ -141,13 +159,22 @@ def make_node(argv: Sequence[str]):
             #: simulation time of the latest /clock, ns (log time of unstamped messages)
             self.sim_time_ns = 0
             self.forwarded = 0
-            #: topic -> its ROS subscription, while a client watches it (see _update)
-            self.subscriptions_by_topic: dict[str, object] = {}
+            #: topic -> (node holding it, its ROS subscription), while a client watches
+            #: it (see _update_subscriptions)
+            self.subscriptions_by_topic: dict[str, tuple[Node, object]] = {}
+            #: the stream subscriptions' node: never spun, its messages are taken by
+            #: _forward_streams (None: stream_rate_hz 0, every message by callback)
+            self.streams_node = (Node(STREAMS_NODE_NAME, namespace=self.get_namespace())
+                                 if self.stream_rate_hz > 0.0 else None)
             self._update_subscriptions()
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
             # the SDK calls on_subscribe on its own threads, the node is the executor's
             # (and the EventsExecutor has no guard conditions): a steady-time poll
             self.create_timer(SUBSCRIPTION_CHECK_PERIOD_S, self._update_subscriptions,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+                              clock=steady)
+            if self.streams_node is not None:
+                self.create_timer(1.0 / self.stream_rate_hz, self._forward_streams,
+                                  clock=steady)
             self.jam_publisher = self.create_publisher(UInt8, names.FAULT_JAM, qos.FAULT_JAM)
             self.sim_services = {}
             services = []
@@ -189,12 +216,29 @@ def make_node(argv: Sequence[str]):
                 watched = self._watched(topic)
                 subscribed = topic in self.subscriptions_by_topic
                 if watched and not subscribed:
-                    self.subscriptions_by_topic[topic] = self.create_subscription(
-                        conv.message_class(type_name), topic,
-                        lambda data, t=topic: self._on_message(t, data),
-                        subscription_qos(topic), raw=True)
+                    cls = conv.message_class(type_name)
+                    if self.streams_node is None or topic in EVENT_TOPICS:
+                        node, sub = self, self.create_subscription(
+                            cls, topic, lambda data, t=topic: self._on_message(t, data),
+                            subscription_qos(topic), raw=True)
+                    else:  # the latest message only, taken by _forward_streams
+                        node = self.streams_node
+                        sub = node.create_subscription(cls, topic, lambda _data: None,
+                                                       subscription_qos(topic, depth=1),
+                                                       raw=True)
+                    self.subscriptions_by_topic[topic] = (node, sub)
                 elif subscribed and not watched:
-                    self.destroy_subscription(self.subscriptions_by_topic.pop(topic))
+                    node, sub = self.subscriptions_by_topic.pop(topic)
+                    node.destroy_subscription(sub)
+
+        def _forward_streams(self) -> None:
+            """Forward each stream's latest message, if it is new (the display-rate timer)."""
+            for topic, (node, sub) in list(self.subscriptions_by_topic.items()):
+                if node is self.streams_node:
+                    with sub.handle:  # as rclpy's executors take: the handle stays valid
+                        taken = sub.handle.take_message(sub.msg_type, True)
+                    if taken is not None:
+                        self._on_message(topic, taken[0])
 
         def _on_message(self, topic: str, data: bytes) -> None:
             if topic == names.CLOCK:
@@ -271,11 +315,15 @@ def make_node(argv: Sequence[str]):
                 self.jam_publisher.publish(bytes(data))  # CDR, as on the ROS graph
 
         def close(self) -> bool:
-            """Stop the server; False if it did not stop within `SERVER_STOP_TIMEOUT_S`.
+            """Stop the server (and the streams' node); False if the server did not stop
+            within `SERVER_STOP_TIMEOUT_S`.
 
             The SDK's ``stop()`` waits for every client's socket to close, which a
             client that stopped reading never does: it is given a bounded time.
             """
+            if self.streams_node is not None:
+                self.streams_node.destroy_node()
+                self.streams_node = None
             stopper = threading.Thread(target=self.server.stop, daemon=True)
             stopper.start()
             stopper.join(SERVER_STOP_TIMEOUT_S)

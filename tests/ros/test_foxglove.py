@@ -28,6 +28,7 @@ from std_msgs.msg import UInt8
 from std_srvs.srv import SetBool, Trigger
 from websockets.asyncio.client import connect
 
+from esail_ros.nodes import foxglove as bridge
 from msgs_util import names, schemas, tf
 
 from .conftest import needs_core, rel, ros_env, short_params
@@ -211,7 +212,8 @@ def test_live_view_advertises_forwards_the_recording_and_controls_the_simulator(
             # the broadcast time follows the simulation
             await c.until(lambda: c.times_ns and c.times_ns[-1] >= 500_000_000, 400,
                           "sim time 0.5 s")
-            assert c.times_ns == sorted(c.times_ns) and len(set(c.times_ns)) > 10
+            # (/clock is a stream: at most stream_rate_hz time frames per wall second)
+            assert c.times_ns == sorted(c.times_ns) and len(set(c.times_ns)) >= 5
             await c.until(lambda: len(c.messages.get(1, [])) >= 5, 30, "point clouds")
 
             base = f"{names.DEFAULT_NAMESPACE}/{names.SIMULATOR_NODE}"
@@ -360,8 +362,9 @@ def test_bridge_binds_another_address_only_when_asked(tmp_path, procs):
 
 
 def _bridge_subscribes(peer, topic: str) -> bool:
-    """Whether the bridge node has a ROS subscription on topic (the DDS graph)."""
-    return any(i.node_name == "esail_foxglove"
+    """Whether the bridge has a ROS subscription on topic (the DDS graph): its node's
+    (the events) or its streams node's."""
+    return any(i.node_name in (bridge.NODE_NAME, bridge.STREAMS_NODE_NAME)
                for i in peer.node.get_subscriptions_info_by_topic(names.resolve(topic)))
 
 
