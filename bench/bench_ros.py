@@ -65,10 +65,15 @@ def run_batch(case: str, duration_s: float) -> dict:
 def run_ros(case: str, duration_s: float, workdir: Path, executor: str = "events",
             rate_hz: float = 20.0, record: bool = True, extra_env: dict | None = None,
             sim_params: list[str] | None = None, label: str = "run",
-            composed: bool = False) -> dict:
+            composed: bool = False, threads: bool = False,
+            py_spy: Path | None = None) -> dict:
     """The service's nodes as `esail launch` starts them (three processes, or with
     ``composed`` the one process of ``--composed``); the simulator's own timing, the
-    CPU per tick of each process over the run, and the bag."""
+    CPU per tick of each process over the run, and the bag.
+
+    ``threads``: also the CPU per tick of each process's threads, by thread name
+    (``cpu_us_per_tick_threads``). ``py_spy``: a directory where a ``py-spy record``
+    attached to each node process writes its samples (raw, ``NAME_LABEL.txt``)."""
     from esail_ros.model.parameters import resolve_parameter_file
     from esail_ros.ros_tools.domain import reserve_domain_id
     from esail_ros.ros_tools.launch import child_env, composed_command, node_command
@@ -98,16 +103,27 @@ def run_ros(case: str, duration_s: float, workdir: Path, executor: str = "events
     logs = {n: (workdir / f"{n}_{label}.log") for n in commands}
     files = {n: p.open("w") for n, p in logs.items()}
     samples: list[tuple[float, dict[str, float]]] = []  # (monotonic s, CPU s per process)
+    thread_samples: list[dict[str, dict[str, float]]] = []  # per process, per thread name
+    spies: list[subprocess.Popen] = []
     stop_sample = None
     try:
         for name, command in commands.items():
+            print(f"       {label}: {name}: {' '.join(command)}", flush=True)
             procs[name] = subprocess.Popen(
                 command, env=env, stdout=files[name],
                 stderr=subprocess.STDOUT, pass_fds=(domain.fd,),  # they hold it too
                 preexec_fn=((lambda: os.nice(RECORDER_NICE))
                             if name == "recorder" and RECORDER_NICE else None))
+            if py_spy is not None:
+                spies.append(subprocess.Popen(
+                    [_py_spy(), "record", "--pid", str(procs[name].pid), "--rate", "250",
+                     "--nonblocking", "--threads", "--format", "raw", "--output",
+                     str(py_spy / f"{name}_{label}.txt")],
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         while procs[main_proc].poll() is None:
             samples.append((time.monotonic(), {n: _cpu_s(p.pid) for n, p in procs.items()}))
+            if threads:
+                thread_samples.append({n: _thread_cpu_s(p.pid) for n, p in procs.items()})
             if stop_sample is None and "stopped at t = " in logs[main_proc].read_text():
                 stop_sample = samples[-1]
             time.sleep(SAMPLE_PERIOD_S)
@@ -122,6 +138,11 @@ def run_ros(case: str, duration_s: float, workdir: Path, executor: str = "events
                     p.kill()
         for f in files.values():
             f.close()
+        for spy in spies:
+            try:
+                spy.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                spy.kill()
         domain.release()
     text = logs[main_proc].read_text()
     m = STOP_RE.search(text)
@@ -130,13 +151,21 @@ def run_ros(case: str, duration_s: float, workdir: Path, executor: str = "events
     wall_s, ticks = float(m.group(3)), int(m.group(4))
     # the sample nearest the first tick: the stop's sample less the run's wall time
     start_t = stop_sample[0] - wall_s
-    start_sample = min(samples, key=lambda s: abs(s[0] - start_t))
+    i_start = min(range(len(samples)), key=lambda i: abs(samples[i][0] - start_t))
+    start_sample = samples[i_start]
     cpu_us = {n: 1e6 * (stop_sample[1][n] - start_sample[1][n]) / max(1, ticks)
               for n in procs}
+    per_thread = {}
+    if threads:
+        first, last = thread_samples[i_start], thread_samples[samples.index(stop_sample)]
+        per_thread = {n: {t: 1e6 * (c - first[n].get(t, 0.0)) / max(1, ticks)
+                          for t, c in sorted(last[n].items(), key=lambda kv: -kv[1])}
+                      for n in procs}
     return {"t_s": float(m.group(1)), "stop_reason": m.group(2), "wall_s": wall_s,
             "ticks": ticks, "wait_us": float(m.group(5)),
             "ahead_adopted": int(m.group(6) or 0), "ahead_redone": int(m.group(7) or 0),
             "bag": bag if record else None, "cpu_us_per_tick": cpu_us,
+            "cpu_us_per_tick_threads": per_thread,
             "cpu_s": samples[-1][1] if samples else {}}
 
 
@@ -147,6 +176,33 @@ def _cpu_s(pid: int) -> float:
     except OSError:
         return 0.0
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _py_spy() -> str:
+    """py-spy beside this interpreter (a venv's bin), else the one on PATH."""
+    here = Path(sys.executable).with_name("py-spy")
+    return str(here) if here.exists() else "py-spy"
+
+
+def _thread_cpu_s(pid: int) -> dict[str, float]:
+    """User + system CPU seconds of each thread of a live process, summed by thread name
+    (the main thread as 'main'); empty once it is gone."""
+    out: dict[str, float] = {}
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return out
+    tick = os.sysconf("SC_CLK_TCK")
+    for tid in tids:
+        try:
+            head, tail = Path(f"/proc/{pid}/task/{tid}/stat").read_text().rsplit(")", 1)
+        except OSError:
+            continue
+        fields = tail.split()
+        name = "main" if tid == str(pid) else head.split("(", 1)[1]
+        name = re.sub(r"\d+$", "", name)  # dds.udp.7411 and dds.udp.7413 together
+        out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / tick
+    return out
 
 
 def topic_table(bag: Path, wall_s: float, sim_s: float) -> list[tuple]:
@@ -200,6 +256,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="extra simulator parameter of every ROS run (e.g. clock_rate_hz:=20)")
     ap.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                     help="extra environment of the nodes (e.g. FASTDDS_BUILTIN_TRANSPORTS=SHM)")
+    ap.add_argument("--threads", action="store_true",
+                    help="also the CPU per tick of each process's threads, by thread name")
+    ap.add_argument("--py-spy", type=Path, default=None, metavar="DIR",
+                    help="attach py-spy record (raw samples, 250 Hz) to every node process, "
+                         "its output in DIR")
     args = ap.parse_args(argv)
     from esail_ros.ros_tools import loopback_env
 
@@ -217,7 +278,10 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench_ros_") as tmp:
         work = Path(tmp)
         extra = dict(e.split("=", 1) for e in args.env)
-        common = {"extra_env": extra, "rate_hz": args.rate}
+        common = {"extra_env": extra, "rate_hz": args.rate, "threads": args.threads,
+                  "py_spy": args.py_spy}
+        if args.py_spy is not None:
+            args.py_spy.mkdir(parents=True, exist_ok=True)
         sim = list(args.sim_param)
         runs = {}
         if not args.no_composed:
@@ -249,6 +313,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"       lockstep wait (state out -> both commands in): "
                   f"{ros['wait_us']:.0f} us/tick; ROS cost over batch: {per_tick_us:.0f} us/tick")
             print("       CPU us per tick over the run: " + _cpu_words(ros["cpu_us_per_tick"]))
+            for n, by_thread in ros["cpu_us_per_tick_threads"].items():
+                print(f"         {n} by thread: " + ", ".join(
+                    f"{t} {c:.0f}" for t, c in by_thread.items() if c >= 1.0))
             print("       CPU s per process (whole life, start-up included): " + ", ".join(
                 f"{n} {c:.2f}" for n, c in ros["cpu_s"].items()))
             print(f"       periods integrated ahead on predicted commands: "

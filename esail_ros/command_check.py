@@ -10,6 +10,7 @@ command never reaches `TickCommands` (nor the physics). Refusals are counted per
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -64,6 +65,7 @@ class CommandGate:
         if not max_thrust_n > 0 or not np.isfinite(max_thrust_n):
             raise ValueError(f"max_thrust_n = {max_thrust_n!r}: must be finite and > 0")
         self.joint_names = tuple(joint_names)
+        self._names_in_order = list(self.joint_names)
         self._index = {n: j for j, n in enumerate(self.joint_names)}
         self.body_frame = str(body_frame)
         self.max_torque_nm = float(max_torque_nm)
@@ -111,6 +113,18 @@ class CommandGate:
         torque_nm : its torque (x, y, z), N m.
         tick_ns : the simulation time of the latest state sent, ns (None: none yet).
         """
+        if type(torque_nm) is tuple and len(torque_nm) == 3 and frame_id == self.body_frame:
+            # the fields as msgs_util.wire reads them (three floats): the same checks on
+            # Python floats, ~4x cheaper than on a numpy array at every tick
+            x, y, z = torque_nm
+            if (type(x) is float and type(y) is float and type(z) is float
+                    and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
+                    and math.sqrt(x * x + y * y + z * z) <= self.max_torque_nm):
+                refusal = self._check_stamp("torque", int(stamp_ns), tick_ns)
+                if refusal is not None:
+                    return refusal
+                self.accepted += 1
+                return np.array(torque_nm)
         torque = np.asarray(torque_nm, dtype=float).reshape(3)
         if not np.all(np.isfinite(torque)):
             return self._refuse("not_finite", f"torque {torque.tolist()} is not finite")
@@ -134,6 +148,17 @@ class CommandGate:
         The names must be the tethers' joints, each once, in any order, with one value
         each.
         """
+        if (type(joint_names) is list and joint_names == self._names_in_order
+                and type(thrust_n) is tuple and len(thrust_n) == len(joint_names)
+                and all(type(v) is float and math.isfinite(v) and abs(v) <= self.max_thrust_n
+                        for v in thrust_n)):
+            # the simulation's order, as msgs_util.wire reads it (a list of names, a
+            # tuple of floats): the same checks on Python floats
+            refusal = self._check_stamp("thrust", int(stamp_ns), tick_ns)
+            if refusal is not None:
+                return refusal
+            self.accepted += 1
+            return np.array(thrust_n)
         names = list(joint_names)
         values = np.asarray(thrust_n, dtype=float).ravel()
         m = len(self.joint_names)

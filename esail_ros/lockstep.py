@@ -62,13 +62,18 @@ class TickCommands:
 
     def offer(self, kind: str, stamp_ns: int, value: np.ndarray) -> bool:
         """A command arrived ("torque" or "thrust"). Returns True if it is for this tick."""
-        if kind not in ("torque", "thrust"):
+        current = self.tick_ns is not None and int(stamp_ns) == self.tick_ns
+        if kind == "torque":
+            self.latest_torque = value
+            if current:
+                self.torque = value
+        elif kind == "thrust":
+            self.latest_thrust = value
+            if current:
+                self.thrust = value
+        else:
             raise ValueError(f"unknown command kind {kind!r}")
-        setattr(self, f"latest_{kind}", value)
-        if self.tick_ns is not None and int(stamp_ns) == self.tick_ns:
-            setattr(self, kind, value)
-            return True
-        return False
+        return current
 
     @property
     def complete(self) -> bool:

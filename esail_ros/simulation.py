@@ -9,7 +9,6 @@ stop conditions (end time, wrap, failed step) are handled here, once.
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -30,6 +29,7 @@ from .integrator.gauss import (
     FAIL_REASONS,
     STATUS_END,
     PeriodPlan,
+    _zero_stats,
     add_stats,
     advance_interval,
     advance_periods,
@@ -61,8 +61,14 @@ from .model.outputs import (
 )
 from .model.parameters import ModelParameters
 from .model.tether import SystemState, anchor_frames, divide_first_element, initial_state
+from .resolved_call import ResolvedCall
 
 CONTROL_MODES = ("continuous", "sampled", "external", "off")
+
+
+#: the integrator's entries called once per period (or per step batch) from Python
+_advance_interval = ResolvedCall(advance_interval, held=(0, 5, 6))
+_advance_steps = ResolvedCall(advance_steps, held=(0, 6, 7))
 
 
 def conservative(params: ModelParameters, control: str) -> bool:
@@ -229,17 +235,20 @@ class Simulation:
         arrays): the lockstep simulator integrates a period ahead on a fork while it
         waits for the commands, then `adopt`s it or throws it away.
         """
-        other = copy.copy(self)
-        other.before_kernel = None
+        other = object.__new__(type(self))  # copy.copy's result, in a fraction of its time
+        mine, theirs = self.__dict__, other.__dict__
+        theirs.update(mine)
+        theirs["before_kernel"] = None
         for name in self.EVOLVING:
-            value = getattr(self, name)
-            if isinstance(value, SystemState | np.ndarray):
+            value = mine[name]
+            kind = type(value)
+            if kind is np.ndarray or kind is SystemState:
                 value = value.copy()
-            elif isinstance(value, list):
+            elif kind is list:
                 value = list(value)  # of immutable tuples
             elif name == "_memory":
                 value = copy_memory(value)
-            setattr(other, name, value)
+            theirs[name] = value
         # scratch of its own: the spare one if it fits this layout (StepWork keeps nothing
         # between calls), else new; a fork per control period would otherwise allocate
         # ~50 arrays each time
@@ -304,7 +313,7 @@ class Simulation:
         thrust = np.where(self.jammed, 0.0, np.asarray(thrust_n, dtype=float))
         self.last_torque_body_nm = np.asarray(torque_body_nm, dtype=float).copy()
         self.last_thrust_n = thrust
-        self._period_stats[:] = 0
+        _zero_stats(self._period_stats)  # compiled: ~1 us, `[:] = 0` costs ~20
         self._period_index += 1
         self._finish_period(self.steps_per_period)
 
@@ -434,7 +443,7 @@ class Simulation:
             if self.before_kernel is not None:
                 self.before_kernel()
             stats = new_stats()
-            status, t = advance_interval(
+            status, t = _advance_interval(
                 self.setup, kernel_state(st), Controls(self.last_thrust_n,
                                                        self.last_torque_body_nm),
                 st.t_s, t_stop, self._memory, self._work, stats)
@@ -510,7 +519,7 @@ class Simulation:
         if self.before_kernel is not None:
             self.before_kernel()  # e.g. a thread handshake: the kernel releases the GIL
         stats = new_stats()
-        status, done = advance_steps(
+        status, done = _advance_steps(
             self.setup, kernel_state(st), Controls(thrust, torque), st.t_s, dt, n_steps,
             self._memory, self._work, stats)
         st.t_s = st.t_s + done * dt

@@ -16,8 +16,12 @@ import numpy as np
 
 from ..model.frames import euler_from_quaternion_xyzw, rotation_b2g
 from ..model.parameters import ModelParameters
-from .pd import PDLaw
+from ..resolved_call import ResolvedCall
+from .pd import PDLaw, pd_control_torque
 from .thrust import FeedbackThrust
+
+#: `pd_control_torque` (the PD law's compiled body), its law record's type kept per law
+_pd_control_torque = ResolvedCall(pd_control_torque, held=(0,))
 
 
 def _law(params: ModelParameters, kp: np.ndarray, kd: np.ndarray) -> PDLaw:
@@ -87,8 +91,12 @@ def sampled_commands(law: PDLaw, params: ModelParameters, t_s: float,
     ValueError
         If the feedback thrust law has no ``tethers`` to read.
     """
-    euler = euler_from_quaternion_xyzw(np.asarray(quaternion_xyzw, dtype=float))
-    torque = law.torque_body_nm(t_s, euler, omega_body_radps, hub_position_m)
+    euler = euler_from_quaternion_xyzw(quaternion_xyzw)
+    # law.torque_body_nm's compiled body, called without numba's per-call typing of the
+    # law's record (the node and the controller evaluate it at every tick)
+    torque = _pd_control_torque(law, float(t_s), euler,
+                                np.asarray(omega_body_radps, dtype=float),
+                                np.asarray(hub_position_m, dtype=float))
     if params.thrust_law != "feedback":
         return torque, thrust_command_n(params, jammed)
     if tethers is None:

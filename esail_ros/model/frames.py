@@ -8,6 +8,8 @@ arguments (complex-step differentiation of the control law uses that).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -158,28 +160,39 @@ def wrap_to_pi(angle_rad):
 
 
 def quaternion_xyzw_from_euler(euler_rad: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of T_b2g(Θ) for Z-Y-X Euler angles (rad)."""
+    """Unit quaternion (x, y, z, w) of T_b2g(Θ) for Z-Y-X Euler angles (rad).
+
+    In plain Python floats (``math``): the odometry of every control tick, where numpy's
+    scalar functions cost ~20 us; NaN for angles that are not finite."""
     phi, theta, psi = (0.5 * float(a) for a in euler_rad)
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct, st = np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
+    if not (math.isfinite(phi) and math.isfinite(theta) and math.isfinite(psi)):
+        return np.full(4, np.nan)
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
     w = cf * ct * cp + sf * st * sp
     x = sf * ct * cp - cf * st * sp
     y = cf * st * cp + sf * ct * sp
     z = cf * ct * sp - sf * st * cp
-    q = np.array([x, y, z, w])
-    return q / np.linalg.norm(q)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    return np.array([x / n, y / n, z / n, w / n])
 
 
 def euler_from_quaternion_xyzw(q_xyzw: np.ndarray) -> np.ndarray:
-    """Z-Y-X Euler angles (φ, θ, ψ) in rad of a quaternion (x, y, z, w); ψ in (−π, π]."""
+    """Z-Y-X Euler angles (φ, θ, ψ) in rad of a quaternion (x, y, z, w); ψ in (−π, π].
+
+    In plain Python floats (``math``), as `quaternion_xyzw_from_euler`: the controller's
+    input at every tick; NaN for a zero or non-finite quaternion."""
     x, y, z, w = (float(a) for a in q_xyzw)
-    n = np.sqrt(x * x + y * y + z * z + w * w)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not (n > 0.0 and math.isfinite(n)):
+        return np.full(3, np.nan)
     x, y, z, w = x / n, y / n, z / n, w / n
     R20 = 2.0 * (x * z - w * y)
     R21 = 2.0 * (y * z + w * x)
     R22 = 1.0 - 2.0 * (x * x + y * y)
     R10 = 2.0 * (x * y + w * z)
     R00 = 1.0 - 2.0 * (y * y + z * z)
-    theta = np.arcsin(np.clip(-R20, -1.0, 1.0))
-    return np.array([np.arctan2(R21, R22), theta, np.arctan2(R10, R00)])
+    s = -R20  # clipped to [-1, 1] (round-off), NaN kept
+    s = 1.0 if s > 1.0 else -1.0 if s < -1.0 else s
+    return np.array([math.atan2(R21, R22), math.asin(s), math.atan2(R10, R00)])

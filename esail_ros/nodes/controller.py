@@ -1,12 +1,16 @@
 """`esail-controller`: the controller node `esail_controller`.
 
-Runs with ``use_sim_time``. For every /esail/hub/odom it receives it computes the
-sampled PD torque and the thrust per tether with the same pure functions as the
-batch run (`esail_ros.control.laws`) and publishes them stamped with the state's
-stamp, which is what the simulator waits for in lockstep. With ``thrust_law:
+For every /esail/hub/odom it receives it computes the sampled PD torque and the thrust
+per tether with the same pure functions as the batch run (`esail_ros.control.laws`) and
+publishes them stamped with the state's stamp, which is what the simulator waits for in
+lockstep. With ``thrust_law:
 feedback`` it answers a tick once it has the odometry, /esail/tethers/libration and
 /esail/tethers/reels of that stamp (the simulator then sends all three every tick). A
-tether reported jammed on /esail/fault/status gets zero thrust.
+tether reported jammed on /esail/fault/status gets zero thrust. It reads no clock (every
+command carries the stamp of the state it answers), so it keeps rclpy's default
+``use_sim_time: false`` unless told otherwise (a file's ``/**``): under use_sim_time rclpy
+subscribes it to /clock, a message and a Python callback at every tick for nothing
+(60-140 us of CPU a tick, measured with bench/bench_rclpy_floor.py --controller-clock).
 
 The odometry is taken serialized and read with `msgs_util.wire.odometry_from_cdr`, and
 the commands are published serialized (`wire.wrench_stamped_cdr`, `wire.joint_state_cdr`):
@@ -58,7 +62,6 @@ def make_node(argv: Sequence[str]):
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
-    from rclpy.parameter import Parameter
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     from std_msgs.msg import UInt8MultiArray
@@ -75,8 +78,7 @@ def make_node(argv: Sequence[str]):
             bare, notes = bare_name_overrides(argv, names.CONTROLLER_NODE,
                                               names.DEFAULT_NAMESPACE)
             super().__init__(names.CONTROLLER_NODE, namespace=names.DEFAULT_NAMESPACE,
-                             parameter_overrides=ros_parameters(bare) + [
-                Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+                             parameter_overrides=ros_parameters(bare))
             log_bare_name_notes(self, notes)
             declare_node_parameters(self, NODE_PARAMETERS)
             self.params = declare_model_parameters(self, argv, MODEL_FIELDS)

@@ -422,6 +422,8 @@ class SimulatorNode(Node):
         return f" ({stall})" if stall else ""
 
     def _refusal_stall(self) -> str:
+        if self.gate.refused_total == self.refused_at_tick:
+            return ""  # nothing refused since this tick's state went out (every tick)
         return core.refusal_stall(
             lockstep=self.lockstep,
             running=self.run.started and self.run.stop_reason is None,
@@ -456,7 +458,7 @@ class SimulatorNode(Node):
     def _tick(self, torque: np.ndarray, thrust: np.ndarray | None) -> None:
         """Advance one control period holding (torque, thrust), then publish."""
         self.counts.wait_total_s += time.monotonic() - self.watch.state_sent_s
-        jammed_before = self.sim.jammed.copy()
+        jammed_before = self.sim.jammed.tobytes()
         errors = self.stepper.worker_errors
         self.stepper.advance(torque, thrust)
         if self.stepper.worker_errors > errors:
@@ -465,7 +467,8 @@ class SimulatorNode(Node):
                         f"({self.stepper.last_worker_error}); the period was integrated "
                         "again in the main thread")
         self.counts.ticks += 1
-        for j in core.newly_jammed(jammed_before, self.sim.jammed):
+        for j in (() if self.sim.jammed.tobytes() == jammed_before else core.newly_jammed(
+                np.frombuffer(jammed_before, dtype=bool), self.sim.jammed)):
             # a jam of the case's schedule: tell the controller before the next state
             self._publish_fault_status()
             self._event(names.DIAG_FAULT, WARN,

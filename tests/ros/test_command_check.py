@@ -78,3 +78,44 @@ def test_limits_must_be_positive_and_finite():
         CommandGate(JOINTS, "esail_body", max_torque_nm=0.0)
     with pytest.raises(ValueError, match="max_thrust_n"):
         CommandGate(JOINTS, "esail_body", max_thrust_n=float("inf"))
+
+
+TORQUES = [([1.5, -2.0, 99.0], "esail_body", TICK_NS), ([57.7, 57.7, 57.7], "esail_body", TICK_NS),
+           ([100.0, 0.0, 0.0], "esail_body", TICK_NS), ([-0.0, 0.0, 1e-300], "esail_body", TICK_NS),
+           ([np.nan, 0, 0], "esail_body", TICK_NS), ([0, -np.inf, 0], "esail_body", TICK_NS),
+           ([60.0, 60.0, 60.0], "esail_body", TICK_NS), ([1, 2, 3], "heliocentric", TICK_NS),
+           ([1, 2, 3], "esail_body", TICK_NS + 1), ([1, 2, 3], "esail_body", TICK_NS - 1)]
+THRUSTS = [(JOINTS, [0.005] * 4, TICK_NS), (JOINTS, [1.0, -1.0, 0.0, -0.0], TICK_NS),
+           (JOINTS[::-1], [0.1, 0.2, 0.3, 0.4], TICK_NS), (JOINTS, [0.005] * 3, TICK_NS),
+           (JOINTS[:3], [0.005] * 3, TICK_NS), (JOINTS, [0.005, np.nan, 0.0, 0.0], TICK_NS),
+           (JOINTS, [0.005, 1.0 + 1e-16 * 3, 0.0, 0.0], TICK_NS),
+           (JOINTS, [0.0, 0.0, 0.0, -1.5], TICK_NS), (JOINTS, [0.0] * 4, TICK_NS + 1),
+           (JOINTS, [0.0] * 4, TICK_NS - 1)]
+
+
+def _outcome(out):
+    return (out.kind, out.reason) if isinstance(out, Refusal) else out.tobytes()
+
+
+@pytest.mark.parametrize("torque, frame, stamp", TORQUES)
+def test_torque_read_off_the_wire_is_checked_as_any_other(torque, frame, stamp):
+    """msgs_util.wire gives the torque as a tuple of floats (the gate's fast path): the
+    outcome, value and counts are those of the same torque as an array."""
+    wire_gate, array_gate = _gate(), _gate()
+    fast = wire_gate.check_torque(stamp, frame, tuple(float(v) for v in torque), TICK_NS)
+    slow = array_gate.check_torque(stamp, frame, np.array(torque, dtype=float), TICK_NS)
+    assert _outcome(fast) == _outcome(slow)
+    assert (wire_gate.refused, wire_gate.accepted) == (array_gate.refused, array_gate.accepted)
+
+
+@pytest.mark.parametrize("joint_names, thrust, stamp", THRUSTS)
+def test_thrust_read_off_the_wire_is_checked_as_any_other(joint_names, thrust, stamp):
+    """msgs_util.wire gives the thrust as a list of names and a tuple of floats (the
+    gate's fast path in the tethers' order): the same outcome as names and an array."""
+    wire_gate, array_gate = _gate(), _gate()
+    fast = wire_gate.check_thrust(stamp, list(joint_names), tuple(float(v) for v in thrust),
+                                  TICK_NS)
+    slow = array_gate.check_thrust(stamp, tuple(joint_names), np.array(thrust, dtype=float),
+                                   TICK_NS)
+    assert _outcome(fast) == _outcome(slow)
+    assert (wire_gate.refused, wire_gate.accepted) == (array_gate.refused, array_gate.accepted)

@@ -1,0 +1,69 @@
+"""Compiled functions called without numba's per-call type resolution.
+
+`ResolvedCall` wraps a numba dispatcher: the first call with new argument types goes
+through the dispatcher, later calls with the same types go straight to the machine code
+(the overload's ``entry_point``). Used where a compiled function is called from Python at
+every control period with nested records (`esail_ros.simulation`, the integrator's
+entries; `esail_ros.control.laws`, the sampled PD law of every tick).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from numba._dispatcher import compute_fingerprint
+
+
+class ResolvedCall:
+    """A compiled function called straight through the machine code its arguments'
+    types resolved to (the ``entry_point`` of numba's overload), without the
+    dispatcher's resolution at every call.
+
+    The dispatcher types every argument at every call; for the integrator's nested
+    records (setup, Newton memory, step work: some 70 arrays) that cost more than an
+    early Case E period's own work when a period is integrated from Python (the node's
+    path): Simulation.advance 388 -> 203-244 us a period, measured. Here the types are
+    named by numba's own fingerprint of each argument (what its dispatcher maps to a
+    type: the same fingerprint, the same overload), taken at every call, except for the
+    arguments at ``held`` positions (records replaced only now and then: the setup, the
+    Newton memory and step work of a simulation between forks and node layouts, a
+    control law), whose fingerprint is kept per object (the object kept with it, so
+    that its id is not reused; the last `HELD_KEPT`). A new combination goes through the
+    dispatcher once and its overload is kept; what cannot be fingerprinted always goes
+    through the dispatcher. The machine code is the dispatcher's own (``nogil`` holds).
+    """
+
+    HELD_KEPT = 8
+
+    def __init__(self, dispatcher, held: tuple[int, ...]) -> None:
+        self._dispatcher = dispatcher
+        self._held = held
+        self._entries: dict[tuple, Callable] = {}
+        self._held_fingerprints: dict[int, tuple[object, bytes]] = {}
+
+    def _held_fingerprint(self, value: object) -> bytes:
+        kept = self._held_fingerprints.get(id(value))
+        if kept is not None and kept[0] is value:
+            return kept[1]
+        if len(self._held_fingerprints) >= self.HELD_KEPT:
+            self._held_fingerprints.pop(next(iter(self._held_fingerprints)))
+        fingerprint = compute_fingerprint(value)
+        self._held_fingerprints[id(value)] = (value, fingerprint)
+        return fingerprint
+
+    def __call__(self, *args):
+        held = self._held
+        try:
+            key = tuple(self._held_fingerprint(a) if i in held else compute_fingerprint(a)
+                        for i, a in enumerate(args))
+        except (TypeError, ValueError, NotImplementedError):
+            return self._dispatcher(*args)
+        entry = self._entries.get(key)
+        if entry is not None:
+            return entry(*args)
+        out = self._dispatcher(*args)
+        overload = self._dispatcher.overloads.get(
+            tuple(self._dispatcher.typeof_pyval(a) for a in args))
+        if overload is not None:
+            self._entries[key] = overload.entry_point
+        return out
