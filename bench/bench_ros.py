@@ -3,6 +3,7 @@
     python bench/bench_ros.py [--duration 100] [--case E] [--control-period S]
                               [--no-composed] [--compare-executors] [--compare-plain]
                               [--sim-param NAME:=VALUE] [--no-recorder-run]
+                              [--threads] [--py-spy DIR]
 
 One run of each (issue #10's benchmark): the batch ``--control sampled`` run
 (in-process, after a JIT warm-up); the service composed (``esail launch --composed``: the
@@ -16,7 +17,12 @@ CPU per control tick of each process over the run (user + system from
 process CPU for comparison), then a summary table; for the separate run also the
 recording's topic table and whether the per-tick topics are complete. With
 --compare-executors the separate run is repeated with rclpy's SingleThreadedExecutor
-in every node; with --compare-plain with ``predict_commands:=false``.
+in every node; with --compare-plain with ``predict_commands:=false``. With --threads the
+CPU per tick of each process is also split by thread name (``main``: the Python main
+thread; ``python``: the stepper's worker, absent if it exited before the stop's sample;
+``dds.*``: Fast DDS); with --py-spy DIR a ``py-spy record`` (raw) is attached to every
+node process (read with bench/pyspy_summary.py). The command line of each process
+started is printed.
 """
 
 from __future__ import annotations
