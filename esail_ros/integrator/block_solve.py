@@ -47,6 +47,7 @@ class SolveScratch(NamedTuple):
     z: np.ndarray  # (Nn, 3s)
     vec_node: np.ndarray  # (3s,)
     vec_hub: np.ndarray  # (9s,)
+    hub_correction: np.ndarray  # (9s,) the hub unknowns' correction of a solve
 
 
 def allocate_factorization(stages: int, node_total: int,
@@ -62,7 +63,7 @@ def allocate_solve_scratch(stages: int, node_total: int) -> SolveScratch:
     z = np.zeros
     return SolveScratch(z((3 * s, 3 * s)), z((3 * s, 3 * s)), z((3 * s, 3 * s)),
                         z((3 * s, 9 * s)), z((9 * s, 9 * s)), z((9 * s, 9 * s)),
-                        z((Nn, 3 * s)), z(3 * s), z(9 * s))
+                        z((Nn, 3 * s)), z(3 * s), z(9 * s), z(9 * s))
 
 
 @njit(cache=True)
@@ -137,7 +138,7 @@ def solve(res_a, res_h, node_start, node_count, fac, scratch, out_a, out_h):
             mv_sub_into(t, Up[n], z[n + 1])
             mv_into(z[n], Dinv[n], t)
         mv_sub_into(rh, Cm[jt], z[first])
-    uh = np.empty(rh.shape[0])
+    uh = scratch.hub_correction
     mv_into(uh, fac.Sinv, rh)
     for i in range(s):
         for k in range(9):

@@ -40,6 +40,7 @@ from ..model.kernels import (
     Workspace,
     allocate_workspace,
     assemble,
+    borrowed,
     element_strain,
     system_energy_j,
 )
@@ -213,7 +214,7 @@ def libration_exceeds(model, hub, x, node_start, node_count):
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _refresh_jacobian(setup, state, controls, t, dt, memory, work, stats):
     assemble(setup, state, controls, t, dt, WITH_JACOBIAN, work.assembly)
     ok = factor(work.assembly.jacobian, state.node_start, state.node_count,
@@ -349,7 +350,7 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
     return False, it, rms
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _reject_stages(setup, memory, work, state):
     """Back to the stage values before the step; a fresh Jacobian for the retry."""
     state.Ua[:] = work.Ua_save
@@ -357,9 +358,11 @@ def _reject_stages(setup, memory, work, state):
     memory.jacobian_age[0] = setup.newton.jacobian_reuse_steps
 
 
-# The step's helpers take arrays, not the records: a call binds every array of the
-# records it takes (~17 ns each; StepWork alone holds ~70 arrays).
-@njit(cache=True)
+# The step's small helpers are inlined (inline="always"): a call of a compiled function
+# passes every array of its record arguments field by field (StepWork alone holds ~100
+# arrays), which costs more than these helpers' work; their records are borrowed
+# (kernels.borrowed), so that binding them counts no references.
+@njit(cache=True, inline="always")
 def _save_state(x, v, p, hub, x_save, v_save, p_save, hub_save):
     x_save[:] = x
     v_save[:] = v
@@ -367,7 +370,7 @@ def _save_state(x, v, p, hub, x_save, v_save, p_save, hub_save):
     hub_save[:] = hub
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _undo_guarded_step(setup, state, memory, work, stats, reason):
     """A committed step failed a guard (`reason`, a FAIL_*): back to the state and stage
     values before it (saved by _save_state), the predictor restarted, the failure
@@ -389,7 +392,7 @@ def _undo_guarded_step(setup, state, memory, work, stats, reason):
         st.rejected_energy += 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _commit(setup, state, dt, it, memory, work):
     """Write the converged step into the state (positions, velocities, hub, reels)."""
     memory.Ua_prev[:] = work.Ua_save
@@ -498,7 +501,7 @@ def _guard_failure(sc, A2, model, state, x_save, p_save, Ua_pred, dt, energy_bef
     return FAIL_NONE
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _record_step(stats, it, rms, dt, err):
     st = stats[0]
     st.steps += 1
@@ -510,7 +513,7 @@ def _record_step(stats, it, rms, dt, err):
     st.error_max = max(st.error_max, err)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _event_after_step(model, state):
     """STATUS_WRAP, STATUS_DIVIDE or STATUS_OK for the state just reached."""
     if libration_exceeds(model, state.hub, state.x, state.node_start, state.node_count):
@@ -546,6 +549,8 @@ def advance_steps(setup, state, controls, t, dt, n_steps, memory, work, stats):
     (STATUS_FAILED, state untouched, memory.fail_reason says which). stats (a
     STEP_STATS record array) accumulates.
     """
+    setup, state, controls = borrowed(setup), borrowed(state), borrowed(controls)
+    memory, work, stats = borrowed(memory), borrowed(work), borrowed(stats)
     sc = setup.step_control
     guards = sc.guards
     steps = 0
@@ -661,6 +666,8 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
     that reached t, or STATUS_FAILED at t when the step needed is below dt_min_s
     (memory.fail_reason says why).
     """
+    setup, state, controls = borrowed(setup), borrowed(state), borrowed(controls)
+    memory, work, stats = borrowed(memory), borrowed(work), borrowed(stats)
     sc = setup.step_control
     order = setup.tableau.A.shape[0] + 2  # of the error estimate in h
     span = t_end - t_start
@@ -779,6 +786,10 @@ def advance_periods(setup, plan, state, thrust_n, jammed, t, period_index, n_per
     when the steps are fixed (the caller finishes that period).
     period_stats holds the statistics of the last period begun.
     """
+    setup, plan, state = borrowed(setup), borrowed(plan), borrowed(state)
+    thrust_n, jammed = borrowed(thrust_n), borrowed(jammed)
+    memory, work, stats = borrowed(memory), borrowed(work), borrowed(stats)
+    period_stats, outputs = borrowed(period_stats), borrowed(outputs)
     torque = np.zeros(3)
     for k in range(n_periods):
         if plan.control_mode == CONTROL_SAMPLED:

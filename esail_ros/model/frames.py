@@ -15,11 +15,18 @@ from numba import njit
 @njit(cache=True)
 def rotation_b2g(euler):
     """T_b2g(Θ), shape (3, 3): maps body-frame vectors to the global frame (docs/model.md §2)."""
+    R = np.empty((3, 3), dtype=euler.dtype)
+    rotation_b2g_into(R, euler)
+    return R
+
+
+@njit(cache=True)
+def rotation_b2g_into(R, euler):
+    """R = T_b2g(Θ), in place (the kernels' form: no allocation)."""
     phi, theta, psi = euler[0], euler[1], euler[2]
     cf, sf = np.cos(phi), np.sin(phi)
     ct, st = np.cos(theta), np.sin(theta)
     cp, sp = np.cos(psi), np.sin(psi)
-    R = np.empty((3, 3), dtype=euler.dtype)
     R[0, 0] = cp * ct
     R[0, 1] = cp * st * sf - cf * sp
     R[0, 2] = cf * cp * st + sf * sp
@@ -29,17 +36,24 @@ def rotation_b2g(euler):
     R[2, 0] = -st
     R[2, 1] = ct * sf
     R[2, 2] = ct * cf
-    return R
 
 
 @njit(cache=True)
 def rotation_b2g_derivatives(euler):
     """∂T_b2g/∂Θ_k for k = 0, 1, 2, shape (3, 3, 3) indexed [k, row, col]."""
+    d = np.empty((3, 3, 3), dtype=euler.dtype)
+    rotation_b2g_derivatives_into(d, euler)
+    return d
+
+
+@njit(cache=True)
+def rotation_b2g_derivatives_into(d, euler):
+    """d = ∂T_b2g/∂Θ, in place (no allocation)."""
     phi, theta, psi = euler[0], euler[1], euler[2]
     cf, sf = np.cos(phi), np.sin(phi)
     ct, st = np.cos(theta), np.sin(theta)
     cp, sp = np.cos(psi), np.sin(psi)
-    d = np.zeros((3, 3, 3), dtype=euler.dtype)
+    d[:] = 0.0
     # d/dphi
     d[0, 0, 1] = cp * st * cf + sf * sp
     d[0, 0, 2] = -sf * cp * st + cf * sp
@@ -64,16 +78,22 @@ def rotation_b2g_derivatives(euler):
     d[2, 1, 0] = ct * cp
     d[2, 1, 1] = -cf * sp + st * sf * cp
     d[2, 1, 2] = sp * sf + cf * st * cp
-    return d
 
 
 @njit(cache=True)
 def kinematic_matrix(euler):
     """J(Θ), shape (3, 3), with Θ̇ = J(Θ) ω (ω in the body frame). Singular at θ = ±90°."""
+    J = np.empty((3, 3), dtype=euler.dtype)
+    kinematic_matrix_into(J, euler)
+    return J
+
+
+@njit(cache=True)
+def kinematic_matrix_into(J, euler):
+    """J = J(Θ), in place (no allocation)."""
     phi, theta = euler[0], euler[1]
     cf, sf = np.cos(phi), np.sin(phi)
     ct, st = np.cos(theta), np.sin(theta)
-    J = np.empty((3, 3), dtype=euler.dtype)
     J[0, 0] = 1.0
     J[0, 1] = sf * st / ct
     J[0, 2] = cf * st / ct
@@ -83,7 +103,6 @@ def kinematic_matrix(euler):
     J[2, 0] = 0.0
     J[2, 1] = sf / ct
     J[2, 2] = cf / ct
-    return J
 
 
 @njit(cache=True)

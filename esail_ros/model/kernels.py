@@ -33,11 +33,18 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from ..control.pd import PDLaw, desired_attitude, pd_net_torque, pd_net_torque_jacobian
-from .dense import add3, cross3, mm, mmt, mtv3, mv3, skew3, sub3
-from .frames import kinematic_matrix, rotation_b2g, rotation_b2g_derivatives
+from .dense import add3, cross3, mm, mtv3, mv3, skew3, sub3
+from .frames import (
+    kinematic_matrix,
+    kinematic_matrix_into,
+    rotation_b2g_derivatives_into,
+    rotation_b2g_into,
+)
 from .gravity import gravity_gradient_torque_body, sun_gravity, tidal_tensor_into
 from .tether import anchor_frames
 
@@ -186,8 +193,9 @@ class BlockJacobian(NamedTuple):
 
 class StageWork(NamedTuple):
     """Per-stage arrays of the residual: stage positions, velocities, the mass-weighted
-    acceleration term of every row, the hub translation row, the tidal tensor, and the
-    desired attitude cached by stage time."""
+    acceleration term of every row, the hub translation row, the tidal tensor, the
+    desired attitude cached by stage time, and the hub's stage state and matrices (an
+    allocation costs more than their arithmetic)."""
 
     xs: np.ndarray  # (Nn, 3) stage positions
     vs: np.ndarray  # (Nn, 3) stage velocities
@@ -196,7 +204,14 @@ class StageWork(NamedTuple):
     Gs: np.ndarray  # (s, 3, 3) tidal tensor per stage
     desired: np.ndarray  # (s, 9) Θ_d, Θ̇_d, Θ̈_d at the stage times desired_t_s
     desired_t_s: np.ndarray  # (s,) stage times of `desired` (NaN: none yet)
-    dR_unused: np.ndarray  # (3, 3, 3) placeholder for ∂T_b2g/∂Θ when no Jacobian is built
+    dR: np.ndarray  # (3, 3, 3) ∂T_b2g/∂Θ of the current stage (with the Jacobian)
+    p1: np.ndarray  # (m,) material coordinate of each tether's moving node at the stage
+    Xs: np.ndarray  # (3,) hub position at the stage
+    th: np.ndarray  # (3,) Θ at the stage
+    om: np.ndarray  # (3,) ω at the stage
+    R: np.ndarray  # (3, 3) T_b2g(Θ) at the stage
+    H: np.ndarray  # (3, 3) hub inertia at the stage
+    Jk: np.ndarray  # (3, 3) J(Θ) at the stage
 
 
 class LocalDerivatives(NamedTuple):
@@ -219,6 +234,7 @@ class LocalDerivatives(NamedTuple):
     dHub_dKom: np.ndarray
     dHub_db: np.ndarray
     dHub_dKth: np.ndarray
+    m3: np.ndarray  # (20, 3, 3) scratch matrices of _first_element_derivatives
 
 
 class Workspace(NamedTuple):
@@ -244,15 +260,56 @@ def allocate_workspace(stages: int, node_total: int, tether_count: int) -> Works
                                Hh=z((9 * s, 9 * s))),
         stage=StageWork(xs=z((Nn, 3)), vs=z((Nn, 3)), acc=z((Nn, 3)), r_Vs=z(3),
                         Gs=z((s, 3, 3)), desired=z((s, 9)), desired_t_s=np.full(s, np.nan),
-                        dR_unused=z((3, 3, 3))),
+                        dR=z((3, 3, 3)), p1=z(m), Xs=z(3), th=z(3), om=z(3), R=z((3, 3)),
+                        H=z((3, 3)), Jk=z((3, 3))),
         local=LocalDerivatives(
             Kd=z((s, Nn, 3, 3)), Ko=z((s, Nn, 3, 3)), Md=z((s, Nn)), Mo=z((s, Nn)),
             Cv2=z((s, Nn)), msum=z((s, Nn)), dRow_dTh=z((s, Nn, 3, 3)),
             dRow_dOm=z((s, Nn, 3, 3)), dRow_dKom=z((s, Nn, 3, 3)),
             dHub_dx2=z((s, m, 9, 3)), dHub_dv2=z((s, m, 9, 3)), dHub_da2=z((s, m, 9, 3)),
             dHub_dTh=z((s, 9, 3)), dHub_dOm=z((s, 9, 3)), dHub_dKom=z((s, 9, 3)),
-            dHub_db=z((s, 9, 3)), dHub_dKth=z((s, 9, 3))),
+            dHub_db=z((s, 9, 3)), dHub_dKth=z((s, 9, 3)), m3=z((20, 3, 3))),
     )
+
+
+# ----------------------------------------------------------------------------
+# borrowed records: the calling convention of the stepping kernels
+# ----------------------------------------------------------------------------
+def _without_reference_counts(context, builder, ty, value):
+    """`value` of numba type `ty` with the meminfo of every array in it set to NULL."""
+    if isinstance(ty, types.Array):
+        array = cgutils.create_struct_proxy(ty)(context, builder, value=value)
+        array.meminfo = cgutils.get_null_value(array.meminfo.type)
+        return array._getvalue()
+    if isinstance(ty, types.BaseTuple):  # named tuples (records) and tuples, nested
+        for index, member in enumerate(ty.types):
+            item = builder.extract_value(value, index)
+            value = builder.insert_value(
+                value, _without_reference_counts(context, builder, member, item), index)
+    return value
+
+
+@intrinsic
+def borrowed(typingctx, record):
+    """The same record (or array, or tuple of them) whose arrays are borrowed views:
+    the same data and shapes, no reference count.
+
+    Why: numba counts a reference (an atomic increment and decrement, ~17 ns the pair)
+    for every array of every record a compiled function binds: at each call of a
+    helper, for every record argument, and for every record attribute it reads. The
+    step's records hold ~150 arrays and a step makes ~30 such calls, so the counting
+    cost more than the arithmetic of a short tether. A borrowed array has no meminfo,
+    and numba's reference count of a NULL meminfo is a test and a return.
+
+    Safe while the caller's own (counted) records stay alive, that is for the duration
+    of the call that borrows them: the entry points called from Python (advance_steps,
+    advance_interval, advance_periods) borrow their arguments at their start, and no
+    borrowed array is stored anywhere or returned.
+    """
+    def codegen(context, builder, signature, args):
+        return _without_reference_counts(context, builder, signature.args[0], args[0])
+
+    return record(record), codegen
 
 
 # ----------------------------------------------------------------------------
@@ -263,8 +320,15 @@ def hub_mass_and_inertia(model, p1, p1_initial):
     """m_s and H (body, kg m²) when tether j's moving node is at p1[j]: the reeled-out
     material leaves from the anchors, H = H₀ − ρA Σ_j ΔL_j (|r_j|² I − r_j r_jᵀ)
     (**Decision**, docs/model.md §3)."""
+    H = np.empty((3, 3))
+    return hub_mass_and_inertia_into(H, model, p1, p1_initial), H
+
+
+@njit(cache=True, inline="always")
+def hub_mass_and_inertia_into(H, model, p1, p1_initial):
+    """m_s, with H (3, 3) set in place (see hub_mass_and_inertia)."""
     ms = model.hub_mass0_kg
-    H = model.hub_inertia0_kg_m2.copy()
+    H[:] = model.hub_inertia0_kg_m2
     rhoA = model.rho_a_kg_m
     anchor = model.anchor_body_m
     for jt in range(p1.shape[0]):
@@ -275,7 +339,7 @@ def hub_mass_and_inertia(model, p1, p1_initial):
             for c_ in range(3):
                 H[a_, c_] += rhoA * dL * anchor[jt, a_] * anchor[jt, c_]
             H[a_, a_] -= rhoA * dL * rr
-    return ms, H
+    return ms
 
 
 @njit(cache=True, inline="always")
@@ -574,25 +638,49 @@ def _tether_rows(model, state, thrust_n, i, b, G, R, dR, om, Kom, ci_dt, r_Vs, w
     return torque_sum
 
 
+@njit(cache=True, inline="always")
+def _mm3(C, A, B):
+    """C = A B for 3×3 matrices, in place, summed in the order of dense.mm."""
+    for a_ in range(3):
+        for c_ in range(3):
+            C[a_, c_] = 0.0
+        for l_ in range(3):
+            f = A[a_, l_]
+            for c_ in range(3):
+                C[a_, c_] += f * B[l_, c_]
+
+
 @njit(cache=True)
 def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, kb, ev,
                                Maa, Mab, cxA, cxB, cvA, cvB, Lp, local):
     """Derivatives of λ and of node 2's row through the moving node, whose position,
     velocity and acceleration depend on the hub's Θ, ω and K_ω; and of the anchor force
-    on the hub F_a = −λ − ρA ṗ² D/L_p, F_h = F_a + ρA ṗ v₁ (once per tether and stage)."""
+    on the hub F_a = −λ − ρA ṗ² D/L_p, F_h = F_a + ρA ṗ v₁ (once per tether and stage).
+
+    Its 3×3 matrices are the rows of local.m3 (no allocation: an allocation costs more
+    than a 3×3 product); each loop computes what the matrix expression in its comment
+    does, in the same order."""
     rhoA = model.rho_a_kg_m
     n1 = state.node_start[jt]
     nB = n1 + 1
     pd1 = state.pdot[jt]
     r = model.anchor_body_m[jt]
-    k = np.empty((3, 3))
+    w = local.m3
+    k, dlam_dx1, dlam_dx2, dB_dx1 = w[0], w[1], w[2], w[3]
+    dx1_dTh, dv1_dTh, da1_dTh, Sr = w[4], w[5], w[6], w[7]
+    dv1_dOm, Wm, da1_dOm, prod = w[8], w[9], w[10], w[11]
+    dFa_dx2, dFa_dx1, dFa_dTh, dFa_dOm = w[12], w[13], w[14], w[15]
+    dFa_dKom, dFh_dTh, dFh_dOm, SrRt = w[16], w[17], w[18], w[19]
     for a_ in range(3):
         for c_ in range(3):
             k[a_, c_] = (ka - kb) * ev[a_] * ev[c_]
         k[a_, a_] += kb
-    dlam_dx1 = k - Maa * G
-    dlam_dx2 = -k - Mab * G
-    dB_dx1 = -k - Mab * G
+    # dlam_dx1 = k − Maa G, dlam_dx2 = dB_dx1 = −k − Mab G
+    for a_ in range(3):
+        for c_ in range(3):
+            dlam_dx1[a_, c_] = k[a_, c_] - Maa * G[a_, c_]
+            dlam_dx2[a_, c_] = -k[a_, c_] - Mab * G[a_, c_]
+            dB_dx1[a_, c_] = -k[a_, c_] - Mab * G[a_, c_]
     for a_ in range(3):
         dlam_dx1[a_, a_] -= cxA
         dlam_dx2[a_, a_] += cxA
@@ -606,9 +694,6 @@ def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, k
     local.Cv2[i, nB] = -cvB
     local.msum[i, nB] += Maa + Mab
     # kinematic derivatives of the moving node
-    dx1_dTh = np.empty((3, 3))
-    dv1_dTh = np.empty((3, 3))
-    da1_dTh = np.empty((3, 3))
     for q in range(3):
         col = mv3(dR[q], r)
         colv = mv3(dR[q], wr)
@@ -617,24 +702,44 @@ def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, k
             dx1_dTh[a_, q] = col[a_]
             dv1_dTh[a_, q] = colv[a_]
             da1_dTh[a_, q] = cola[a_]
-    Sr = skew3(r)
-    dv1_dOm = -mm(R, Sr)
+    # Sr = S(r); dv1_dOm = −T_b2g S(r)
+    Sr[0, 0] = 0.0
+    Sr[0, 1] = -r[2]
+    Sr[0, 2] = r[1]
+    Sr[1, 0] = r[2]
+    Sr[1, 1] = 0.0
+    Sr[1, 2] = -r[0]
+    Sr[2, 0] = -r[1]
+    Sr[2, 1] = r[0]
+    Sr[2, 2] = 0.0
+    _mm3(prod, R, Sr)
+    for a_ in range(3):
+        for c_ in range(3):
+            dv1_dOm[a_, c_] = -prod[a_, c_]
     # ∂[ω×(ω×r)]/∂ω = ω rᵀ + (ω·r) I − 2 r ωᵀ
-    Wm = np.zeros((3, 3))
     wdr = om[0] * r[0] + om[1] * r[1] + om[2] * r[2]
     for a_ in range(3):
         for c_ in range(3):
             Wm[a_, c_] = om[a_] * r[c_] - 2.0 * r[a_] * om[c_]
         Wm[a_, a_] += wdr
-    da1_dOm = mm(R, Wm)
+    _mm3(da1_dOm, R, Wm)
     da1_dKom = dv1_dOm
-    # row B (node 2) against the hub through the moving node
-    local.dRow_dTh[i, nB] += mm(dB_dx1, dx1_dTh) + cvB * dv1_dTh + Mab * da1_dTh
-    local.dRow_dOm[i, nB] += cvB * dv1_dOm + Mab * da1_dOm
-    local.dRow_dKom[i, nB] += Mab * da1_dKom
+    # row B (node 2) against the hub through the moving node:
+    # dRow_dTh += dB_dx1 dx1_dTh + cvB dv1_dTh + Mab da1_dTh,
+    # dRow_dOm += cvB dv1_dOm + Mab da1_dOm, dRow_dKom += Mab da1_dKom
+    _mm3(prod, dB_dx1, dx1_dTh)
+    dRow_dTh, dRow_dOm, dRow_dKom = local.dRow_dTh, local.dRow_dOm, local.dRow_dKom
+    for a_ in range(3):
+        for c_ in range(3):
+            dRow_dTh[i, nB, a_, c_] += (prod[a_, c_] + cvB * dv1_dTh[a_, c_]
+                                        + Mab * da1_dTh[a_, c_])
+            dRow_dOm[i, nB, a_, c_] += cvB * dv1_dOm[a_, c_] + Mab * da1_dOm[a_, c_]
+            dRow_dKom[i, nB, a_, c_] += Mab * da1_dKom[a_, c_]
     q_ = rhoA * pd1 * pd1 / Lp
-    dFa_dx2 = -dlam_dx2
-    dFa_dx1 = -dlam_dx1
+    for a_ in range(3):
+        for c_ in range(3):
+            dFa_dx2[a_, c_] = -dlam_dx2[a_, c_]
+            dFa_dx1[a_, c_] = -dlam_dx1[a_, c_]
     for a_ in range(3):
         dFa_dx2[a_, a_] -= q_
         dFa_dx1[a_, a_] += q_
@@ -643,12 +748,26 @@ def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, k
     dFa_da2 = -Mab
     dFa_da1 = -Maa
     dFa_db = -(Maa + Mab)
-    dFa_dTh = mm(dFa_dx1, dx1_dTh) + dFa_dv1 * dv1_dTh + dFa_da1 * da1_dTh
-    dFa_dOm = dFa_dv1 * dv1_dOm + dFa_da1 * da1_dOm
-    dFa_dKom = dFa_da1 * da1_dKom
-    dFh_dTh = dFa_dTh + rhoA * pd1 * dv1_dTh
-    dFh_dOm = dFa_dOm + rhoA * pd1 * dv1_dOm
-    SrRt = mmt(Sr, R)
+    # dFa_dTh = dFa_dx1 dx1_dTh + dFa_dv1 dv1_dTh + dFa_da1 da1_dTh,
+    # dFa_dOm = dFa_dv1 dv1_dOm + dFa_da1 da1_dOm, dFa_dKom = dFa_da1 da1_dKom,
+    # dFh_dTh = dFa_dTh + ρA ṗ dv1_dTh, dFh_dOm = dFa_dOm + ρA ṗ dv1_dOm
+    _mm3(prod, dFa_dx1, dx1_dTh)
+    rhoA_pd1 = rhoA * pd1
+    for a_ in range(3):
+        for c_ in range(3):
+            dFa_dTh[a_, c_] = (prod[a_, c_] + dFa_dv1 * dv1_dTh[a_, c_]
+                               + dFa_da1 * da1_dTh[a_, c_])
+            dFa_dOm[a_, c_] = dFa_dv1 * dv1_dOm[a_, c_] + dFa_da1 * da1_dOm[a_, c_]
+            dFa_dKom[a_, c_] = dFa_da1 * da1_dKom[a_, c_]
+            dFh_dTh[a_, c_] = dFa_dTh[a_, c_] + rhoA_pd1 * dv1_dTh[a_, c_]
+            dFh_dOm[a_, c_] = dFa_dOm[a_, c_] + rhoA_pd1 * dv1_dOm[a_, c_]
+    # SrRt = S(r) T_b2gᵀ (summed as dense.mmt)
+    for a_ in range(3):
+        for c_ in range(3):
+            acc = 0.0
+            for l_ in range(3):
+                acc += Sr[a_, l_] * R[c_, l_]
+            SrRt[a_, c_] = acc
     # r_Vs = m_s b − Σ F_h ; r_ω = … − Σ S(r) Rᵀ F_a
     dHub_dx2, dHub_dv2, dHub_da2, dHub_db = (local.dHub_dx2, local.dHub_dv2, local.dHub_da2,
                                              local.dHub_db)
@@ -658,25 +777,37 @@ def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, k
         dHub_dv2[i, jt, a_, a_] -= dFa_dv2
         dHub_da2[i, jt, a_, a_] -= dFa_da2
         dHub_db[i, a_, a_] -= dFa_db
-    tq_x2 = mm(SrRt, dFa_dx2)
+    _mm3(prod, SrRt, dFa_dx2)  # the torque's derivative against node 2's position
     for a_ in range(3):
         for c_ in range(3):
-            dHub_dx2[i, jt, 6 + a_, c_] -= tq_x2[a_, c_]
+            dHub_dx2[i, jt, 6 + a_, c_] -= prod[a_, c_]
             dHub_dv2[i, jt, 6 + a_, c_] -= SrRt[a_, c_] * dFa_dv2
             dHub_da2[i, jt, 6 + a_, c_] -= SrRt[a_, c_] * dFa_da2
             dHub_db[i, 6 + a_, c_] -= SrRt[a_, c_] * dFa_db
-    local.dHub_dTh[i, 0:3] -= dFh_dTh
-    local.dHub_dOm[i, 0:3] -= dFh_dOm
-    local.dHub_dKom[i, 0:3] -= dFa_dKom
+    dHub_dTh, dHub_dOm, dHub_dKom = local.dHub_dTh, local.dHub_dOm, local.dHub_dKom
+    for a_ in range(3):
+        for c_ in range(3):
+            dHub_dTh[i, a_, c_] -= dFh_dTh[a_, c_]
+            dHub_dOm[i, a_, c_] -= dFh_dOm[a_, c_]
+            dHub_dKom[i, a_, c_] -= dFa_dKom[a_, c_]
     # torque S(r) Rᵀ F_a; its dRᵀ/dΘ part is added once λ is complete
-    local.dHub_dTh[i, 6:9] -= mm(SrRt, dFa_dTh)
-    local.dHub_dOm[i, 6:9] -= mm(SrRt, dFa_dOm)
-    local.dHub_dKom[i, 6:9] -= mm(SrRt, dFa_dKom)
+    _mm3(prod, SrRt, dFa_dTh)
+    for a_ in range(3):
+        for c_ in range(3):
+            dHub_dTh[i, 6 + a_, c_] -= prod[a_, c_]
+    _mm3(prod, SrRt, dFa_dOm)
+    for a_ in range(3):
+        for c_ in range(3):
+            dHub_dOm[i, 6 + a_, c_] -= prod[a_, c_]
+    _mm3(prod, SrRt, dFa_dKom)
+    for a_ in range(3):
+        for c_ in range(3):
+            dHub_dKom[i, 6 + a_, c_] -= prod[a_, c_]
 
 
 @njit(cache=True, inline="always")
 def _hub_rows(law, continuous_control, mu, i, ti, th, om, Xs, Kth, Kom, ms, H, torque_sum,
-              r_Vs, held_torque, want_jac, res_h, desired, desired_t_s, dHub_dTh, dHub_dOm,
+              r_Vs, held_torque, want_jac, res_h, desired, desired_t_s, Jk, dHub_dTh, dHub_dOm,
               dHub_db, dHub_dKom, dHub_dKth):
     """Hub rows of stage i: r_Vs (already holding m_s b − Σ F_h), r_Θ = K_Θ − J(Θ) ω and
     r_ω = H K_ω + ω × Hω − τ_c − M_g − Σ r × T_b2gᵀ F_a. (The arrays of StageWork and
@@ -694,7 +825,7 @@ def _hub_rows(law, continuous_control, mu, i, ti, th, om, Xs, Kth, Kom, ms, H, t
             dHub_dOm[i, 6:9] -= dOc
     else:
         r_om = sub3(sub3(r_om, held_torque), gravity_gradient_torque_body(th, Xs, H, mu))
-    Jk = kinematic_matrix(th)
+    kinematic_matrix_into(Jk, th)
     r_th = sub3(Kth, mv3(Jk, om))
     for k in range(3):
         res_h[i, k] = r_Vs[k]
@@ -828,10 +959,7 @@ def assemble(setup, state, controls, t0, dt, want_jac, work):
     res_h[:] = 0.0
     if want_jac:
         _zero_jacobian(work.jacobian, local)
-    p1 = np.empty(m)
-    Xs = np.empty(3)
-    th = np.empty(3)
-    om = np.empty(3)
+    p1, Xs, th, om, R, H, dR = stage.p1, stage.Xs, stage.th, stage.om, stage.R, stage.H, stage.dR
     for i in range(s):
         ci_dt = c[i] * dt
         ti = t0 + ci_dt
@@ -849,11 +977,12 @@ def assemble(setup, state, controls, t0, dt, want_jac, work):
         G = stage.Gs[i]
         tidal_tensor_into(G, Xs, mu)
         b = (Uh[i, 0] - g[0], Uh[i, 1] - g[1], Uh[i, 2] - g[2])
-        R = rotation_b2g(th)
-        dR = rotation_b2g_derivatives(th) if want_jac else stage.dR_unused
+        rotation_b2g_into(R, th)
+        if want_jac:
+            rotation_b2g_derivatives_into(dR, th)
         for jt in range(m):
             p1[jt] = p[node_start[jt]] + pdot[jt] * ci_dt
-        ms, H = hub_mass_and_inertia(model, p1, state.p1_initial)
+        ms = hub_mass_and_inertia_into(H, model, p1, state.p1_initial)
         _stage_nodes(A, A2, c[i], state.Ua, state.x, state.v, i, dt, stage.xs, stage.vs)
         r_Vs = stage.r_Vs
         for k in range(3):
@@ -864,7 +993,7 @@ def assemble(setup, state, controls, t0, dt, want_jac, work):
                                   stage.acc, local)
         _hub_rows(law, setup.continuous_control, mu, i, ti, th, om, Xs, Uh[i, 3:6], Kom, ms,
                   H, torque_sum, r_Vs, controls.torque_body_nm, want_jac, res_h,
-                  stage.desired, stage.desired_t_s, local.dHub_dTh, local.dHub_dOm,
-                  local.dHub_db, local.dHub_dKom, local.dHub_dKth)
+                  stage.desired, stage.desired_t_s, stage.Jk, local.dHub_dTh,
+                  local.dHub_dOm, local.dHub_db, local.dHub_dKom, local.dHub_dKth)
     if want_jac:
         _couple_stages(tab, state, dt, work.jacobian, local, stage.Gs)
