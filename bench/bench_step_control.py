@@ -10,6 +10,12 @@ The reference of each case is its run at the paper's step, 0.0005 s. Errors: tet
 in-plane libration at the end (deg), the largest tension (relative), and the stop time
 (s) for a run that wraps. Each run is timed in its own process (CPU time,
 time.process_time), so compare ratios of one run of this script.
+
+Equal accuracy (the issue's benchmark): for the cases of --fine (default J) a run at
+half the paper's step, 0.00025 s fixed, is the fine reference; "Δlib fine" is each
+run's libration error against it, so that the paper's step has an error of its own, and
+an adaptive run is "at equal accuracy" when its Δlib fine is no larger than the paper
+step's. The summary names, for E and J, the cheapest such adaptive run and its ratio.
 """
 
 from __future__ import annotations
@@ -26,6 +32,8 @@ import numpy as np
 FIXED_DTS_S = (0.0005, 0.002, 0.005, 0.01)
 TOLERANCES = (1e-5, 1e-6, 1e-7)  # rtol; atol_m = rtol x 1 m
 REFERENCE = "fixed 0.0005"
+FINE_DT_S = 0.00025  # the fine reference of the cases of --fine
+FINE = f"fixed {FINE_DT_S:g}"
 
 
 def _label(kind: str, value: float) -> str:
@@ -46,7 +54,9 @@ def _run(case: str, kind: str, value: float, duration_s: float | None) -> dict:
         "case": case, "config": _label(kind, value), "kind": kind, "value": value,
         "cpu_s": cpu, "stop_reason": s["stop_reason"], "stop_time_s": s["stop_time_s"],
         "steps": s["steps"], "rejected": s.get("steps_rejected", 0),
-        "halvings": s["step_halvings"],
+        "halvings": s["step_halvings"], "events": s.get("events_located", 0),
+        "newton_mean": s["newton_iterations_mean"],
+        "jacobians": s["jacobian_evaluations"],
         "libration_end_deg": float(np.degrees(a["libration_in_plane"][-1, 0])),
         "libration_max_deg": s["max_abs_libration_in_plane_deg"],
         "tension_max_n": max(s["tension_hub_max_n"], s["tension_remote_unit_max_n"]),
@@ -81,21 +91,49 @@ def _errors(rows: list[dict]) -> None:
         r["err_tension_rel"] = abs(r["tension_max_n"] - g["tension_max_n"]) / g["tension_max_n"]
         r["err_stop_time_s"] = abs(r["stop_time_s"] - g["stop_time_s"])
         r["speedup"] = g["cpu_s"] / r["cpu_s"]
+    fine = {r["case"]: r for r in rows if r["config"] == FINE}
+    for r in rows:
+        f = fine.get(r["case"])
+        if f is not None:
+            r["err_fine_libration_deg"] = abs(r["libration_end_deg"] - f["libration_end_deg"])
 
 
 def _table(rows: list[dict]) -> str:
     head = ("| case | run | stop | t stop (s) | lib. end (deg) | max tension (N) | steps "
-            "| CPU (s) | ×paper | Δlib (deg) | Δtension | Δt stop (s) |")
-    lines = [head, "|" + "---|" * 12]
+            "| CPU (s) | ×paper | Δlib (deg) | Δtension | Δt stop (s) | Δlib fine (deg) "
+            "| events |")
+    lines = [head, "|" + "---|" * 14]
     for r in rows:
+        fine = r.get("err_fine_libration_deg")
         lines.append(
             f"| {r['case']} | {r['config']} | {r['stop_reason']} | {r['stop_time_s']:.2f} "
             f"| {r['libration_end_deg']:.4f} | {r['tension_max_n']:.4g} | {r['steps']} "
             f"| {r['cpu_s']:.1f} | {r.get('speedup', float('nan')):.1f} "
             f"| {r.get('err_libration_deg', float('nan')):.2e} "
             f"| {r.get('err_tension_rel', float('nan')):.1e} "
-            f"| {r.get('err_stop_time_s', float('nan')):.2f} |")
+            f"| {r.get('err_stop_time_s', float('nan')):.2f} "
+            f"| {'' if fine is None else f'{fine:.2e}'} "
+            f"| {r['events'] if r['kind'] == 'adaptive' else ''} |")
     return "\n".join(lines)
+
+
+def _equal_accuracy(rows: list[dict], case: str) -> str | None:
+    """The cheapest adaptive run of `case` whose libration error against the fine
+    reference is no larger than the paper step's, and its CPU ratio to the paper step."""
+    ref = next((r for r in rows if r["case"] == case and r["config"] == REFERENCE), None)
+    if ref is None or "err_fine_libration_deg" not in ref:
+        return None
+    ok = [r for r in rows if r["case"] == case and r["kind"] == "adaptive"
+          and r["err_fine_libration_deg"] <= ref["err_fine_libration_deg"]]
+    if not ok:
+        return (f"Case {case}: no adaptive run within the paper step's error "
+                f"{ref['err_fine_libration_deg']:.2e} deg against {FINE}")
+    best = min(ok, key=lambda r: r["cpu_s"])
+    return (f"Case {case}: at equal accuracy (libration error against {FINE} "
+            f"{best['err_fine_libration_deg']:.2e} <= paper step's "
+            f"{ref['err_fine_libration_deg']:.2e} deg): {best['config']} "
+            f"{best['cpu_s']:.1f} s CPU against {ref['cpu_s']:.1f} s, "
+            f"{ref['cpu_s'] / best['cpu_s']:.1f}x")
 
 
 def _plots(rows: list[dict], histories: dict, out: Path) -> None:
@@ -108,11 +146,16 @@ def _plots(rows: list[dict], histories: dict, out: Path) -> None:
     if cases:
         fig, axes = plt.subplots(1, len(cases), figsize=(5.5 * len(cases), 4.2), squeeze=False)
         for ax, case in zip(axes[0], cases, strict=True):
+            # against the fine reference where there is one (the paper step then has an
+            # error of its own), else against the paper step
+            fine = any(r["case"] == case and r["config"] == FINE for r in rows)
+            key, against = (("err_fine_libration_deg", FINE) if fine
+                            else ("err_libration_deg", REFERENCE))
             for kind, style in (("fixed", "o-"), ("adaptive", "s-")):
-                pts = sorted((r["cpu_s"], max(r.get("err_libration_deg", np.nan), 1e-12),
+                pts = sorted((r["cpu_s"], max(r.get(key, np.nan), 1e-12),
                               r["config"]) for r in rows
                              if r["case"] == case and r["kind"] == kind
-                             and r["config"] != REFERENCE)
+                             and r["config"] != against)
                 if pts:
                     ax.loglog([p[0] for p in pts], [p[1] for p in pts], style, label=kind)
                     for x, y, label in pts:
@@ -120,7 +163,7 @@ def _plots(rows: list[dict], histories: dict, out: Path) -> None:
                                     textcoords="offset points", xytext=(3, 3))
             ax.set_title(f"Case {case}: work–precision")
             ax.set_xlabel("CPU time (s)")
-            ax.set_ylabel("|tether-1 libration at the end − dt 0.0005 s| (deg)")
+            ax.set_ylabel(f"|tether-1 libration at the end − {against} s| (deg)")
             ax.grid(True, which="both", alpha=0.3)
             ax.legend()
         fig.tight_layout()
@@ -147,10 +190,13 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=None, help="sim time, s (the cases')")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--out", default="results/step_control")
+    ap.add_argument("--fine", default="J",
+                    help=f"cases that get the fine reference run ({FINE}); '' none")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(c, "fixed", dt) for c in args.cases for dt in FIXED_DTS_S]
+    jobs = [(c, "fixed", FINE_DT_S) for c in args.fine if c in args.cases]
+    jobs += [(c, "fixed", dt) for c in args.cases for dt in FIXED_DTS_S]
     jobs += [(c, "adaptive", tol) for c in args.cases for tol in TOLERANCES]
     rows: list[dict] = []
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
@@ -179,6 +225,9 @@ def main() -> None:
             print(f"Case {case}: adaptive (rtol 1e-6) {ada['cpu_s']:.1f} s CPU against "
                   f"fixed 0.0005 s {ref['cpu_s']:.1f} s: {ref['cpu_s'] / ada['cpu_s']:.1f}x, "
                   f"libration error {ada['err_libration_deg']:.2e} deg")
+        line = _equal_accuracy(rows, case)
+        if line:
+            print(line)
     print(f"written: {out}/study.md, study.csv, work_precision.png, step_history.png")
 
 

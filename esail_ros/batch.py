@@ -275,6 +275,7 @@ def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
     if sim.adaptive:  # (fixed-step summaries keep their keys: the goldens hold them)
         summary.update(step_control="adaptive", rtol=params.rtol, atol_m=params.atol_m,
                        steps_rejected=int(stats["steps_rejected"]),
+                       events_located=int(stats["events_located"]),
                        dt_smallest_s=float(stats["dt_smallest_s"]),
                        dt_mean_s=float(sim.t_s / steps) if steps else None)
     return arrays, summary

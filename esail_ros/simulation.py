@@ -94,6 +94,7 @@ def _step_control(params: ModelParameters, nodes: np.ndarray, control: str) -> S
         predictor_distance_max=float(params.predictor_distance_max),
         conservative=conservative(params, control),
         energy_jump_max=float(params.energy_jump_max),
+        event_fraction_min=float(params.event_fraction_min),
         extrapolate_to_start=basis,
         start_tableau=StageTableau(A=zero, A2=zero.copy(), b=np.ones(1), c=np.zeros(1),
                                    bA=np.zeros(1)))

@@ -51,6 +51,7 @@ from .block_solve import (
     factor,
     solve,
 )
+from .events import first_transition
 from .sampling import sample_outputs
 
 JACOBIAN_REFRESH_RATIO = 0.1  # refresh the Jacobian when rms_new > ratio * rms_old
@@ -85,6 +86,9 @@ STEP_STATS = np.dtype([
     # bounds' scales (predictor_distance_max, energy_jump_max)
     ("predictor_distance_max", np.float64),
     ("energy_change_max", np.float64),
+    # adaptive: steps shortened to end on a slack–taut transition found inside them
+    # (each costs the step that found it, solved and thrown away)
+    ("events_located", np.int64),
 ])
 
 #: Why a step failed (NewtonMemory.fail_reason), for the stop reason's detail.
@@ -644,6 +648,30 @@ def error_estimate(setup, state, controls, t, dt, memory, work):
 
 ERROR_SAFETY = 0.9  # the step that the estimate predicts to pass, times this
 LEVELS_MAX = 40  # an interval is split into at most 2**LEVELS_MAX steps
+#: a step shortened to a transition, and what it leaves of the step, are at least this
+#: many dt_min_s
+EVENT_STEP_MIN = 4.0
+
+
+@njit(cache=True)
+def _transition_in_step(setup, state, h, work):
+    """Event location (adaptive; docs/model.md §18, integrator/events.py): the fraction
+    of the step just solved (stage values in state.Ua/Uh, start state untouched) at
+    which an element first goes taut or slack, or 1.0 (none, or within
+    event_fraction_min of an end). The step's end state is built in the guards' save
+    arrays (work.x_save, ...), which the commit overwrites with the start state."""
+    _save_state(state.x, state.v, state.p, state.hub, work.x_save, work.v_save,
+                work.p_save, work.hub_save)
+    end = KernelState(work.hub_save, work.x_save, work.v_save, work.p_save, state.pdot,
+                      state.node_start, state.node_count, state.p1_initial, state.Ua,
+                      state.Uh)
+    _accept(setup.tableau, end, h)
+    _place_moving_nodes(setup.model, end, h)
+    return first_transition(state.x, state.v, state.p, work.x_save, work.v_save,
+                            work.p_save, state.node_start, state.node_count, h,
+                            setup.step_control.event_fraction_min, setup.model.ea_n,
+                            setup.model.rho_a_kg_m, setup.step_control.atol_m,
+                            setup.step_control.rtol)
 
 
 @njit(cache=True, nogil=True)
@@ -655,7 +683,10 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
     alone (a lockstep run equals the batch run). A step is redone at the next level
     when Newton fails, the error estimate exceeds 1 or a guard fails; after a step
     whose estimate predicts that twice the step passes, the next step is doubled. The
-    step proposed last is kept in memory.dt_next_s for the next interval.
+    step proposed last is kept in memory.dt_next_s for the next interval. With event
+    location (StepControl.event_fraction_min > 0), a solved step inside which an element
+    goes taut or slack is redone up to that instant, and the rest of the interval is
+    stepped from there as an interval of its own.
 
     Returns (status, t): STATUS_OK at t_end, or STATUS_DIVIDE/STATUS_WRAP after the step
     that reached t, or STATUS_FAILED at t when the step needed is below dt_min_s
@@ -672,6 +703,7 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
         level += 1
     ticks = np.int64(0)
     t = t_start
+    event_h = 0.0  # the step up to a transition located in the step tried last (0: none)
     while ticks < ticks_total:
         # a step begins at a multiple of its size
         while level < LEVELS_MAX and ticks % (np.int64(1) << (LEVELS_MAX - level)) != 0:
@@ -691,6 +723,11 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
             if to_division <= sc.dt_min_s:
                 return STATUS_DIVIDE, t
             h = to_division
+        at_event = event_h > 0.0 and event_h < h
+        if at_event:
+            h = event_h
+            landing = False
+        event_h = 0.0
         converged, it, rms = _solve_stages(setup, state, controls, t, h, memory, work, stats)
         if not converged:
             memory.fail_reason[0] = FAIL_NEWTON
@@ -698,6 +735,14 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
             stats[0].rejected_newton += 1
             level += 1
             continue
+        if sc.event_fraction_min > 0.0:
+            tau = _transition_in_step(setup, state, h, work)
+            if tau < 1.0 and min(tau, 1.0 - tau) * h >= EVENT_STEP_MIN * sc.dt_min_s:
+                state.Ua[:] = work.Ua_save  # not a failure: the same step, shortened
+                state.Uh[:] = work.Uh_save
+                stats[0].events_located += 1
+                event_h = tau * h
+                continue
         err = error_estimate(setup, state, controls, t, h, memory, work)
         if not err <= 1.0:  # also NaN
             _reject_stages(setup, memory, work, state)
@@ -728,6 +773,23 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
             _record_step(stats, it, rms, h, err)
             status = _event_after_step(setup.model, state)
             return (STATUS_WRAP if status == STATUS_WRAP else STATUS_DIVIDE), t + h
+        if at_event:
+            # on the transition: the rest of the interval is an interval of its own,
+            # stepped with the step wanted before (h_wanted: that of the level)
+            _record_step(stats, it, rms, h, err)
+            h_wanted = span * 2.0 ** -level
+            t += h
+            status = _event_after_step(setup.model, state)
+            if status != STATUS_OK:
+                return status, t
+            t_start = t
+            span = t_end - t_start
+            ticks = np.int64(0)
+            level = 0
+            while level < LEVELS_MAX and span * 2.0 ** -level > h_wanted * (1.0 + 1e-6):
+                level += 1
+            memory.dt_next_s[0] = h_wanted
+            continue
         ticks += np.int64(1) << (LEVELS_MAX - level)
         t = t_end if ticks == ticks_total else t_start + span * (ticks / ticks_total)
         _record_step(stats, it, rms, h, err)
@@ -837,6 +899,7 @@ def add_stats(total, part):
     a.rejected_energy += b.rejected_energy
     a.predictor_distance_max = max(a.predictor_distance_max, b.predictor_distance_max)
     a.energy_change_max = max(a.energy_change_max, b.energy_change_max)
+    a.events_located += b.events_located
 
 
 @njit(cache=True)
@@ -857,6 +920,7 @@ def _zero_stats(stats):
     st.rejected_energy = 0
     st.predictor_distance_max = 0.0
     st.energy_change_max = 0.0
+    st.events_located = 0
 
 
 def kernel_state(state) -> KernelState:

@@ -135,6 +135,9 @@ class StepControl(NamedTuple):
     #: guard applies (it also checks each step's commands and reel rates)
     conservative: bool
     energy_jump_max: float  # the largest |ΔE| of one step, in units of rtol · E (0: off)
+    #: adaptive: a slack–taut transition inside a step, farther than this fraction of
+    #: the step from its ends, shortens the step to end on it (0: off; integrator/events)
+    event_fraction_min: float
     extrapolate_to_start: np.ndarray  # (s,) Lagrange basis of the stage nodes at τ = 0
     start_tableau: StageTableau  # one stage at τ = 0: the equations at the step start
 

@@ -107,6 +107,7 @@ class ModelParameters:
     strain_jump_max: float = 1.0e-3  # guard (a); 0: off
     predictor_distance_max: float = 1.0e3  # guard (b), in error scales; 0: off
     energy_jump_max: float = 1.0e3  # guard (c), conservative only, in rtol · E; 0: off
+    event_fraction_min: float = 0.02  # adaptive: event location of slack–taut transitions; 0: off
     wrap_angle_deg: float = 90.0
     # output sampling
     output_interval_s: float = 0.1
@@ -199,7 +200,8 @@ _POSITIVE = {
 }
 _NON_NEGATIVE = {"deploy_speed_m_s", "thrust_n", "continuous_kp", "continuous_kd",
                  "element_length_step", "jam_time_s", "max_step_halvings", "dt_max_s",
-                 "strain_jump_max", "predictor_distance_max", "energy_jump_max"}
+                 "strain_jump_max", "predictor_distance_max", "energy_jump_max",
+                 "event_fraction_min"}
 
 
 #: What each field is, for the ROS parameter descriptors (`ros2 param describe`).
@@ -265,6 +267,9 @@ DESCRIPTIONS: dict[str, str] = {
     "energy_jump_max": "guard, conservative configurations only (no Sun, control, "
                        "thrust or reeling): largest energy change of one step, in units "
                        "of rtol * E (0: off)",
+    "event_fraction_min": "adaptive: a step inside which an element goes taut or slack "
+                          "is shortened to end there, unless that instant lies within "
+                          "this fraction of the step from its start or end (0: off)",
     "wrap_angle_deg": "in-plane libration at which a tether counts as wrapped (stop)",
     "output_interval_s": "sampling interval of the batch result",
     "snapshot_interval_s": "interval of the full-state snapshots of the batch result",
@@ -335,6 +340,9 @@ def validate(p: ModelParameters) -> None:
               f"must not exceed control_period_s = {p.control_period_s} (0: equal to it)")
     if p.dt_min_s >= (p.dt_max_s or p.control_period_s):
         _fail("dt_min_s", p.dt_min_s, "must be below dt_max_s (or the control period)")
+    if p.event_fraction_min >= 0.5:
+        _fail("event_fraction_min", p.event_fraction_min,
+              "must be below 0.5 (a fraction of the step from either end; 0: off)")
     if p.thrust_law not in THRUST_LAWS:
         _fail("thrust_law", p.thrust_law, "must be 'constant' or 'feedback'")
     if p.division_factor <= 1.0:

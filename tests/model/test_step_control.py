@@ -164,3 +164,73 @@ def test_an_impossible_tolerance_stops_with_step_failed_and_the_reason():
     assert sim.stop_reason == "step_failed"
     assert "dt_min_s = 0.001 s" in sim.stop_detail, sim.stop_detail
     assert sim.t_s < 60.0
+
+
+# ---------------------------------------------------------- slack–taut event location
+def _one_element_step(length0_m, speed_m_s, h_s=0.01):
+    """Start and end states (x, v, p) of a straight 10-m element whose far node moves
+    along it at a constant speed (the Hermite interpolant of the step is exact)."""
+    x0 = np.array([[0.0, 0.0, 0.0], [length0_m, 0.0, 0.0]])
+    v0 = np.array([[0.0, 0.0, 0.0], [speed_m_s, 0.0, 0.0]])
+    x1 = x0 + h_s * v0
+    p = np.array([0.0, 10.0])
+    return x0, v0, p, x1, v0.copy(), p.copy()
+
+
+@pytest.mark.parametrize("length0_m,speed_m_s,want", [
+    (9.995, 2.0, 0.25),  # slack → taut a quarter into the step
+    (10.015, -2.0, 0.75),  # taut → slack
+    (9.9999, 2.0, None),  # within event_fraction_min of the start: not worth a step
+    (9.9801, 2.0, None),  # within it of the end
+    (9.97, 2.0, None),  # no transition in the step
+])
+def test_first_transition_finds_where_an_element_goes_taut_or_slack(length0_m, speed_m_s,
+                                                                    want):
+    from esail_ros.integrator.events import FRACTION_TOLERANCE, first_transition
+
+    x0, v0, p0, x1, v1, p1 = _one_element_step(length0_m, speed_m_s)
+    start, count = np.array([0]), np.array([2])
+    kink = (300.0, 6e-6, 1e-6, 1e-6)  # EA, ρA, atol, rtol: every kink matters
+    tau = first_transition(x0, v0, p0, x1, v1, p1, start, count, 0.01, 0.02, *kink)
+    if want is None:
+        assert tau == 1.0
+    else:
+        assert abs(tau - want) <= FRACTION_TOLERANCE
+    # off: never
+    assert first_transition(x0, v0, p0, x1, v1, p1, start, count, 0.01, 0.5, *kink) == 1.0
+    # a kink too small to matter (EA ten million times smaller): not located
+    assert first_transition(x0, v0, p0, x1, v1, p1, start, count, 0.01, 0.02, 3e-5,
+                            *kink[1:]) == 1.0
+
+
+@pytest.mark.timeout(300)
+def test_event_location_keeps_the_energy_of_snatching_tethers():
+    # conservative Case E (nothing does work) with the remote units kicked along and
+    # across their 100-m tethers (2-4 mm/s): the tethers go slack and snatch taut again.
+    # Gauss collocation keeps the energy to O(h^4) while the motion is smooth; a step
+    # across an element's kink (T = EA max(ε, 0)) breaks that. With the steps shortened
+    # to the transitions the energy stays closer to its start than without.
+    from esail_ros.model.outputs import energy_j
+    from tests.model.test_guards import CONSERVATIVE
+
+    def drift(**changes):
+        params = load_parameter_file("E").replace(
+            initial_length_m=100.0, end_time_s=30.0, step_control="adaptive",
+            **CONSERVATIVE, **changes)
+        sim = Simulation(params)
+        st = sim.state
+        for j in range(st.tether_count):
+            st.v[st.nodes_of(j).stop - 1] += np.array([0.002, -0.004, 0.001]) * (1 + 0.3 * j)
+        E0, worst, slack = energy_j(params, st), 0.0, 0
+        while not sim.finished:
+            sim.advance_periods(100)
+            worst = max(worst, abs(energy_j(params, sim.state) / E0 - 1.0))
+            slack += int(np.any(sim.tether_outputs().tension_hub_n == 0.0))
+        assert sim.stop_reason == "end_time"
+        return worst, sim.stats[0], slack
+
+    located, st_on, slack = drift()
+    plain, st_off, _ = drift(event_fraction_min=0.0)
+    assert slack > 0  # the tethers did go slack
+    assert st_on["events_located"] > 10 and st_off["events_located"] == 0
+    assert located < 0.5 * plain, (located, plain)
