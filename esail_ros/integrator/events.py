@@ -22,13 +22,15 @@ from numba import njit
 
 #: bisection of the transition's fraction of the step down to this width
 FRACTION_TOLERANCE = 1e-4
-#: the largest error of the step's quadrature over a kink, in units of the jump of the
-#: acceleration's slope times h³ (position; the τ²/2 of the module's note at a node)
-KINK_ERROR = 0.02
-#: a transition is located only when its kink's error, so estimated, is at least this
-#: many error scales atol_m + rtol · L: slack tethers hovering at ε ≈ 0 (tensions of
-#: 1e-5 N, Case G) cross it at every step, harmlessly
-KINK_ERROR_MIN = 0.05
+#: what a kink adds to the step's error estimate (h²/2 times the acceleration defect at
+#: the step's start, which a kink makes of the order of the acceleration's change over
+#: the step), in units of h² · EA ε⁺ / m. (The step's true error is smaller, ~2 % of
+#: that; but the estimate is what rejects and halves steps, measured: Case J.)
+KINK_ERROR = 0.5
+#: a transition is located only when its kink's share of the error estimate, so
+#: estimated, is at least this many error scales atol_m + rtol · L: slack tethers
+#: hovering at ε ≈ 0 (tensions of 1e-5 N, Case G) cross it at every step, harmlessly
+KINK_ERROR_MIN = 0.125
 
 
 @njit(cache=True, inline="always")

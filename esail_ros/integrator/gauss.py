@@ -650,7 +650,7 @@ ERROR_SAFETY = 0.9  # the step that the estimate predicts to pass, times this
 LEVELS_MAX = 40  # an interval is split into at most 2**LEVELS_MAX steps
 #: a step shortened to a transition, and what it leaves of the step, are at least this
 #: many dt_min_s
-EVENT_STEP_MIN = 4.0
+EVENT_STEP_MIN = 4.0  # (events.py: which transitions are located)
 
 
 @njit(cache=True)
