@@ -42,7 +42,7 @@ def _hermite(a0, va, a1, vb, h, tau):
             + (3.0 * t2 - 2.0 * t3) * a1 + (t3 - t2) * h * vb)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _strain_at(x0, v0, p0, x1, v1, p1, n, h, tau):
     """Strain of the element from node n to n + 1 at the fraction tau of the step."""
     acc = 0.0

@@ -658,7 +658,7 @@ LEVELS_MAX = 40  # an interval is split into at most 2**LEVELS_MAX steps
 EVENT_STEP_MIN = 4.0  # (events.py: which transitions are located)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _transition_in_step(setup, state, h, work):
     """Event location (adaptive; docs/model.md §18, integrator/events.py): the fraction
     of the step just solved (stage values in state.Ua/Uh, start state untouched) at
