@@ -17,8 +17,9 @@ worth a step of its own (its error is ≤ fraction_min²/2 of the slope jump, h�
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
+
+from ..model.kernels import element_strain
 
 #: bisection of the transition's fraction of the step down to this width
 FRACTION_TOLERANCE = 1e-4
@@ -44,14 +45,16 @@ def _hermite(a0, va, a1, vb, h, tau):
 
 @njit(cache=True, inline="always")
 def _strain_at(x0, v0, p0, x1, v1, p1, n, h, tau):
-    """Strain of the element from node n to n + 1 at the fraction tau of the step."""
-    acc = 0.0
-    for k in range(3):
-        d = (_hermite(x0[n + 1, k], v0[n + 1, k], x1[n + 1, k], v1[n + 1, k], h, tau)
-             - _hermite(x0[n, k], v0[n, k], x1[n, k], v1[n, k], h, tau))
-        acc += d * d
+    """Strain of the element from node n to n + 1 at the fraction tau of the step (the
+    model's `element_strain` of the interpolated nodes)."""
+    a = (_hermite(x0[n, 0], v0[n, 0], x1[n, 0], v1[n, 0], h, tau),
+         _hermite(x0[n, 1], v0[n, 1], x1[n, 1], v1[n, 1], h, tau),
+         _hermite(x0[n, 2], v0[n, 2], x1[n, 2], v1[n, 2], h, tau))
+    b = (_hermite(x0[n + 1, 0], v0[n + 1, 0], x1[n + 1, 0], v1[n + 1, 0], h, tau),
+         _hermite(x0[n + 1, 1], v0[n + 1, 1], x1[n + 1, 1], v1[n + 1, 1], h, tau),
+         _hermite(x0[n + 1, 2], v0[n + 1, 2], x1[n + 1, 2], v1[n + 1, 2], h, tau))
     Lp = (1.0 - tau) * (p0[n + 1] - p0[n]) + tau * (p1[n + 1] - p1[n])
-    return (np.sqrt(acc) - Lp) / Lp
+    return element_strain(a[0], a[1], a[2], b[0], b[1], b[2], Lp)[0]
 
 
 @njit(cache=True)
