@@ -1,17 +1,19 @@
 """Benchmark: the Foxglove bridge's cost to the lockstep service, and what it forwards.
 
     python bench/bench_foxglove.py [--duration 100] [--case E] [--repeat 1]
-                                   [--keep-recording PATH]
+                                   [--view layout|all] [--keep-recording PATH]
 
 Runs ``esail launch CASE --duration D`` (simulator, controller, recorder) without the
 bridge, then with ``--foxglove`` and one client (written here with ``websockets``)
-subscribed to every channel and reading all it is sent, ``--repeat`` times
-alternately. Prints, per run, the simulator's own wall time of the run (first tick to
+reading all it is sent, ``--repeat`` times alternately. The client subscribes to the
+channels the shipped layout shows (``--view layout``, the default: the topics named in
+foxglove/esail.json, and /tf, which its 3-D panel follows) or to every channel
+(``--view all``). Prints, per run, the simulator's own wall time of the run (first tick to
 stop, from its log), the CPU seconds of each node process and of the client's thread,
 and, for the bridge runs, the message frames and bytes the client received and their
 rate per wall second; then the wall-time ratio with / without the bridge (target
-<= 1.1). ``--keep-recording`` keeps the last bridge run's recording
-(the README's picture is rendered from such a file).
+<= 1.1): the ratio of the medians and each pair's ratio. ``--keep-recording`` keeps
+the last bridge run's recording (the README's picture is rendered from such a file).
 """
 
 from __future__ import annotations
@@ -52,9 +54,10 @@ def _free_port() -> int:
 class Client(threading.Thread):
     """A Foxglove client in a thread: subscribes to every channel, counts what it reads."""
 
-    def __init__(self, port: int) -> None:
+    def __init__(self, port: int, view: set[str] | None = None) -> None:
         super().__init__(daemon=True)
         self.port = port
+        self.view = view  # topics to subscribe to (None: every channel)
         self.frames = self.bytes = 0
         self.topics: set[str] = set()
         self.first_s = self.last_s = None
@@ -96,7 +99,8 @@ class Client(threading.Thread):
                 if isinstance(frame, str):
                     m = json.loads(frame)
                     if m["op"] == "advertise":
-                        new = [c for c in m["channels"] if c["id"] not in subscribed]
+                        new = [c for c in m["channels"] if c["id"] not in subscribed
+                               and (self.view is None or c["topic"] in self.view)]
                         subscribed.update(c["id"] for c in new)
                         self.topics.update(c["topic"] for c in new)
                         await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
@@ -129,7 +133,15 @@ def _child_cpu_s(parent_pid: int) -> dict[int, tuple[str, float]]:
     return found
 
 
-def run_launch(case: str, duration_s: float, workdir: Path, foxglove: bool) -> dict:
+def layout_topics(layout: Path = ROOT / "foxglove" / "esail.json") -> set[str]:
+    """The topics the layout's panels show: every absolute topic name quoted in it, or
+    ending a message path ("/esail/tethers/libration.position[0]"), and /tf."""
+    text = layout.read_text()
+    return set(re.findall(r'"(/[A-Za-z0-9_/]+?)(?=[".{\[])', text)) | {"/tf"}
+
+
+def run_launch(case: str, duration_s: float, workdir: Path, foxglove: bool,
+               view: set[str] | None = None) -> dict:
     """One `esail launch`; returns the simulator's wall time and the client's counts."""
     label = "bridge" if foxglove else "plain"
     bag = workdir / f"{label}.mcap"
@@ -139,7 +151,7 @@ def run_launch(case: str, duration_s: float, workdir: Path, foxglove: bool) -> d
     if foxglove:
         port = _free_port()
         cmd += ["--foxglove", "--port", str(port)]
-        client = Client(port)
+        client = Client(port, view)
         client.start()
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -181,15 +193,19 @@ def main() -> int:
     ap.add_argument("--case", default="E")
     ap.add_argument("--duration", type=float, default=100.0, help="simulated time, s")
     ap.add_argument("--repeat", type=int, default=1, help="pairs of runs (alternated)")
+    ap.add_argument("--view", choices=("layout", "all"), default="layout",
+                    help="channels the client subscribes to (module docstring)")
     ap.add_argument("--keep-recording", default="", help="copy the bridge run's MCAP here")
     args = ap.parse_args()
+    view = layout_topics() if args.view == "layout" else None
+    print("client view: " + ("every channel" if view is None else ", ".join(sorted(view))))
     plain, bridge = [], []
     with tempfile.TemporaryDirectory(prefix="bench_foxglove_") as tmp:
         for k in range(args.repeat):
             for foxglove, runs in ((False, plain), (True, bridge)):
                 work = Path(tmp) / f"{k}"
                 work.mkdir(exist_ok=True)
-                r = run_launch(args.case, args.duration, work, foxglove)
+                r = run_launch(args.case, args.duration, work, foxglove, view)
                 runs.append(r)
                 line = (f"{r['label']:<7} run {k + 1}: simulator {r['wall_s']:7.2f} s wall for "
                         f"{r['sim_s']:.2f} s simulated ({r['stop']}), launch {r['launch_s']:.1f} s"
@@ -208,8 +224,10 @@ def main() -> int:
             print(f"recording of the last bridge run: {args.keep_recording}")
     ratio = statistics.median(b["wall_s"] for b in bridge) / statistics.median(
         p["wall_s"] for p in plain)
+    pairs = ", ".join(f"{b['wall_s'] / p['wall_s']:.3f}"
+                      for p, b in zip(plain, bridge, strict=True))
     print(f"Case {args.case}, {args.duration:g} s: wall time with the bridge and one client / "
-          f"without = {ratio:.3f} (target <= 1.1; median of {args.repeat})")
+          f"without = {ratio:.3f} (target <= 1.1; medians of {args.repeat}; pairs {pairs})")
     return 0
 
 

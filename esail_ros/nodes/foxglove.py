@@ -17,8 +17,11 @@ A Foxglove WebSocket server (the ``foxglove-sdk`` package, subprotocol
   message (depth 1) and a steady-time timer takes it, so a message nobody forwards
   costs no Python;
 * it subscribes on demand: a topic's ROS subscription exists only while a client is
-  subscribed to its channel (the odometry also for ``/tf``; /clock always, for the
-  server time), so the DDS publishers send nothing to the bridge that nobody watches;
+  subscribed to its channel (the odometry also for ``/tf``), so the DDS publishers send
+  nothing to the bridge that nobody watches;
+* the server time is the stamp of a watched per-tick stream (the odometry, else a
+  command: each carries the tick's sim time) and /clock only when none is watched, so
+  a view of the layout costs one per-tick topic, not two (`time_source`);
 * ``/tf`` (``tf2_msgs/msg/TFMessage``) is synthesised from each odometry
   (`msgs_util.tf`): ``heliocentric`` -> ``esail_hub_inertial`` -> ``esail_body``;
 * /clock is broadcast as the server time, so the app's timeline is simulation time;
@@ -72,6 +75,9 @@ SUBSCRIPTION_CHECK_PERIOD_S = 0.2
 SERVER_STOP_TIMEOUT_S = 2.0
 #: Topics forwarded message by message whatever stream_rate_hz: events a viewer must see.
 EVENT_TOPICS = (names.DIAGNOSTICS, names.FAULT_STATUS)
+#: Stamped topics published at every control tick, in order of preference as the
+#: source of the server time (their stamp is the tick's sim time, as /clock's is).
+TICK_TIME_TOPICS = (names.HUB_ODOM, names.CMD_TORQUE, names.CMD_THRUST)
 #: The unspun node that holds the stream subscriptions (see the module's docstring).
 STREAMS_NODE_NAME = f"{NODE_NAME}_streams"
 #: Simulator services offered to Foxglove clients: (name, std_srvs type).
@@ -204,14 +210,29 @@ def make_node(argv: Sequence[str]):
             self.get_logger().info(f"Foxglove WebSocket server listening on {self.url}")
 
         # ---------------------------------------------------------- ROS -> Foxglove
-        def _watched(self, topic: str) -> bool:
-            """Whether the bridge needs the ROS topic now: a client watches its channel
-            (the odometry: or /tf), or it is /clock (the server time)."""
-            return (topic == names.CLOCK or self.channels[topic].has_sinks()
+        def _needed_for_a_channel(self, topic: str) -> bool:
+            """Whether a client watches the topic's channel (the odometry's: or /tf)."""
+            return (self.channels[topic].has_sinks()
                     or (topic == names.HUB_ODOM and self.tf_channel.has_sinks()))
+
+        def time_source(self) -> str:
+            """The topic whose stamps are the server time: the first watched per-tick
+            stream of `TICK_TIME_TOPICS`, else /clock. Each per-tick message costs the
+            bridge a DDS delivery whether it is forwarded or not (bench_foxglove), so
+            /clock is not taken beside a stream that carries the same time."""
+            for topic in TICK_TIME_TOPICS:
+                if self._needed_for_a_channel(topic):
+                    return topic
+            return names.CLOCK
+
+        def _watched(self, topic: str) -> bool:
+            """Whether the bridge needs the ROS topic now: a client watches its channel,
+            or it is the server time's source."""
+            return self._needed_for_a_channel(topic) or topic == self.time_source_topic
 
         def _update_subscriptions(self) -> None:
             """Subscribe to the watched topics, unsubscribe from the others."""
+            self.time_source_topic = self.time_source()
             for topic, type_name in names.TOPIC_TYPES.items():
                 watched = self._watched(topic)
                 subscribed = topic in self.subscriptions_by_topic
@@ -241,12 +262,11 @@ def make_node(argv: Sequence[str]):
                         self._on_message(topic, taken[0])
 
         def _on_message(self, topic: str, data: bytes) -> None:
-            if topic == names.CLOCK:
-                clock_ns = cdr_stamp_ns(data)
-                if clock_ns is not None:
-                    self.sim_time_ns = clock_ns
-                    self.server.broadcast_time(clock_ns)
-            stamp = cdr_stamp_ns(data) if self.stamped[topic] else None
+            stamp = (cdr_stamp_ns(data) if self.stamped[topic] or topic == names.CLOCK
+                     else None)
+            if topic == self.time_source_topic and stamp is not None:
+                self.sim_time_ns = stamp  # not a maximum: after a reset time restarts
+                self.server.broadcast_time(stamp)
             log_ns = stamp if stamp is not None else self.sim_time_ns
             channel = self.channels[topic]
             if channel.has_sinks():

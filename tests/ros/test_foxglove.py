@@ -377,7 +377,7 @@ def test_bridge_subscribes_to_a_topic_only_while_a_client_watches_it(tmp_path, p
     def settles(cond, what: str) -> None:  # discovery on loopback: well within seconds
         assert peer.spin(30.0, until=cond), f"timed out: {what}"
 
-    # no client: only /clock (the server time)
+    # no client: only /clock (the server time while no per-tick stream is watched)
     settles(lambda: _bridge_subscribes(peer, names.CLOCK), "the /clock subscription")
     assert not any(_bridge_subscribes(peer, t) for t in names.TOPIC_TYPES if t != names.CLOCK)
 
@@ -393,10 +393,13 @@ def test_bridge_subscribes_to_a_topic_only_while_a_client_watches_it(tmp_path, p
             for topic in (names.TETHER_POINTS, names.HUB_ODOM):  # /tf needs the odometry
                 await c.until(lambda t=topic: _bridge_subscribes(peer, t), 30, f"{topic} on")
             assert not _bridge_subscribes(peer, names.TETHER_LIBRATION)
+            # the odometry's stamps are now the server time: /clock is let go
+            await c.until(lambda: not _bridge_subscribes(peer, names.CLOCK), 30, "/clock off")
             await ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [1, 2]}))
             for topic in (names.TETHER_POINTS, names.HUB_ODOM):
                 await c.until(lambda t=topic: not _bridge_subscribes(peer, t), 30,
                               f"{topic} off")
+            await c.until(lambda: _bridge_subscribes(peer, names.CLOCK), 30, "/clock again")
             await c.subscribe({3: names.HUB_ODOM})
             await c.until(lambda: _bridge_subscribes(peer, names.HUB_ODOM), 30, "odom again")
             c.close()
