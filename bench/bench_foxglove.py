@@ -26,7 +26,6 @@ import re
 import shutil
 import socket
 import statistics
-import struct
 import subprocess
 import sys
 import tempfile
@@ -64,6 +63,7 @@ class Client(threading.Thread):
         self.stop = False
         self.error: str | None = None
         self.cpu_s = 0.0  # this thread's CPU time over its session
+        self.pending: list[str] = []  # control messages to send
 
     def run(self) -> None:
         c0 = time.thread_time()
@@ -88,30 +88,43 @@ class Client(threading.Thread):
                     return
                 await asyncio.sleep(0.1)
         subscribed = set()
-        async with ws:
+
+        async def close_when_stopped() -> None:
             while not self.stop:
-                try:
-                    frame = await asyncio.wait_for(ws.recv(), 0.5)
-                except asyncio.TimeoutError:
-                    continue
-                except ConnectionClosed:
-                    return  # the bridge stopped at the end of the run
-                if isinstance(frame, str):
-                    m = json.loads(frame)
-                    if m["op"] == "advertise":
-                        new = [c for c in m["channels"] if c["id"] not in subscribed
-                               and (self.view is None or c["topic"] in self.view)]
-                        subscribed.update(c["id"] for c in new)
-                        self.topics.update(c["topic"] for c in new)
-                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-                            {"id": c["id"], "channelId": c["id"]} for c in new]}))
-                elif frame[0] == 1:  # message data
-                    struct.unpack_from("<IQ", frame, 1)
-                    self.frames += 1
-                    self.bytes += len(frame) - 13
-                    now = time.monotonic()
-                    self.first_s = self.first_s or now
-                    self.last_s = now
+                await asyncio.sleep(0.5)
+            await ws.close()
+
+        # one task for the stop, not a timeout per frame: the client shares the two
+        # cores with the lockstep, so its own cost per frame is kept small
+        watcher = asyncio.create_task(close_when_stopped())
+        async with ws:
+            try:
+                async for frame in ws:
+                    self._on_frame(frame, subscribed)
+                    while self.pending:
+                        await ws.send(self.pending.pop(0))
+            except ConnectionClosed:
+                pass  # the bridge stopped at the end of the run
+        watcher.cancel()
+
+    def _on_frame(self, frame: str | bytes, subscribed: set[int]) -> None:
+        """Count a data frame; answer an advertisement with a subscription (queued in
+        `pending` for the session to send)."""
+        if isinstance(frame, str):
+            m = json.loads(frame)
+            if m["op"] == "advertise":
+                new = [c for c in m["channels"] if c["id"] not in subscribed
+                       and (self.view is None or c["topic"] in self.view)]
+                subscribed.update(c["id"] for c in new)
+                self.topics.update(c["topic"] for c in new)
+                self.pending.append(json.dumps({"op": "subscribe", "subscriptions": [
+                    {"id": c["id"], "channelId": c["id"]} for c in new]}))
+        elif frame[0] == 1:  # message data
+            self.frames += 1
+            self.bytes += len(frame) - 13
+            now = time.monotonic()
+            self.first_s = self.first_s or now
+            self.last_s = now
 
 
 def _child_cpu_s(parent_pid: int) -> dict[int, tuple[str, float]]:
