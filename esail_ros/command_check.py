@@ -1,8 +1,9 @@
 """The simulator node's door for commands, without ROS: what may reach the physics.
 
-`CommandGate.check` takes the fields of one torque or thrust command (plain Python
-values, as the node unpacks them from the message) and either returns the values the
-simulation may hold or refuses the command with one of `REFUSAL_KINDS`. A refused
+`CommandGate.check_torque` and `check_thrust` take the fields of one torque or thrust
+command (plain Python values, as the node unpacks them from the message; anything else
+is converted to Python floats once, and the same checks run on them) and either return
+the values the simulation may hold or refuses the command with one of `REFUSAL_KINDS`. A refused
 command never reaches `TickCommands` (nor the physics). Refusals are counted per kind;
 `first_of_kind` tells the node to log a kind once, with its count thereafter on
 /diagnostics.
@@ -113,25 +114,13 @@ class CommandGate:
         torque_nm : its torque (x, y, z), N m.
         tick_ns : the simulation time of the latest state sent, ns (None: none yet).
         """
-        if type(torque_nm) is tuple and len(torque_nm) == 3 and frame_id == self.body_frame:
-            # the fields as msgs_util.wire reads them (three floats): the same checks on
-            # Python floats, ~4x cheaper than on a numpy array at every tick
-            x, y, z = torque_nm
-            if (type(x) is float and type(y) is float and type(z) is float
-                    and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
-                    and math.sqrt(x * x + y * y + z * z) <= self.max_torque_nm):
-                refusal = self._check_stamp("torque", int(stamp_ns), tick_ns)
-                if refusal is not None:
-                    return refusal
-                self.accepted += 1
-                return np.array(torque_nm)
-        torque = np.asarray(torque_nm, dtype=float).reshape(3)
-        if not np.all(np.isfinite(torque)):
-            return self._refuse("not_finite", f"torque {torque.tolist()} is not finite")
+        x, y, z = _floats(torque_nm, 3)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            return self._refuse("not_finite", f"torque {[x, y, z]} is not finite")
         if frame_id != self.body_frame:
             return self._refuse("frame_id", (
                 f"torque in frame {frame_id!r}, not {self.body_frame!r}"))
-        norm = float(np.linalg.norm(torque))
+        norm = math.hypot(x, y, z)
         if norm > self.max_torque_nm:
             return self._refuse("torque_limit", (
                 f"|torque| = {norm:.6g} N m > max_torque_nm = {self.max_torque_nm:g}"))
@@ -139,7 +128,7 @@ class CommandGate:
         if refusal is not None:
             return refusal
         self.accepted += 1
-        return torque
+        return np.array((x, y, z))
 
     def check_thrust(self, stamp_ns: int, joint_names: Sequence[str],
                      thrust_n: Sequence[float], tick_ns: int | None) -> np.ndarray | Refusal:
@@ -148,39 +137,31 @@ class CommandGate:
         The names must be the tethers' joints, each once, in any order, with one value
         each.
         """
-        if (type(joint_names) is list and joint_names == self._names_in_order
-                and type(thrust_n) is tuple and len(thrust_n) == len(joint_names)
-                and all(type(v) is float and math.isfinite(v) and abs(v) <= self.max_thrust_n
-                        for v in thrust_n)):
-            # the simulation's order, as msgs_util.wire reads it (a list of names, a
-            # tuple of floats): the same checks on Python floats
-            refusal = self._check_stamp("thrust", int(stamp_ns), tick_ns)
-            if refusal is not None:
-                return refusal
-            self.accepted += 1
-            return np.array(thrust_n)
-        names = list(joint_names)
-        values = np.asarray(thrust_n, dtype=float).ravel()
+        names = joint_names if type(joint_names) is list else list(joint_names)
+        values = _floats(thrust_n)
         m = len(self.joint_names)
         if len(values) != len(names) or len(values) != m:
             return self._refuse("length", (
                 f"thrust has {len(values)} values for {len(names)} names; the case has "
                 f"{m} tethers"))
-        if sorted(names) != sorted(self.joint_names):
+        in_order = names == self._names_in_order
+        if not in_order and sorted(names) != sorted(self.joint_names):
             return self._refuse("joint_names", (
                 f"thrust names {names} are not {list(self.joint_names)}"))
-        if not np.all(np.isfinite(values)):
-            return self._refuse("not_finite", f"thrust {values.tolist()} is not finite")
-        peak = float(np.max(np.abs(values)))
+        if not all(math.isfinite(v) for v in values):
+            return self._refuse("not_finite", f"thrust {list(values)} is not finite")
+        peak = max(abs(v) for v in values)
         if peak > self.max_thrust_n:
             return self._refuse("thrust_limit", (
                 f"|thrust| = {peak:.6g} N > max_thrust_n = {self.max_thrust_n:g}"))
         refusal = self._check_stamp("thrust", int(stamp_ns), tick_ns)
         if refusal is not None:
             return refusal
+        self.accepted += 1
+        if in_order:
+            return np.array(values)
         out = np.empty(m)
         out[[self._index[n] for n in names]] = values
-        self.accepted += 1
         return out
 
     def reset_counts(self) -> None:
@@ -188,3 +169,16 @@ class CommandGate:
         self.refused = dict.fromkeys(REFUSAL_KINDS, 0)
         self.accepted = 0
         self.last_refusal = None
+
+
+def _floats(values: Sequence[float], size: int | None = None) -> tuple[float, ...]:
+    """The values as a tuple of Python floats, converted once (a tuple of floats, as
+    `msgs_util.wire` reads a message, is taken as it is). ``size``: the number of values
+    required (ValueError otherwise, as numpy's reshape)."""
+    if type(values) is tuple and all(type(v) is float for v in values):
+        out = values
+    else:
+        out = tuple(np.asarray(values, dtype=float).ravel().tolist())
+    if size is not None and len(out) != size:
+        raise ValueError(f"{len(out)} values, {size} expected")
+    return out

@@ -237,8 +237,15 @@ class StartGate:
 
 # ---------------------------------------------------------------- jams
 def newly_jammed(before: np.ndarray, after: np.ndarray) -> list[int]:
-    """0-based indices of the tethers jammed in ``after`` and not in ``before``."""
-    return [int(j) for j in np.flatnonzero(np.asarray(after, bool) & ~np.asarray(before, bool))]
+    """0-based indices of the tethers jammed in ``after`` and not in ``before``.
+
+    Asked at every control tick, where nothing changed but rarely: equal flags are told
+    by their bytes first (~0.3 us, against ~3 us for the index arithmetic)."""
+    before = np.asarray(before, bool)
+    after = np.asarray(after, bool)
+    if before.tobytes() == after.tobytes():
+        return []
+    return [int(j) for j in np.flatnonzero(after & ~before)]
 
 
 # ---------------------------------------------------------------- diagnostics values

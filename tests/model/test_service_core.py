@@ -130,6 +130,17 @@ def test_newly_jammed_is_the_difference_only():
     assert core.newly_jammed(after, after) == []
 
 
+def test_newly_jammed_equals_the_set_difference_for_every_pair_of_flags():
+    import itertools
+
+    flags = [np.array(bits, dtype=bool) for bits in itertools.product((False, True), repeat=3)]
+    for before, after in itertools.product(flags, flags):
+        want = sorted(set(np.flatnonzero(after)) - set(np.flatnonzero(before)))
+        assert core.newly_jammed(before, after) == want, (before, after)
+        # a copy of the same flags (what the node keeps between two ticks) is no change
+        assert core.newly_jammed(after.copy(), after) == []
+
+
 def test_real_time_factor_over_windows():
     rtf = core.RealTimeFactor(now_wall_s=10.0, t_s=0.0, window_s=0.2)
     assert np.isnan(rtf.update(10.1, 5.0))  # window too short: not yet
