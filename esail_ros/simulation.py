@@ -28,6 +28,7 @@ from .integrator.gauss import (
     DIVISION_TOLERANCE_M,
     FAIL_REASONS,
     STATUS_END,
+    NewtonMemory,
     PeriodPlan,
     _zero_stats,
     add_stats,
@@ -145,6 +146,29 @@ class Snapshot:
     extra: dict = field(default_factory=dict)
 
 
+def _copy_memory_into(memory: NewtonMemory, spare: NewtonMemory | None) -> NewtonMemory:
+    """`copy_memory(memory)`, written into the arrays of ``spare`` (the memory an adopted
+    fork replaced) when they have the same shapes and types: a lockstep run's forks then
+    hold one of two NewtonMemory objects, whose types the integrator's entries keep
+    (`ResolvedCall`'s held fingerprints; a new object costs its fingerprint, ~90 us a
+    period in the worker, holding the GIL)."""
+    if spare is None:
+        return copy_memory(memory)
+    pairs = []
+    for a, b in zip(memory, spare, strict=True):
+        if isinstance(a, tuple):
+            pairs.extend(zip(a, b, strict=True))
+        else:
+            pairs.append((a, b))
+    for a, b in pairs:
+        if a.shape != b.shape or a.dtype != b.dtype or not b.flags.c_contiguous \
+                or not a.flags.c_contiguous:
+            return copy_memory(memory)
+    for a, b in pairs:
+        np.copyto(b, a)
+    return spare
+
+
 class Simulation:
     """The E-sail deployment simulation, advanced one control period at a time.
 
@@ -222,6 +246,8 @@ class Simulation:
         self._work = allocate_step_work(s, nodes, self.params.tether_count)
         #: a StepWork no one uses, for the next fork (`adopt` leaves the one it replaces)
         self._spare_work = None
+        #: the NewtonMemory `adopt` replaced, whose arrays the next fork copies into
+        self._spare_memory = None
 
     #: The attributes that advance(), jam() and reset() change: fork() copies them,
     #: adopt() takes them over; everything else is set up once and only read.
@@ -240,6 +266,8 @@ class Simulation:
         mine, theirs = self.__dict__, other.__dict__
         theirs.update(mine)
         theirs["before_kernel"] = None
+        spare_memory, self._spare_memory = self._spare_memory, None
+        theirs["_spare_memory"] = None
         for name in self.EVOLVING:
             value = mine[name]
             kind = type(value)
@@ -248,7 +276,7 @@ class Simulation:
             elif kind is list:
                 value = list(value)  # of immutable tuples
             elif name == "_memory":
-                value = copy_memory(value)
+                value = _copy_memory_into(value, spare_memory)
             theirs[name] = value
         # scratch of its own: the spare one if it fits this layout (StepWork keeps nothing
         # between calls), else new; a fork per control period would otherwise allocate
@@ -265,9 +293,11 @@ class Simulation:
         """Take over the evolving state of `other`, a fork of this simulation."""
         if other.params is not self.params:
             raise ValueError("adopt() takes a fork of this simulation")
+        replaced = self._memory
         for name in self.EVOLVING:
             setattr(self, name, getattr(other, name))
         self._spare_work, self._work = self._work, other._work
+        self._spare_memory = replaced if replaced is not self._memory else None
 
     @property
     def t_s(self) -> float:

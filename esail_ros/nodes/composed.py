@@ -2,12 +2,15 @@
 process, spun by one executor (``esail launch --composed``; ``python -m
 esail_ros.nodes.composed --ros-args --params-file CASE.yaml ...``).
 
-The nodes are the same classes as in their own processes and still talk over the ROS
-graph (their topics, QoS, the start gate and the recorder's handshake are unchanged), so
-a composed run records and computes what three processes do; what goes is two process
-start-ups and the scheduling between processes on a busy machine. Parameters: one
-command line for the three, so qualify node-specific ones (``-p esail_simulator:name:=v``).
-Exit codes as for each node: 0 after a stop, 2 on a bad parameter.
+The nodes are the same classes as in their own processes, with the same publishers and
+subscriptions in the ROS graph (topics, QoS, the start gate and the recorder's handshake
+are unchanged), so a composed run records and computes what three processes do. The
+serialized messages they publish to each other are delivered in-process
+(`esail_ros.nodes.intra`, as rclcpp's intra-process communication), and on DDS only when
+a subscriber outside the process has matched; ``-p intra_process:=false`` sends
+everything over DDS instead. Parameters: one command line for the three, so qualify
+node-specific ones (``-p esail_simulator:name:=v``). Exit codes as for each node: 0 after
+a stop, 2 on a bad parameter.
 """
 
 from __future__ import annotations
@@ -16,11 +19,18 @@ import sys
 import time
 from collections.abc import Sequence
 
-from . import init_ros, make_executor, spin_until
+from . import init_ros, make_executor, p_overrides_from_argv, spin_until
+from .intra import IntraProcess
 
 #: After the simulator stops, the executor spins this long (wall s) so that the recorder
 #: writes the last messages before its file is finished.
 RECORDER_DRAIN_S = 1.0
+
+
+def intra_process_enabled(argv: Sequence[str]) -> bool:
+    """``-p intra_process:=BOOL`` of the command line (default true)."""
+    value = p_overrides_from_argv(argv, "esail_composed").get("intra_process", True)
+    return value is not False
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -50,19 +60,31 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"esail-composed: {exc}", file=sys.stderr)
             return 2
         sim = nodes["simulator"]
+        intra = IntraProcess() if intra_process_enabled(args) else None
         executor = make_executor(str(sim.get_parameter("executor").value))
         for node in nodes.values():
+            if intra is not None:
+                intra.adopt(node)
             executor.add_node(node)
-        spin_until(executor, stop, done=lambda: sim.done)
+        if intra is None:
+            spin_until(executor, stop, done=lambda: sim.done)
+        else:
+            intra.spin(executor, stop, done=lambda: sim.done)
         simulator._after_stop(sim, stop)
         deadline = time.monotonic() + RECORDER_DRAIN_S  # also after a signal: the
         while time.monotonic() < deadline and rclpy.ok():  # 'interrupted' status
+            if intra is not None and intra.pending:
+                intra.drain()
             executor.spin_once(timeout_sec=0.05)
+        if intra is not None:
+            intra.drain(slice_s=RECORDER_DRAIN_S)
         rec = nodes["recorder"]
         rec.writer.finish()
         total = sum(rec.earlier_counts.values()) + sum(rec.writer.message_counts.values())
+        intra_note = ("" if intra is None else f"; {intra.delivered} delivered in-process, "
+                      f"{intra.also_on_dds} of the publishes also on DDS")
         print(f"esail-composed: {total} messages recorded in {time.monotonic() - t0:.1f} s -> "
-              + ", ".join(str(p) for p in rec.outputs), flush=True)
+              + ", ".join(str(p) for p in rec.outputs) + intra_note, flush=True)
         return 0
     finally:
         if "simulator" in nodes:

@@ -140,8 +140,12 @@ class SimulatorNode(Node):
         files = params_files_from_argv(argv)
         self.params_path = files[-1] if files else None
         self.case = case_label(self.params_path, self.params.case)
-        # compile / load the numba kernels now, not inside the first lockstep tick
-        Simulation(self.params, control="external").advance()
+        # compile / load the numba kernels now, not inside the first lockstep tick (nor
+        # the first /diagnostics or state topics of the run)
+        warm = Simulation(self.params, control="external")
+        warm.advance()
+        warm.snapshot()
+        warm.tether_outputs()
         self.sim = Simulation(self.params, control="external")
         self.m = int(self.params.tether_count)
         self.tc_s = float(self.sim.control_period_s)
@@ -458,7 +462,7 @@ class SimulatorNode(Node):
     def _tick(self, torque: np.ndarray, thrust: np.ndarray | None) -> None:
         """Advance one control period holding (torque, thrust), then publish."""
         self.counts.wait_total_s += time.monotonic() - self.watch.state_sent_s
-        jammed_before = self.sim.jammed.tobytes()
+        jammed_before = self.sim.jammed.copy()  # jam() changes it in place
         errors = self.stepper.worker_errors
         self.stepper.advance(torque, thrust)
         if self.stepper.worker_errors > errors:
@@ -467,8 +471,7 @@ class SimulatorNode(Node):
                         f"({self.stepper.last_worker_error}); the period was integrated "
                         "again in the main thread")
         self.counts.ticks += 1
-        for j in (() if self.sim.jammed.tobytes() == jammed_before else core.newly_jammed(
-                np.frombuffer(jammed_before, dtype=bool), self.sim.jammed)):
+        for j in core.newly_jammed(jammed_before, self.sim.jammed):
             # a jam of the case's schedule: tell the controller before the next state
             self._publish_fault_status()
             self._event(names.DIAG_FAULT, WARN,
