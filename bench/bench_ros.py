@@ -2,6 +2,7 @@
 
     python bench/bench_ros.py [--duration 100] [--case E] [--control-period S]
                               [--no-composed] [--compare-executors] [--compare-plain]
+                              [--compare-no-intra]
                               [--sim-param NAME:=VALUE] [--no-recorder-run]
                               [--threads] [--py-spy DIR]
 
@@ -17,7 +18,9 @@ CPU per control tick of each process over the run (user + system from
 process CPU for comparison), then a summary table; for the separate run also the
 recording's topic table and whether the per-tick topics are complete. With
 --compare-executors the separate run is repeated with rclpy's SingleThreadedExecutor
-in every node; with --compare-plain with ``predict_commands:=false``. With --threads the
+in every node; with --compare-plain with ``predict_commands:=false``; with
+--compare-no-intra the composed run is repeated with its messages over DDS (``-p
+intra_process:=false``: no intra-process delivery, `esail_ros.nodes.intra`). With --threads the
 CPU per tick of each process is also split by thread name (``main``: the Python main
 thread; ``python``: the stepper's worker, absent if it exited before the stop's sample;
 ``dds.*``: Fast DDS); with --py-spy DIR a ``py-spy record`` (raw) is attached to every
@@ -72,14 +75,16 @@ def run_ros(case: str, duration_s: float, workdir: Path, executor: str = "events
             rate_hz: float = 20.0, record: bool = True, extra_env: dict | None = None,
             sim_params: list[str] | None = None, label: str = "run",
             composed: bool = False, threads: bool = False,
-            py_spy: Path | None = None) -> dict:
+            py_spy: Path | None = None, composed_args: list[str] | None = None) -> dict:
     """The service's nodes as `esail launch` starts them (three processes, or with
     ``composed`` the one process of ``--composed``); the simulator's own timing, the
     CPU per tick of each process over the run, and the bag.
 
     ``threads``: also the CPU per tick of each process's threads, by thread name
     (``cpu_us_per_tick_threads``). ``py_spy``: a directory where a ``py-spy record``
-    attached to each node process writes its samples (raw, ``NAME_LABEL.txt``)."""
+    attached to each node process writes its samples (raw, ``NAME_LABEL.txt``).
+    ``composed_args``: more ``--ros-args`` words for the composed process (``-p
+    intra_process:=false``)."""
     from esail_ros.model.parameters import resolve_parameter_file
     from esail_ros.ros_tools.domain import reserve_domain_id
     from esail_ros.ros_tools.launch import child_env, composed_command, node_command
@@ -100,7 +105,7 @@ def run_ros(case: str, duration_s: float, workdir: Path, executor: str = "events
     if not record:
         del over["recorder"]
     if composed:
-        commands = {"composed": composed_command(params_file, over)}
+        commands = {"composed": composed_command(params_file, over) + list(composed_args or [])}
     else:
         commands = {n: node_command(n, params_file, over[n])
                     for n in ("recorder", "controller", "simulator") if n in over}
@@ -252,6 +257,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-composed", action="store_true",
                     help="skip the composed run (esail launch --composed)")
     ap.add_argument("--compare-executors", action="store_true")
+    ap.add_argument("--compare-no-intra", action="store_true",
+                    help="also composed with every message over DDS (-p intra_process:=false)")
     ap.add_argument("--no-recorder-run", action="store_true",
                     help="also run without the recorder (to split the cost)")
     ap.add_argument("--control-period", type=float, default=None, metavar="S",
@@ -294,6 +301,11 @@ def main(argv: list[str] | None = None) -> int:
             runs["composed"] = run_ros(args.case, args.duration, work, "events",
                                        sim_params=sim, label="composed", composed=True,
                                        **common)
+        if args.compare_no_intra and not args.no_composed:
+            runs["composed, over DDS (intra_process false)"] = run_ros(
+                args.case, args.duration, work, "events", sim_params=sim,
+                label="composed_dds", composed=True,
+                composed_args=["-p", "intra_process:=false"], **common)
         runs["separate"] = run_ros(args.case, args.duration, work, "events", sim_params=sim,
                                    label="separate", **common)
         if args.compare_plain:
