@@ -12,7 +12,8 @@ command carries the stamp of the state it answers), so it keeps rclpy's default
 subscribes it to /clock, a message and a Python callback at every tick for nothing
 (60-140 us of CPU a tick, measured with bench/bench_rclpy_floor.py --controller-clock).
 
-The odometry is taken serialized and read with `msgs_util.wire.odometry_from_cdr`, and
+The odometry is taken serialized and read with `msgs_util.wire.odometry_from_cdr` (the
+feedback law's libration and reels with `wire.joint_state_from_cdr`), and
 the commands are published serialized (`wire.wrench_stamped_cdr`, `wire.joint_state_cdr`):
 the same float64 values as typed messages, without rclpy building the odometry's two
 36-element covariances or converting messages in Python at every tick (hundreds of us
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -97,11 +99,13 @@ def make_node(argv: Sequence[str]):
             self._in_plane = [names.libration_joint_names(j)[0] for j in range(self.m)]
             self.create_subscription(Odometry, names.HUB_ODOM, self._on_odom, qos.STATE,
                                      raw=True)
-            if self.feedback:
+            if self.feedback:  # taken serialized too (in-process when composed)
                 self.create_subscription(JointState, names.TETHER_LIBRATION,
-                                         lambda msg: self._offer("libration", msg), qos.STATE)
+                                         lambda data: self._offer("libration", data),
+                                         qos.STATE, raw=True)
                 self.create_subscription(JointState, names.TETHER_REELS,
-                                         lambda msg: self._offer("reels", msg), qos.STATE)
+                                         lambda data: self._offer("reels", data),
+                                         qos.STATE, raw=True)
             self.create_subscription(UInt8MultiArray, names.FAULT_STATUS, self._on_status,
                                      qos.FAULT_STATUS)
             self.answered = 0
@@ -128,8 +132,12 @@ def make_node(argv: Sequence[str]):
                 self._answer(odom, None)
 
         def _offer(self, kind: str, msg) -> None:
-            """A message of the tick it is stamped with: answer once all three are in."""
-            t_ns = msg.stamp_ns if kind == "odom" else conv.stamp_ns(msg.header.stamp)
+            """A message of the tick it is stamped with (the odometry's fields, or a
+            serialized JointState): answer once all three are in."""
+            if kind == "odom":
+                t_ns = msg.stamp_ns
+            else:
+                t_ns, msg = _joint_state(msg)
             got = self.pending.setdefault(t_ns, {})
             got[kind] = msg
             if len(got) < 3:
@@ -162,6 +170,18 @@ def make_node(argv: Sequence[str]):
             self.pub_torque.publish(wire.wrench_stamped_cdr(
                 odom.stamp_ns, names.FRAME_BODY, (0.0, 0.0, 0.0), torque.tolist()))
             self.answered += 1
+
+    def _joint_state(data: bytes):
+        """(stamp ns, the message) of a serialized JointState: its fields as
+        `msgs_util.wire` reads them (names, position, velocity: what
+        `conversions.joint_values` takes), rclpy's deserialization if not plain CDR."""
+        fields = wire.joint_state_from_cdr(data)
+        if fields is None:
+            msg = deserialize_message(data, JointState)
+            return conv.stamp_ns(msg.header.stamp), msg
+        stamp_ns, _frame, joint_names, position, velocity, effort = fields
+        return stamp_ns, SimpleNamespace(name=joint_names, position=position,
+                                         velocity=velocity, effort=effort)
 
     return ControllerNode()
 
