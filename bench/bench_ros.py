@@ -1,7 +1,7 @@
 """Benchmark: Case E, batch vs the ROS service in lockstep (with the recorder), same run.
 
     python bench/bench_ros.py [--duration 100] [--case E] [--control-period S]
-                              [--no-composed] [--compare-executors] [--compare-plain]
+                              [--no-composed] [--no-separate] [--compare-executors] [--compare-plain]
                               [--compare-no-intra]
                               [--sim-param NAME:=VALUE] [--no-recorder-run]
                               [--threads] [--py-spy DIR]
@@ -256,6 +256,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=20.0, help="publish_rate_hz")
     ap.add_argument("--no-composed", action="store_true",
                     help="skip the composed run (esail launch --composed)")
+    ap.add_argument("--no-separate", action="store_true",
+                    help="no run of the three processes (the composed run alone)")
     ap.add_argument("--compare-executors", action="store_true")
     ap.add_argument("--compare-no-intra", action="store_true",
                     help="also composed with every message over DDS (-p intra_process:=false)")
@@ -306,8 +308,9 @@ def main(argv: list[str] | None = None) -> int:
                 args.case, args.duration, work, "events", sim_params=sim,
                 label="composed_dds", composed=True,
                 composed_args=["-p", "intra_process:=false"], **common)
-        runs["separate"] = run_ros(args.case, args.duration, work, "events", sim_params=sim,
-                                   label="separate", **common)
+        if not args.no_separate:
+            runs["separate"] = run_ros(args.case, args.duration, work, "events",
+                                       sim_params=sim, label="separate", **common)
         if args.compare_plain:
             runs["separate, plain (predict_commands false)"] = run_ros(
                 args.case, args.duration, work, "events", label="plain",

@@ -148,24 +148,21 @@ class Snapshot:
 
 def _copy_memory_into(memory: NewtonMemory, spare: NewtonMemory | None) -> NewtonMemory:
     """`copy_memory(memory)`, written into the arrays of ``spare`` (the memory an adopted
-    fork replaced) when they have the same shapes and types: a lockstep run's forks then
-    hold one of two NewtonMemory objects, whose types the integrator's entries keep
+    fork replaced) when it has the same node layout: a lockstep run's forks then hold one
+    of two NewtonMemory objects, whose types the integrator's entries keep
     (`ResolvedCall`'s held fingerprints; a new object costs its fingerprint, ~90 us a
-    period in the worker, holding the GIL)."""
-    if spare is None:
+    period in the worker, holding the GIL). Both come from `allocate_memory` or
+    `copy_memory` of one simulation (C-contiguous arrays of its dtypes, shapes set by
+    its stages, tethers and node count), so the node count decides."""
+    if spare is None or spare.Ua_prev.shape != memory.Ua_prev.shape:
         return copy_memory(memory)
-    pairs = []
+    copy = np.copyto
     for a, b in zip(memory, spare, strict=True):
-        if isinstance(a, tuple):
-            pairs.extend(zip(a, b, strict=True))
-        else:
-            pairs.append((a, b))
-    for a, b in pairs:
-        if a.shape != b.shape or a.dtype != b.dtype or not b.flags.c_contiguous \
-                or not a.flags.c_contiguous:
-            return copy_memory(memory)
-    for a, b in pairs:
-        np.copyto(b, a)
+        if type(a) is np.ndarray:
+            copy(b, a)
+        else:  # a Factorization
+            for x, y in zip(a, b, strict=True):
+                copy(y, x)
     return spare
 
 
