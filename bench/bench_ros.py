@@ -1,8 +1,8 @@
 """Benchmark: Case E, batch vs the ROS service in lockstep (with the recorder), same run.
 
     python bench/bench_ros.py [--duration 100] [--case E] [--control-period S]
-                              [--no-composed] [--no-separate] [--compare-executors] [--compare-plain]
-                              [--compare-no-intra]
+                              [--no-composed] [--no-separate] [--compare-executors]
+                              [--compare-plain] [--compare-no-intra]
                               [--sim-param NAME:=VALUE] [--no-recorder-run]
                               [--threads] [--py-spy DIR]
 
