@@ -81,9 +81,16 @@ _INTRA = re.compile(r"(\d+) delivered in-process, (\d+) of the publishes also on
 
 
 @pytest.mark.timeout(200)
-def test_composed_run_is_complete_and_equals_the_sampled_batch_run(tmp_path):
+@pytest.mark.parametrize("thrust_law", ["constant", "feedback"])
+def test_composed_run_is_complete_and_equals_the_sampled_batch_run(tmp_path, thrust_law):
+    """With the feedback thrust law the controller's libration and reels of every tick
+    come in-process too (case D, whose tethers the law drives)."""
     duration_s = 0.2
-    params_file = short_params(tmp_path, shared={"dt_s": 0.005, "end_time_s": duration_s})
+    if thrust_law == "feedback":
+        params_file = short_params(tmp_path, "case_D_feedback", case="D", shared={
+            "thrust_law": "feedback", "dt_s": 0.002, "end_time_s": duration_s})
+    else:
+        params_file = short_params(tmp_path, shared={"dt_s": 0.005, "end_time_s": duration_s})
     bag = tmp_path / "composed.mcap"
     logs = tmp_path / "logs"
     proc = subprocess.run(
@@ -102,6 +109,8 @@ def test_composed_run_is_complete_and_equals_the_sampled_batch_run(tmp_path):
     assert intra is not None, log
     ref = _reference(params_file)
     assert int(intra[1]) >= 2 * len(ref) + 4 * (len(ref) - 1) + len(ref), intra[0]
+    if thrust_law == "feedback":  # every period integrated ahead on the right commands
+        assert re.search(r"(\d+) adopted, 0 redone", log), log
 
     rec = _recording(bag)
     # every tick's state and both commands, from t = 0 (the start gate held in one
