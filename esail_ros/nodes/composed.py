@@ -8,7 +8,9 @@ are unchanged), so a composed run records and computes what three processes do. 
 serialized messages they publish to each other are delivered in-process
 (`esail_ros.nodes.intra`, as rclcpp's intra-process communication), and on DDS only when
 a subscriber outside the process has matched; ``-p intra_process:=false`` sends
-everything over DDS instead. Parameters: one command line for the three, so qualify
+everything over DDS instead. With intra-process delivery the simulator's
+``predict_commands`` is false unless the command line sets it (`simulator_overrides`).
+Parameters: one command line for the three, so qualify
 node-specific ones (``-p esail_simulator:name:=v``). Exit codes as for each node: 0 after
 a stop, 2 on a bad parameter.
 """
@@ -18,6 +20,8 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Sequence
+
+from msgs_util import names
 
 from . import init_ros, make_executor, p_overrides_from_argv, spin_until
 from .intra import IntraProcess
@@ -31,6 +35,21 @@ def intra_process_enabled(argv: Sequence[str]) -> bool:
     """``-p intra_process:=BOOL`` of the command line (default true)."""
     value = p_overrides_from_argv(argv, "esail_composed").get("intra_process", True)
     return value is not False
+
+
+def simulator_overrides(argv: Sequence[str]) -> dict[str, object]:
+    """With intra-process delivery the simulator integrates no period ahead
+    (``predict_commands`` false, over the case file's true) unless the command line sets
+    it (``-p esail_simulator:predict_commands:=true``): the commands come back in this
+    thread, right after the odometry, so only the rest of the tick's node work could
+    overlap the period, and the fork, the prediction and the thread hand-offs cost more
+    (Case E 50 s, load 2.5-2.7, two runs each: 5.97-6.04 s wall and 1126-1198 us CPU a
+    tick with it, 3.75-4.56 s and 714-846 us without)."""
+    if not intra_process_enabled(argv):
+        return {}
+    if "predict_commands" in p_overrides_from_argv(argv, names.SIMULATOR_NODE):
+        return {}
+    return {"predict_commands": False}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -55,7 +74,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             # the recorder first: the simulator's start gate waits for it anyway
             nodes["recorder"] = recorder.make_node(args)
             nodes["controller"] = controller.make_node(args)
-            nodes["simulator"] = simulator.make_node(args)
+            nodes["simulator"] = simulator.make_node(args, simulator_overrides(args))
         except (ParameterError, ValueError, OSError) as exc:
             print(f"esail-composed: {exc}", file=sys.stderr)
             return 2

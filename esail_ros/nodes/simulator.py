@@ -112,10 +112,11 @@ class SimulatorNode(Node):
     Raises `ParameterError` on a bad parameter.
     """
 
-    def __init__(self, argv: Sequence[str]) -> None:
+    def __init__(self, argv: Sequence[str], overrides: dict[str, object] | None = None) -> None:
         bare, notes = bare_name_overrides(argv, names.SIMULATOR_NODE, names.DEFAULT_NAMESPACE)
+        # ``overrides``: values the process sets over the parameter files (composed mode)
         super().__init__(names.SIMULATOR_NODE, namespace=names.DEFAULT_NAMESPACE,
-                         parameter_overrides=ros_parameters(bare))
+                         parameter_overrides=ros_parameters({**bare, **(overrides or {})}))
         log_bare_name_notes(self, notes)
         self._ignore_use_sim_time()
         self._values = declare_node_parameters(self, NODE_PARAMETERS)
@@ -819,9 +820,11 @@ def _qos_words(profile) -> str:
     return f"{profile.reliability.name.lower()}, {profile.durability.name.lower()}"
 
 
-def make_node(argv: Sequence[str]) -> SimulatorNode:
-    """Build the simulator node (rclpy must be initialised). Raises ParameterError."""
-    return SimulatorNode(argv)
+def make_node(argv: Sequence[str], overrides: dict[str, object] | None = None
+              ) -> SimulatorNode:
+    """Build the simulator node (rclpy must be initialised). Raises ParameterError.
+    ``overrides``: parameter values set over the files' (`SimulatorNode`)."""
+    return SimulatorNode(argv, overrides)
 
 
 def _after_stop(node: SimulatorNode, stop) -> int:

@@ -81,10 +81,16 @@ _INTRA = re.compile(r"(\d+) delivered in-process, (\d+) of the publishes also on
 
 
 @pytest.mark.timeout(200)
-@pytest.mark.parametrize("thrust_law", ["constant", "feedback"])
-def test_composed_run_is_complete_and_equals_the_sampled_batch_run(tmp_path, thrust_law):
+@pytest.mark.parametrize("thrust_law,ahead", [("constant", False), ("feedback", False),
+                                              ("constant", True), ("feedback", True)])
+def test_composed_run_is_complete_and_equals_the_sampled_batch_run(tmp_path, thrust_law,
+                                                                   ahead):
     """With the feedback thrust law the controller's libration and reels of every tick
-    come in-process too (case D, whose tethers the law drives)."""
+    come in-process too (case D, whose tethers the law drives). ``ahead``: the composed
+    process run directly with ``predict_commands:=true`` (esail launch --composed runs it
+    false): every period integrated ahead is adopted."""
+    from esail_ros.ros_tools.launch import composed_command
+
     duration_s = 0.2
     if thrust_law == "feedback":
         params_file = short_params(tmp_path, "case_D_feedback", case="D", shared={
@@ -93,24 +99,37 @@ def test_composed_run_is_complete_and_equals_the_sampled_batch_run(tmp_path, thr
         params_file = short_params(tmp_path, shared={"dt_s": 0.005, "end_time_s": duration_s})
     bag = tmp_path / "composed.mcap"
     logs = tmp_path / "logs"
-    proc = subprocess.run(
-        [sys.executable, "-m", "esail_ros.ros_tools.launch", str(params_file), "--composed",
-         "--out", str(bag), "--quiet", "--log-dir", str(logs)],
-        env=ros_env(), text=True, capture_output=True, timeout=180, cwd=tmp_path)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "end_time" in proc.stdout
+    if ahead:
+        logs.mkdir()
+        with (logs / "simulator.log").open("w") as out:
+            proc = subprocess.run(composed_command(str(params_file), {
+                "recorder": [f"output:={bag}"],
+                "simulator": ["wait_for_subscribers:=true", "predict_commands:=true"]}),
+                env=ros_env(), stdout=out, stderr=subprocess.STDOUT, timeout=180,
+                cwd=tmp_path)
+        assert proc.returncode == 0, (logs / "simulator.log").read_text()
+    else:
+        proc = subprocess.run(
+            [sys.executable, "-m", "esail_ros.ros_tools.launch", str(params_file),
+             "--composed", "--out", str(bag), "--quiet", "--log-dir", str(logs)],
+            env=ros_env(), text=True, capture_output=True, timeout=180, cwd=tmp_path)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        assert "end_time" in proc.stdout
     log = (logs / "simulator.log").read_text()
     for node in (names.SIMULATOR_NODE, names.CONTROLLER_NODE, names.RECORDER_NODE):
         assert f"[esail.{node}]" in log, log  # one process, three nodes
     assert not (logs / "controller.log").exists()
+    ahead_counts = re.search(r"periods integrated ahead: (\d+) adopted, (\d+) redone", log)
+    assert ahead_counts is not None, log
     # the per-tick messages went in-process: odometry to the controller and the recorder,
     # both commands to the simulator and the recorder, /clock to the recorder
     intra = _INTRA.search(log)
     assert intra is not None, log
     ref = _reference(params_file)
     assert int(intra[1]) >= 2 * len(ref) + 4 * (len(ref) - 1) + len(ref), intra[0]
-    if thrust_law == "feedback":  # every period integrated ahead on the right commands
-        assert re.search(r"(\d+) adopted, 0 redone", log), log
+    # integrated ahead: every period, on the right commands; else none
+    assert ahead_counts.groups() == ((str(len(ref) - 1), "0") if ahead else ("0", "0")), \
+        ahead_counts[0]
 
     rec = _recording(bag)
     # every tick's state and both commands, from t = 0 (the start gate held in one
