@@ -37,8 +37,10 @@ from collections.abc import Callable
 from msgs_util import qos
 
 #: Longest a drain of the in-process queue runs before the executor gets its turn (timers,
-#: services, DDS messages), wall s.
-DRAIN_SLICE_S = 0.02
+#: services, DDS messages), wall s: the latency they may see (the watchdog's period). A
+#: turn of the EventsExecutor with nothing to wait for costs 120 us wall, 70 us CPU, and
+#: more under load (0.8 ms a turn in a composed Case E run at load 2-3, py-spy).
+DRAIN_SLICE_S = 0.05
 #: Messages per subscription remembered as "also sent on DDS", waiting for their DDS copy
 #: (a copy that never comes, e.g. not matched yet, ages out).
 PENDING_MAX = 4096
