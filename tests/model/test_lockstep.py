@@ -161,6 +161,47 @@ def test_fork_leaves_the_original_untouched(params):
         sim.adopt(Simulation(params.replace(dt_s=0.01), control="external"))
 
 
+def test_a_fork_after_adopt_reuses_the_replaced_memory_and_equals_a_copy(params):
+    """The fork writes Newton's memory into the one `adopt` replaced (one of two objects
+    from then on): its values are those of a fresh copy, bit for bit, and advancing the
+    fork leaves the original's memory as it was; after a division (another node count)
+    the replaced memory does not fit and the fork gets a new one."""
+    from esail_ros.integrator.gauss import copy_memory
+
+    sim = Simulation(params, control="external")
+    sim.advance()
+    first = sim.fork()
+    first.advance()
+    replaced = sim._memory
+    sim.adopt(first)
+    fork = sim.fork()
+    assert fork._memory is replaced
+    fresh = Simulation(params, control="external")
+    fresh._memory = copy_memory(sim._memory)
+    for name in Simulation.EVOLVING:
+        setattr(fresh, name, getattr(fork, name) if name != "_memory" else fresh._memory)
+    assert same_state(fork, fresh)
+    before = copy_memory(sim._memory)
+    fork.advance()
+    twin = Simulation(params, control="external")
+    for name in Simulation.EVOLVING:
+        setattr(twin, name, getattr(sim, name))
+    twin._memory = before
+    assert same_state(sim, twin)  # the original's memory untouched by the fork's period
+    # through the first division: the replaced memory is of the old layout
+    nodes = sim.state.x.shape[0]
+    while sim.state.x.shape[0] == nodes and not sim.finished:
+        ahead = sim.fork()
+        ahead.advance()
+        old = sim._memory
+        sim.adopt(ahead)
+    assert sim.state.x.shape[0] != nodes
+    assert sim._spare_memory is old and old.Ua_prev.shape != sim._memory.Ua_prev.shape
+    after = sim.fork()
+    assert after._memory is not old
+    assert after._memory.Ua_prev.shape == sim._memory.Ua_prev.shape
+
+
 def test_tick_commands_match_by_stamp():
     cmds = TickCommands()
     cmds.new_tick(10_000_000)
