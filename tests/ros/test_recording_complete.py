@@ -120,7 +120,10 @@ def test_a_stranger_at_start_up_costs_the_recording_nothing(tmp_path, procs, pee
 
 
 @pytest.mark.timeout(240)
-def test_the_first_jam_sent_with_the_tool_is_in_the_recording(tmp_path, procs, peer):
+@pytest.mark.parametrize("mode", ["separate", "composed"])
+def test_the_first_jam_sent_with_the_tool_is_in_the_recording(tmp_path, procs, peer, mode):
+    """Composed too: the jams come over DDS from the tool while the per-tick messages go
+    in-process (and to DDS for this test's odometry subscriber)."""
     import subprocess
     import sys
 
@@ -132,11 +135,18 @@ def test_the_first_jam_sent_with_the_tool_is_in_the_recording(tmp_path, procs, p
     bag = tmp_path / "run.mcap"
     odom: list = []
     peer.node.create_subscription(Odometry, names.HUB_ODOM, odom.append, 10)
-    procs.node("recorder", "recorder", params_file, f"output:={bag}")
-    procs.node("controller", "controller", params_file)
-    procs.node("simulator", "simulator", params_file, "wait_for_subscribers:=true")
+    if mode == "composed":
+        procs.start("composed", "esail_ros.nodes.composed", "--ros-args", "--params-file",
+                    str(params_file), "-p", f"esail_recorder:output:={bag}",
+                    "-p", "esail_simulator:wait_for_subscribers:=true")
+        main = "composed"
+    else:
+        procs.node("recorder", "recorder", params_file, f"output:={bag}")
+        procs.node("controller", "controller", params_file)
+        procs.node("simulator", "simulator", params_file, "wait_for_subscribers:=true")
+        main = "simulator"
     assert peer.spin(150, lambda: odom and odom[-1].header.stamp.nanosec >= 100_000_000), \
-        procs.log("simulator")
+        procs.log(main)
     sent = []
     for tether in ("1", "2"):
         tool = subprocess.Popen([sys.executable, "-m", "esail_ros.ros_tools.jam", tether],
@@ -146,9 +156,12 @@ def test_the_first_jam_sent_with_the_tool_is_in_the_recording(tmp_path, procs, p
         out, _ = tool.communicate(timeout=10)
         assert tool.returncode == 0, out
         sent.append(int(tether))
-    procs.stop("simulator")
-    procs.stop("controller")
-    assert procs.stop("recorder", signal.SIGTERM) == 0, procs.log("recorder")
+    if mode == "composed":
+        assert procs.stop("composed", signal.SIGTERM) == 0, procs.log("composed")
+    else:
+        procs.stop("simulator")
+        procs.stop("controller")
+        assert procs.stop("recorder", signal.SIGTERM) == 0, procs.log("recorder")
     with bag.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         jams = [dec.data for _s, _c, _m, dec in
