@@ -167,7 +167,11 @@ class IntraProcess:
         out = _LocalPublisher(pub.qos_profile)
         self._pubs.setdefault(topic, []).append(out)
         self._changed(topic)
-        dds_publish, count = pub.publish, pub.get_subscription_count
+        dds_publish = pub.publish
+        # the rclpy handle's own calls, without the context manager that guards them
+        # against a destruction from another thread (3 of the 4 us of a count, 3.5 of
+        # the 7.7 of a raw publish): these publishers outlive the spin loop
+        count, publish_raw = pub.handle.get_subscription_count, pub.handle.publish_raw
         queue, settle_until = self._queue, self._settle_until
 
         def publish(msg) -> None:
@@ -188,7 +192,7 @@ class IntraProcess:
                 for s in local:
                     s.sent_on_dds(msg)
                 self.also_on_dds += 1
-                dds_publish(msg)
+                publish_raw(msg)
 
         pub.publish = publish
 
