@@ -13,12 +13,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ..model.dense import array3, mm, mv3, sub3
+from ..model.dense import array3, mm3_into, mv3, sub3
 from ..model.frames import (
-    axis_angle_rotation,
-    euler_from_rotation,
-    kinematic_matrix,
-    kinematic_matrix_inverse_rate,
+    axis_angle_rotation_into,
+    euler_from_rotation_into,
+    kinematic_matrix_into,
+    kinematic_matrix_inverse_rate_into,
 )
 from ..model.gravity import gravity_gradient_torque_body
 
@@ -52,19 +52,41 @@ class PDLaw(NamedTuple):
 def desired_attitude(t, Rd0, omega_d):
     """Θ_d(t), Θ̇_d(t), Θ̈_d(t) (arrays) for a constant desired body rate ω_d from
     R_d(0) = Rd0."""
+    out = np.empty(9)
+    desired_attitude_into(out, t, Rd0, omega_d, np.empty((4, 3, 3)))
+    return out[0:3], out[3:6], out[6:9]
+
+
+@njit(cache=True, inline="always")
+def desired_attitude_into(out, t, Rd0, omega_d, m):
+    """out[0:9] = Θ_d(t), Θ̇_d(t), Θ̈_d(t) (see desired_attitude), with m a (4, 3, 3)
+    scratch: no allocation (the kernels call it at every stage of a step with continuous
+    control). The same operations, in the same order, as the matrix expressions
+
+        R_d = R_d(0) R(ω_d/|ω_d|, |ω_d| t),  Θ_d = Θ(R_d),  Θ̇_d = J(Θ_d) ω_d,
+        Θ̈_d = −J J̇₁ J ω_d   (J̇₁ for the rates Θ̇_d)
+
+    summed as dense.mm does (from 0.0, over the inner index in order)."""
     wn = np.sqrt(omega_d[0] ** 2 + omega_d[1] ** 2 + omega_d[2] ** 2)
+    Rd = Rd0
     if wn > 0.0:
-        axis = omega_d / wn
-        Rd = mm(Rd0, axis_angle_rotation(axis, wn * t))
-    else:
-        Rd = Rd0.copy()
-    th_d = euler_from_rotation(Rd)
-    J = kinematic_matrix(th_d)
-    thd_d = array3(mv3(J, omega_d))
-    J1dot = kinematic_matrix_inverse_rate(th_d, thd_d)
-    Jdot = -mm(mm(J, J1dot), J)
-    thdd_d = array3(mv3(Jdot, omega_d))
-    return th_d, thd_d, thdd_d
+        axis = (omega_d[0] / wn, omega_d[1] / wn, omega_d[2] / wn)
+        Ra, Rd = m[0], m[1]
+        axis_angle_rotation_into(Ra, axis, wn * t)
+        mm3_into(Rd, Rd0, Ra)
+    th_d = out[0:3]
+    euler_from_rotation_into(th_d, Rd)
+    J, J1dot, P = m[0], m[2], m[3]
+    kinematic_matrix_into(J, th_d)
+    thd = mv3(J, omega_d)
+    for k in range(3):
+        out[3 + k] = thd[k]
+    kinematic_matrix_inverse_rate_into(J1dot, th_d, out[3:6])
+    mm3_into(P, J, J1dot)
+    mm3_into(m[1], P, J)  # −Jdot
+    Q = m[1]
+    for r in range(3):
+        out[6 + r] = (-Q[r, 0]) * omega_d[0] + (-Q[r, 1]) * omega_d[1] + (-Q[r, 2]) * omega_d[2]
 
 
 @njit(cache=True)
@@ -120,27 +142,27 @@ def pd_net_torque(euler, omega, th_d, thd_d, thdd_d, kp, kd, H):
             t2 + H[2, 0] * q0 + H[2, 1] * q1 + H[2, 2] * q2 + (w0 * h1 - w1 * h0))
 
 
-@njit(cache=True)
-def pd_net_torque_jacobian(euler, omega, th_d, thd_d, thdd_d, kp, kd, H):
-    """∂(τ_c + M_g)/∂Θ and ∂/∂ω (3×3 each) by complex step: exact to rounding."""
+@njit(cache=True, inline="always")
+def pd_net_torque_jacobian_sub(dTh, dOm, euler, omega, th_d, thd_d, thdd_d, kp, kd, H):
+    """dTh −= ∂(τ_c + M_g)/∂Θ and dOm −= ∂(τ_c + M_g)/∂ω (3×3 views, in place) by
+    complex step: exact to rounding. The perturbed arguments are tuples (no allocation:
+    it runs at every stage of every Jacobian evaluation)."""
     h = 1e-30
-    dTh = np.zeros((3, 3))
-    dOm = np.zeros((3, 3))
-    ec = euler.astype(np.complex128)
-    oc = omega.astype(np.complex128)
-    thc = th_d.astype(np.complex128)
+    pert = 1j * h
+    ec = (complex(euler[0]), complex(euler[1]), complex(euler[2]))
+    oc = (complex(omega[0]), complex(omega[1]), complex(omega[2]))
+    thc = (complex(th_d[0]), complex(th_d[1]), complex(th_d[2]))
     for k in range(3):
-        e1 = ec.copy()
-        e1[k] += 1j * h
+        e1 = (ec[0] + pert if k == 0 else ec[0], ec[1] + pert if k == 1 else ec[1],
+              ec[2] + pert if k == 2 else ec[2])
         f = pd_net_torque(e1, oc, thc, thd_d, thdd_d, kp, kd, H)
         for r in range(3):
-            dTh[r, k] = f[r].imag / h
-        o1 = oc.copy()
-        o1[k] += 1j * h
+            dTh[r, k] -= f[r].imag / h
+        o1 = (oc[0] + pert if k == 0 else oc[0], oc[1] + pert if k == 1 else oc[1],
+              oc[2] + pert if k == 2 else oc[2])
         f = pd_net_torque(ec, o1, thc, thd_d, thdd_d, kp, kd, H)
         for r in range(3):
-            dOm[r, k] = f[r].imag / h
-    return dTh, dOm
+            dOm[r, k] -= f[r].imag / h
 
 
 @njit(cache=True)

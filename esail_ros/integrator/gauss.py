@@ -27,8 +27,8 @@ from numba import njit
 
 from ..control.pd import PDLaw, pd_control_torque
 from ..control.thrust import FeedbackThrust, feedback_thrust_from_state
-from ..model.dense import cross3, mtv3, mv3, sub3
-from ..model.frames import rotation_b2g
+from ..model.dense import cross3, mtv3_rows, mv3, mv3_rows, sub3
+from ..model.frames import rotation_b2g_rows
 from ..model.kernels import (
     STATUS_DIVIDE,
     STATUS_FAILED,
@@ -205,11 +205,11 @@ def _rms(res_a, res_h, node_start, node_count):
 @njit(cache=True)
 def libration_exceeds(model, hub, x, node_start, node_count):
     """True if any tether's in-plane or out-of-plane libration exceeds model.wrap_rad."""
-    R = rotation_b2g(hub[6:9])
+    R = rotation_b2g_rows(hub[6:9])  # tuples: no allocation
     for jt in range(node_start.shape[0]):
         n1 = node_start[jt]
         nt = n1 + node_count[jt] - 1
-        Ra = mv3(model.anchor_frames[jt], mtv3(R, sub3(x[nt], x[n1])))
+        Ra = mv3(model.anchor_frames[jt], mtv3_rows(R, sub3(x[nt], x[n1])))
         alpha = np.arctan2(Ra[1], Ra[0])
         rho = Ra[0] * np.cos(alpha) + Ra[1] * np.sin(alpha)
         beta = np.arctan2(Ra[2], rho)
@@ -264,15 +264,15 @@ def _accept(tab, state, dt):
 
 @njit(cache=True)
 def _place_moving_nodes(model, state, dt):
-    R = rotation_b2g(state.hub[6:9])
+    R = rotation_b2g_rows(state.hub[6:9])  # tuples: no allocation
     om = state.hub[9:12]
     x, v, p, pdot, node_start = state.x, state.v, state.p, state.pdot, state.node_start
     for jt in range(node_start.shape[0]):
         n1 = node_start[jt]
         p[n1] += pdot[jt] * dt
         r = model.anchor_body_m[jt]
-        x1 = mv3(R, r)
-        v1 = mv3(R, cross3(om, r))
+        x1 = mv3_rows(R, r)
+        v1 = mv3_rows(R, cross3(om, r))
         for k in range(3):
             x[n1, k] = x1[k]
             v[n1, k] = v1[k]

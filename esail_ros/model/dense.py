@@ -32,6 +32,23 @@ def mtv3(M, v):
 
 
 @njit(cache=True, inline="always")
+def mv3_rows(M, v):
+    """M v for a 3×3 matrix given as three row tuples (frames.rotation_b2g_rows), summed
+    as mv3."""
+    return (M[0][0] * v[0] + M[0][1] * v[1] + M[0][2] * v[2],
+            M[1][0] * v[0] + M[1][1] * v[1] + M[1][2] * v[2],
+            M[2][0] * v[0] + M[2][1] * v[1] + M[2][2] * v[2])
+
+
+@njit(cache=True, inline="always")
+def mtv3_rows(M, v):
+    """Mᵀ v for a 3×3 matrix given as three row tuples, summed as mtv3."""
+    return (M[0][0] * v[0] + M[1][0] * v[1] + M[2][0] * v[2],
+            M[0][1] * v[0] + M[1][1] * v[1] + M[2][1] * v[2],
+            M[0][2] * v[0] + M[1][2] * v[1] + M[2][2] * v[2])
+
+
+@njit(cache=True, inline="always")
 def cross3(a, b):
     """a × b, as a tuple."""
     return (a[1] * b[2] - a[2] * b[1],
@@ -76,6 +93,12 @@ def skew3(a):
     return S
 
 
+@njit(cache=True, inline="always")
+def skew3_rows(a):
+    """S(a) as three row tuples (no allocation), the entries of skew3."""
+    return ((0.0, -a[2], a[1]), (a[2], 0.0, -a[0]), (-a[1], a[0], 0.0))
+
+
 @njit(cache=True)
 def mm(A, B):
     """A B for small dense matrices (new array, dtype of A)."""
@@ -88,6 +111,18 @@ def mm(A, B):
             for j in range(p):
                 C[i, j] += a * B[l, j]
     return C
+
+
+@njit(cache=True, inline="always")
+def mm3_into(C, A, B):
+    """C = A B for 3×3 matrices, in place, summed as mm (from 0.0, l in order)."""
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = 0.0
+        for l in range(3):
+            a = A[i, l]
+            for j in range(3):
+                C[i, j] += a * B[l, j]
 
 
 @njit(cache=True)

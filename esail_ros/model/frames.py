@@ -25,19 +25,22 @@ def rotation_b2g(euler):
 @njit(cache=True)
 def rotation_b2g_into(R, euler):
     """R = T_b2g(Θ), in place (the kernels' form: no allocation)."""
+    rows = rotation_b2g_rows(euler)
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = rows[i][j]
+
+
+@njit(cache=True, inline="always")
+def rotation_b2g_rows(euler):
+    """T_b2g(Θ) as three row tuples (no allocation; `dense.mv3_rows` applies it)."""
     phi, theta, psi = euler[0], euler[1], euler[2]
     cf, sf = np.cos(phi), np.sin(phi)
     ct, st = np.cos(theta), np.sin(theta)
     cp, sp = np.cos(psi), np.sin(psi)
-    R[0, 0] = cp * ct
-    R[0, 1] = cp * st * sf - cf * sp
-    R[0, 2] = cf * cp * st + sf * sp
-    R[1, 0] = ct * sp
-    R[1, 1] = cf * cp + st * sf * sp
-    R[1, 2] = -cp * sf + cf * st * sp
-    R[2, 0] = -st
-    R[2, 1] = ct * sf
-    R[2, 2] = ct * cf
+    return ((cp * ct, cp * st * sf - cf * sp, cf * cp * st + sf * sp),
+            (ct * sp, cf * cp + st * sf * sp, -cp * sf + cf * st * sp),
+            (-st, ct * sf, ct * cf))
 
 
 @njit(cache=True)
@@ -93,18 +96,20 @@ def kinematic_matrix(euler):
 @njit(cache=True)
 def kinematic_matrix_into(J, euler):
     """J = J(Θ), in place (no allocation)."""
+    r0, r1, r2 = kinematic_matrix_rows(euler)
+    J[0, 0], J[0, 1], J[0, 2] = r0
+    J[1, 0], J[1, 1], J[1, 2] = r1
+    J[2, 0], J[2, 1], J[2, 2] = r2
+
+
+@njit(cache=True, inline="always")
+def kinematic_matrix_rows(euler):
+    """J(Θ) as three row tuples (no allocation; `dense.mv3_rows` applies it); the
+    constant entries are the floats 1.0 and 0.0."""
     phi, theta = euler[0], euler[1]
     cf, sf = np.cos(phi), np.sin(phi)
     ct, st = np.cos(theta), np.sin(theta)
-    J[0, 0] = 1.0
-    J[0, 1] = sf * st / ct
-    J[0, 2] = cf * st / ct
-    J[1, 0] = 0.0
-    J[1, 1] = cf
-    J[1, 2] = -sf
-    J[2, 0] = 0.0
-    J[2, 1] = sf / ct
-    J[2, 2] = cf / ct
+    return ((1.0, sf * st / ct, cf * st / ct), (0.0, cf, -sf), (0.0, sf / ct, cf / ct))
 
 
 @njit(cache=True)
@@ -126,23 +131,37 @@ def kinematic_matrix_inverse(euler):
 @njit(cache=True)
 def kinematic_matrix_inverse_rate(euler, euler_rate):
     """J̇₁ = dJ₁/dt for the Euler rates Θ̇, shape (3, 3)."""
+    D = np.empty((3, 3), dtype=euler.dtype)
+    kinematic_matrix_inverse_rate_into(D, euler, euler_rate)
+    return D
+
+
+@njit(cache=True)
+def kinematic_matrix_inverse_rate_into(D, euler, euler_rate):
+    """D = J̇₁ (see kinematic_matrix_inverse_rate), in place (no allocation)."""
     phi, theta = euler[0], euler[1]
     dphi, dtheta = euler_rate[0], euler_rate[1]
     cf, sf = np.cos(phi), np.sin(phi)
     ct, st = np.cos(theta), np.sin(theta)
-    D = np.zeros((3, 3), dtype=euler.dtype)
+    D[:] = 0.0
     D[0, 2] = -ct * dtheta
     D[1, 1] = -sf * dphi
     D[1, 2] = -st * sf * dtheta + ct * cf * dphi
     D[2, 1] = -cf * dphi
     D[2, 2] = -st * cf * dtheta - ct * sf * dphi
-    return D
 
 
 @njit(cache=True)
 def euler_from_rotation(R):
     """Z-Y-X Euler angles (φ, θ, ψ) of a rotation matrix, ψ in (−π, π]."""
     out = np.empty(3)
+    euler_from_rotation_into(out, R)
+    return out
+
+
+@njit(cache=True)
+def euler_from_rotation_into(out, R):
+    """out[0:3] = the Euler angles of R (see euler_from_rotation), no allocation."""
     s = -R[2, 0]
     if s > 1.0:
         s = 1.0
@@ -151,16 +170,22 @@ def euler_from_rotation(R):
     out[1] = np.arcsin(s)
     out[0] = np.arctan2(R[2, 1], R[2, 2])
     out[2] = np.arctan2(R[1, 0], R[0, 0])
-    return out
 
 
 @njit(cache=True)
 def axis_angle_rotation(axis_unit, angle_rad):
     """Rotation matrix of a right-handed rotation by angle about a unit axis (Rodrigues)."""
+    R = np.empty((3, 3))
+    axis_angle_rotation_into(R, axis_unit, angle_rad)
+    return R
+
+
+@njit(cache=True)
+def axis_angle_rotation_into(R, axis_unit, angle_rad):
+    """R = the rotation of axis_angle_rotation (axis an array or a tuple), in place."""
     kx, ky, kz = axis_unit[0], axis_unit[1], axis_unit[2]
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     v = 1.0 - c
-    R = np.empty((3, 3))
     R[0, 0] = c + kx * kx * v
     R[0, 1] = kx * ky * v - kz * s
     R[0, 2] = kx * kz * v + ky * s
@@ -170,7 +195,6 @@ def axis_angle_rotation(axis_unit, angle_rad):
     R[2, 0] = kz * kx * v - ky * s
     R[2, 1] = kz * ky * v + kx * s
     R[2, 2] = c + kz * kz * v
-    return R
 
 
 def wrap_to_pi(angle_rad):

@@ -37,11 +37,16 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from ..control.pd import PDLaw, desired_attitude, pd_net_torque, pd_net_torque_jacobian
-from .dense import add3, cross3, mm, mtv3, mv3, skew3, sub3
+from ..control.pd import (
+    PDLaw,
+    desired_attitude_into,
+    pd_net_torque,
+    pd_net_torque_jacobian_sub,
+)
+from .dense import add3, cross3, mm3_into, mtv3, mv3, mv3_rows, skew3_rows, sub3
 from .frames import (
-    kinematic_matrix,
     kinematic_matrix_into,
+    kinematic_matrix_rows,
     rotation_b2g_derivatives_into,
     rotation_b2g_into,
 )
@@ -207,6 +212,7 @@ class StageWork(NamedTuple):
     Gs: np.ndarray  # (s, 3, 3) tidal tensor per stage
     desired: np.ndarray  # (s, 9) Θ_d, Θ̇_d, Θ̈_d at the stage times desired_t_s
     desired_t_s: np.ndarray  # (s,) stage times of `desired` (NaN: none yet)
+    attitude_scratch: np.ndarray  # (4, 3, 3) for control.pd.desired_attitude_into
     dR: np.ndarray  # (3, 3, 3) ∂T_b2g/∂Θ of the current stage (with the Jacobian)
     p1: np.ndarray  # (m,) material coordinate of each tether's moving node at the stage
     Xs: np.ndarray  # (3,) hub position at the stage
@@ -263,8 +269,8 @@ def allocate_workspace(stages: int, node_total: int, tether_count: int) -> Works
                                Hh=z((9 * s, 9 * s))),
         stage=StageWork(xs=z((Nn, 3)), vs=z((Nn, 3)), acc=z((Nn, 3)), r_Vs=z(3),
                         Gs=z((s, 3, 3)), desired=z((s, 9)), desired_t_s=np.full(s, np.nan),
-                        dR=z((3, 3, 3)), p1=z(m), Xs=z(3), th=z(3), om=z(3), R=z((3, 3)),
-                        H=z((3, 3)), Jk=z((3, 3))),
+                        attitude_scratch=z((4, 3, 3)), dR=z((3, 3, 3)), p1=z(m), Xs=z(3),
+                        th=z(3), om=z(3), R=z((3, 3)), H=z((3, 3)), Jk=z((3, 3))),
         local=LocalDerivatives(
             Kd=z((s, Nn, 3, 3)), Ko=z((s, Nn, 3, 3)), Md=z((s, Nn)), Mo=z((s, Nn)),
             Cv2=z((s, Nn)), msum=z((s, Nn)), dRow_dTh=z((s, Nn, 3, 3)),
@@ -641,18 +647,6 @@ def _tether_rows(model, state, thrust_n, i, b, G, R, dR, om, Kom, ci_dt, r_Vs, w
     return torque_sum
 
 
-@njit(cache=True, inline="always")
-def _mm3(C, A, B):
-    """C = A B for 3×3 matrices, in place, summed in the order of dense.mm."""
-    for a_ in range(3):
-        for c_ in range(3):
-            C[a_, c_] = 0.0
-        for l_ in range(3):
-            f = A[a_, l_]
-            for c_ in range(3):
-                C[a_, c_] += f * B[l_, c_]
-
-
 @njit(cache=True)
 def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, kb, ev,
                                Maa, Mab, cxA, cxB, cvA, cvB, Lp, local):
@@ -715,7 +709,7 @@ def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, k
     Sr[2, 0] = -r[1]
     Sr[2, 1] = r[0]
     Sr[2, 2] = 0.0
-    _mm3(prod, R, Sr)
+    mm3_into(prod, R, Sr)
     for a_ in range(3):
         for c_ in range(3):
             dv1_dOm[a_, c_] = -prod[a_, c_]
@@ -725,12 +719,12 @@ def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, k
         for c_ in range(3):
             Wm[a_, c_] = om[a_] * r[c_] - 2.0 * r[a_] * om[c_]
         Wm[a_, a_] += wdr
-    _mm3(da1_dOm, R, Wm)
+    mm3_into(da1_dOm, R, Wm)
     da1_dKom = dv1_dOm
     # row B (node 2) against the hub through the moving node:
     # dRow_dTh += dB_dx1 dx1_dTh + cvB dv1_dTh + Mab da1_dTh,
     # dRow_dOm += cvB dv1_dOm + Mab da1_dOm, dRow_dKom += Mab da1_dKom
-    _mm3(prod, dB_dx1, dx1_dTh)
+    mm3_into(prod, dB_dx1, dx1_dTh)
     dRow_dTh, dRow_dOm, dRow_dKom = local.dRow_dTh, local.dRow_dOm, local.dRow_dKom
     for a_ in range(3):
         for c_ in range(3):
@@ -754,7 +748,7 @@ def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, k
     # dFa_dTh = dFa_dx1 dx1_dTh + dFa_dv1 dv1_dTh + dFa_da1 da1_dTh,
     # dFa_dOm = dFa_dv1 dv1_dOm + dFa_da1 da1_dOm, dFa_dKom = dFa_da1 da1_dKom,
     # dFh_dTh = dFa_dTh + ρA ṗ dv1_dTh, dFh_dOm = dFa_dOm + ρA ṗ dv1_dOm
-    _mm3(prod, dFa_dx1, dx1_dTh)
+    mm3_into(prod, dFa_dx1, dx1_dTh)
     rhoA_pd1 = rhoA * pd1
     for a_ in range(3):
         for c_ in range(3):
@@ -780,7 +774,7 @@ def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, k
         dHub_dv2[i, jt, a_, a_] -= dFa_dv2
         dHub_da2[i, jt, a_, a_] -= dFa_da2
         dHub_db[i, a_, a_] -= dFa_db
-    _mm3(prod, SrRt, dFa_dx2)  # the torque's derivative against node 2's position
+    mm3_into(prod, SrRt, dFa_dx2)  # the torque's derivative against node 2's position
     for a_ in range(3):
         for c_ in range(3):
             dHub_dx2[i, jt, 6 + a_, c_] -= prod[a_, c_]
@@ -794,15 +788,15 @@ def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, k
             dHub_dOm[i, a_, c_] -= dFh_dOm[a_, c_]
             dHub_dKom[i, a_, c_] -= dFa_dKom[a_, c_]
     # torque S(r) Rᵀ F_a; its dRᵀ/dΘ part is added once λ is complete
-    _mm3(prod, SrRt, dFa_dTh)
+    mm3_into(prod, SrRt, dFa_dTh)
     for a_ in range(3):
         for c_ in range(3):
             dHub_dTh[i, 6 + a_, c_] -= prod[a_, c_]
-    _mm3(prod, SrRt, dFa_dOm)
+    mm3_into(prod, SrRt, dFa_dOm)
     for a_ in range(3):
         for c_ in range(3):
             dHub_dOm[i, 6 + a_, c_] -= prod[a_, c_]
-    _mm3(prod, SrRt, dFa_dKom)
+    mm3_into(prod, SrRt, dFa_dKom)
     for a_ in range(3):
         for c_ in range(3):
             dHub_dKom[i, 6 + a_, c_] -= prod[a_, c_]
@@ -810,22 +804,21 @@ def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, k
 
 @njit(cache=True, inline="always")
 def _hub_rows(law, continuous_control, mu, i, ti, th, om, Xs, Kth, Kom, ms, H, torque_sum,
-              r_Vs, held_torque, want_jac, res_h, desired, desired_t_s, Jk, dHub_dTh, dHub_dOm,
-              dHub_db, dHub_dKom, dHub_dKth):
+              r_Vs, held_torque, want_jac, res_h, desired, desired_t_s, attitude_scratch, Jk,
+              dHub_dTh, dHub_dOm, dHub_db, dHub_dKom, dHub_dKth):
     """Hub rows of stage i: r_Vs (already holding m_s b − Σ F_h), r_Θ = K_Θ − J(Θ) ω and
     r_ω = H K_ω + ω × Hω − τ_c − M_g − Σ r × T_b2gᵀ F_a. (The arrays of StageWork and
     LocalDerivatives it uses, not the records: a record binds all its arrays.)"""
     Hom = mv3(H, om)
     r_om = sub3(add3(mv3(H, Kom), cross3(om, Hom)), torque_sum)
     if continuous_control:
-        th_d, thd_d, thdd_d = _desired_at_stage(law, i, ti, desired, desired_t_s)
+        th_d, thd_d, thdd_d = _desired_at_stage(law, i, ti, desired, desired_t_s,
+                                                 attitude_scratch)
         r_om = sub3(r_om, pd_net_torque(th, om, th_d, thd_d, thdd_d, law.kp, law.kd,
                                         law.inertia_kg_m2))
         if want_jac:
-            dTc, dOc = pd_net_torque_jacobian(th, om, th_d, thd_d, thdd_d, law.kp, law.kd,
-                                              law.inertia_kg_m2)
-            dHub_dTh[i, 6:9] -= dTc
-            dHub_dOm[i, 6:9] -= dOc
+            pd_net_torque_jacobian_sub(dHub_dTh[i, 6:9], dHub_dOm[i, 6:9], th, om, th_d,
+                                       thd_d, thdd_d, law.kp, law.kd, law.inertia_kg_m2)
     else:
         r_om = sub3(sub3(r_om, held_torque), gravity_gradient_torque_body(th, Xs, H, mu))
     kinematic_matrix_into(Jk, th)
@@ -838,42 +831,47 @@ def _hub_rows(law, continuous_control, mu, i, ti, th, om, Xs, Kth, Kom, ms, H, t
         for a_ in range(3):
             dHub_db[i, a_, a_] += ms
         dHub_dKom[i, 6:9] += H
-        # gyroscopic ∂(ω × Hω)/∂ω = S(ω) H − S(Hω)
-        dHub_dOm[i, 6:9] += mm(skew3(om), H) - skew3(np.array([Hom[0], Hom[1], Hom[2]]))
-        dHub_dTh[i, 3:6] -= _kinematic_rate_jacobian(th, om)
+        # gyroscopic ∂(ω × Hω)/∂ω = S(ω) H − S(Hω), summed as dense.mm (no allocation)
+        S_om = skew3_rows(om)
+        S_Hom = skew3_rows(Hom)
+        for a_ in range(3):
+            Sa, Sb = S_om[a_], S_Hom[a_]
+            for c_ in range(3):
+                acc = 0.0
+                for l_ in range(3):
+                    acc += Sa[l_] * H[l_, c_]
+                dHub_dOm[i, 6 + a_, c_] += acc - Sb[c_]
+        _kinematic_rate_jacobian_sub(dHub_dTh[i, 3:6], th, om)
         dHub_dOm[i, 3:6] -= Jk
         for a_ in range(3):
             dHub_dKth[i, 3 + a_, a_] = 1.0
 
 
 @njit(cache=True, inline="always")
-def _desired_at_stage(law, i, ti, desired, desired_t_s):
+def _desired_at_stage(law, i, ti, desired, desired_t_s, scratch):
     """Θ_d, Θ̇_d, Θ̈_d at stage time ti (s), cached per stage: every Newton iteration of a
-    step asks for the same stage times."""
+    step asks for the same stage times. scratch: (4, 3, 3), for desired_attitude_into."""
     d = desired[i]
     if desired_t_s[i] != ti:
-        th_d, thd_d, thdd_d = desired_attitude(ti, law.initial_rotation,
-                                               law.desired_omega_rad_s)
-        d[0:3] = th_d
-        d[3:6] = thd_d
-        d[6:9] = thdd_d
+        desired_attitude_into(d, ti, law.initial_rotation, law.desired_omega_rad_s, scratch)
         desired_t_s[i] = ti
     return d[0:3], d[3:6], d[6:9]
 
 
-@njit(cache=True)
-def _kinematic_rate_jacobian(euler, omega):
-    """∂(J(Θ) ω)/∂Θ by complex step (3×3)."""
+@njit(cache=True, inline="always")
+def _kinematic_rate_jacobian_sub(D, euler, omega):
+    """D −= ∂(J(Θ) ω)/∂Θ (3×3 view, in place) by complex step, on tuples (no
+    allocation)."""
     h = 1e-30
-    D = np.zeros((3, 3))
-    oc = omega.astype(np.complex128)
+    pert = 1j * h
+    ec = (complex(euler[0]), complex(euler[1]), complex(euler[2]))
+    oc = (complex(omega[0]), complex(omega[1]), complex(omega[2]))
     for k in range(3):
-        e1 = euler.astype(np.complex128)
-        e1[k] += 1j * h
-        f = mv3(kinematic_matrix(e1), oc)
+        e1 = (ec[0] + pert if k == 0 else ec[0], ec[1] + pert if k == 1 else ec[1],
+              ec[2] + pert if k == 2 else ec[2])
+        f = mv3_rows(kinematic_matrix_rows(e1), oc)
         for r in range(3):
-            D[r, k] = f[r].imag / h
-    return D
+            D[r, k] -= f[r].imag / h
 
 
 @njit(cache=True)
@@ -996,7 +994,8 @@ def assemble(setup, state, controls, t0, dt, want_jac, work):
                                   stage.acc, local)
         _hub_rows(law, setup.continuous_control, mu, i, ti, th, om, Xs, Uh[i, 3:6], Kom, ms,
                   H, torque_sum, r_Vs, controls.torque_body_nm, want_jac, res_h,
-                  stage.desired, stage.desired_t_s, stage.Jk, local.dHub_dTh,
+                  stage.desired, stage.desired_t_s, stage.attitude_scratch, stage.Jk,
+                  local.dHub_dTh,
                   local.dHub_dOm, local.dHub_db, local.dHub_dKom, local.dHub_dKth)
     if want_jac:
         _couple_stages(tab, state, dt, work.jacobian, local, stage.Gs)
