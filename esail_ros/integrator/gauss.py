@@ -15,7 +15,13 @@ to `jacobian_reuse_steps` steps, across calls and control periods (`NewtonMemory
 it); it is re-evaluated at the current iterate when an iteration contracts the residual
 by less than JACOBIAN_REFRESH_RATIO, for the step after one that needed more than two
 iterations, and whenever the step size changes. The predictor of a step's stage values
-is the linear extrapolation of the two previous steps' values.
+is the linear extrapolation of the two previous steps' values (adaptive steps, after a
+change of size: the last step's stage polynomial extrapolated).
+
+Adaptive steps also stop Newton on its increment (Hairer & Wanner, Solving ODEs II,
+IV.8): when η‖Δ‖ ≤ NEWTON_INCREMENT_TOLERANCE error scales, θ the contraction of the
+increments (carried from the last step for the first iteration) and η = θ/(1 − θ),
+where the tension law is smooth over the step (`_tension_regime`; docs/model.md §7).
 """
 
 from __future__ import annotations
@@ -56,6 +62,18 @@ from .events import first_transition
 from .sampling import sample_outputs
 
 JACOBIAN_REFRESH_RATIO = 0.1  # refresh the Jacobian when rms_new > ratio * rms_old
+#: adaptive steps: the Newton iteration also stops when its estimated remaining error
+#: η‖Δ‖ is at most this many error scales (‖·‖ the position effect of the increment Δ
+#: in units of atol_m + rtol · L, as the error estimate; η = θ/(1 − θ), θ the
+#: contraction; Hairer & Wanner IV.8, RADAU5's test). Far below RADAU5's √rtol: the
+#: iteration error has one sign step after step and adds up over the ~1e5 steps of a
+#: run (measured, Case J at 1e-3: tether 1's libration 3.6e-4° off the fine reference,
+#: 917 steps rejected by the estimate; at the residual test alone 5.4e-5°)
+NEWTON_INCREMENT_TOLERANCE = 1e-6
+#: the first iteration's η is the last one's to this power (RADAU5): it grows back
+#: towards 1 over the steps that stop after one iteration, so that θ is measured again
+CONTRACTION_DECAY = 0.8
+CONTRACTION_MIN = 1e-16
 DIVERGENCE_RATIO = 1e6  # give up when the residual grows this much over its start
 STATUS_END = 4  # advance_periods: the end time was reached
 #: an element "reached" L_max within this (m): adaptive steps land on the division time,
@@ -72,7 +90,7 @@ STEP_STATS = np.dtype([
     ("steps", np.int64),
     ("newton_iterations", np.int64),  # sum over steps
     ("newton_iterations_max", np.int64),
-    ("residual_max", np.float64),  # largest accepted final RMS residual
+    ("residual_max", np.float64),  # largest accepted final RMS residual (where evaluated)
     ("jacobian_evaluations", np.int64),
     ("steps_rejected", np.int64),  # adaptive steps and guard failures redone smaller
     ("dt_smallest_s", np.float64),  # smallest accepted step (0: none yet)
@@ -90,6 +108,9 @@ STEP_STATS = np.dtype([
     # adaptive: steps shortened to end on a slack–taut transition found inside them
     # (each costs the step that found it, solved and thrown away)
     ("events_located", np.int64),
+    # adaptive: the largest estimated iteration error η‖Δ‖ (error scales) of a step
+    # whose Newton iteration stopped on its increment (NEWTON_INCREMENT_TOLERANCE)
+    ("newton_increment_max", np.float64),
 ])
 
 #: Why a step failed (NewtonMemory.fail_reason), for the stop reason's detail.
@@ -129,6 +150,14 @@ class NewtonMemory(NamedTuple):
     fail_reason: np.ndarray  # (1,) int64 FAIL_* of the last failed step
     start_factorization: Factorization  # the mass matrix (equations at τ = 0), 1 stage
     start_age: np.ndarray  # (1,) int64 steps since start_factorization was evaluated
+    #: adaptive: η = θ/(1 − θ) of the last Newton iteration (θ its contraction of the
+    #: increments), for the increment test of the next step's first iteration
+    contraction: np.ndarray  # (1,)
+    #: adaptive: which elements (n → n + 1, at n) were taut at the start of the step at
+    #: whose predictor the factorization was evaluated, and whether none was about to
+    #: change (`_tension_regime`); the increment test needs the same regime
+    jacobian_taut: np.ndarray  # (Nn,) bool
+    jacobian_regime_ok: np.ndarray  # (1,) bool
 
 
 class StepWork(NamedTuple):
@@ -151,6 +180,7 @@ class StepWork(NamedTuple):
     p_save: np.ndarray
     hub_save: np.ndarray
     Ua_pred: np.ndarray  # (s, Nn, 3) the predictor of the step's stage accelerations
+    taut: np.ndarray  # (Nn,) bool: element n → n + 1 taut at the step's start
 
 
 def allocate_memory(stages: int, node_total: int, tether_count: int,
@@ -162,7 +192,8 @@ def allocate_memory(stages: int, node_total: int, tether_count: int,
                         np.zeros((stages, 9)), np.zeros(1), np.zeros(1),
                         np.zeros(1, dtype=np.int64),
                         allocate_factorization(1, node_total, tether_count),
-                        np.full(1, reuse_limit, dtype=np.int64))
+                        np.full(1, reuse_limit, dtype=np.int64), np.ones(1),
+                        np.zeros(node_total, dtype=np.bool_), np.zeros(1, dtype=np.bool_))
 
 
 def copy_memory(memory: NewtonMemory) -> NewtonMemory:
@@ -179,7 +210,8 @@ def allocate_step_work(stages: int, node_total: int, tether_count: int) -> StepW
                     z((s, Nn, 3)), z((s, 9)), z((s, Nn, 3)), z((s, 9)),
                     allocate_workspace(1, Nn, tether_count), allocate_solve_scratch(1, Nn),
                     z((1, Nn, 3)), z((1, 9)), z((1, Nn, 3)), z((1, 9)),
-                    z((Nn, 3)), z((Nn, 3)), z(Nn), z(12), z((s, Nn, 3)))
+                    z((Nn, 3)), z((Nn, 3)), z(Nn), z(12), z((s, Nn, 3)),
+                    np.zeros(Nn, dtype=np.bool_))
 
 
 @njit(cache=True)
@@ -285,12 +317,121 @@ def _same_step(a, b):
     return abs(a - b) <= 1e-9 * abs(b)
 
 
+@njit(cache=True, inline="always")
+def _extrapolate_stages(c, ratio, Ua_last, Uh_last, Ua, Uh):
+    """Ua, Uh at τ = 1 + ratio · c_j of the polynomial through (c_i, Ua_last[i]):
+    the stage predictor after a change of step size (ratio = new / last step)."""
+    s = c.shape[0]
+    Ua[:] = 0.0
+    Uh[:] = 0.0
+    for j in range(s):
+        tau = 1.0 + ratio * c[j]
+        for i in range(s):
+            w = 1.0
+            for m in range(s):
+                if m != i:
+                    w *= (tau - c[m]) / (c[i] - c[m])
+            Ua[j] += w * Ua_last[i]
+            Uh[j] += w * Uh_last[i]
+
+
+#: an element is "about to change" between taut and slack when its strain, extrapolated
+#: linearly over this many steps, changes sign
+REGIME_HORIZON_STEPS = 2.0
+
+
+@njit(cache=True)
+def _tension_regime(x, v, p, pdot, node_start, node_count, dt, taut):
+    """Each element's state at the start of a step, taut (ε > 0) or slack, into taut
+    (element n → n + 1 at n); True if none is about to change: ε + REGIME_HORIZON_STEPS ·
+    dt · ε̇ has the sign of ε (ε̇ from the node velocities and, for the variable-length
+    element, the reel rate)."""
+    smooth = True
+    for jt in range(node_start.shape[0]):
+        n1 = node_start[jt]
+        for n in range(n1, n1 + node_count[jt] - 1):
+            length_p = p[n + 1] - p[n]
+            eps, length, e0, e1, e2 = element_strain(x[n, 0], x[n, 1], x[n, 2], x[n + 1, 0],
+                                                     x[n + 1, 1], x[n + 1, 2], length_p)
+            length_rate = (e0 * (v[n + 1, 0] - v[n, 0]) + e1 * (v[n + 1, 1] - v[n, 1])
+                           + e2 * (v[n + 1, 2] - v[n, 2]))
+            length_p_rate = -pdot[jt] if n == n1 else 0.0
+            rate = (length_rate - (1.0 + eps) * length_p_rate) / length_p
+            is_taut = eps > 0.0
+            taut[n] = is_taut
+            if (eps + REGIME_HORIZON_STEPS * dt * rate > 0.0) != is_taut:
+                smooth = False
+    return smooth
+
+
+@njit(cache=True, inline="always")
+def _same_regime(taut, taut_then, node_start, node_count):
+    for jt in range(node_start.shape[0]):
+        n1 = node_start[jt]
+        for n in range(n1, n1 + node_count[jt] - 1):
+            if taut[n] != taut_then[n]:
+                return False
+    return True
+
+
+@njit(cache=True)
+def _increment_size(A, A2, du_a, du_h, p, node_start, node_count, sc, dt):
+    """The size of a Newton increment (du_a, du_h) in error scales, like the error
+    estimate's: the largest change of a stage position it makes, Δx_i = Δt² Σ_k (A²)_ik
+    Δa_k, over atol_m + rtol · L_j (nodes of tether j; the hub's position against the
+    longest tether), and of the hub's stage attitude, Δt Σ_k A_ik ΔΘ̇_k +
+    Δt² Σ_k (A²)_ik Δω̇_k, over atol_rad."""
+    s = A.shape[0]
+    h2 = dt * dt
+    size = 0.0
+    deployed_max = 0.0
+    for jt in range(node_start.shape[0]):
+        n1 = node_start[jt]
+        last = n1 + node_count[jt] - 1
+        deployed = p[last] - p[n1]
+        deployed_max = max(deployed_max, deployed)
+        scale = sc.atol_m + sc.rtol * deployed
+        for n in range(n1 + 1, last + 1):
+            for i in range(s):
+                d0 = 0.0
+                d1 = 0.0
+                d2 = 0.0
+                for k in range(s):
+                    w = h2 * A2[i, k]
+                    d0 += w * du_a[k, n, 0]
+                    d1 += w * du_a[k, n, 1]
+                    d2 += w * du_a[k, n, 2]
+                size = max(size, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / scale)
+    scale_hub = sc.atol_m + sc.rtol * deployed_max
+    for i in range(s):
+        x0 = 0.0
+        x1 = 0.0
+        x2 = 0.0
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for k in range(s):
+            w2 = h2 * A2[i, k]
+            w1 = dt * A[i, k]
+            x0 += w2 * du_h[k, 0]
+            x1 += w2 * du_h[k, 1]
+            x2 += w2 * du_h[k, 2]
+            a0 += w1 * du_h[k, 3] + w2 * du_h[k, 6]
+            a1 += w1 * du_h[k, 4] + w2 * du_h[k, 7]
+            a2 += w1 * du_h[k, 5] + w2 * du_h[k, 8]
+        size = max(size, np.sqrt(x0 * x0 + x1 * x1 + x2 * x2) / scale_hub,
+                   np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / sc.atol_rad)
+    return size
+
+
 @njit(cache=True)
 def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
     """Predict and solve one step's stage equations by simplified Newton.
 
-    Returns (converged, iterations, final RMS residual). The stage values before the
-    step are kept in work.Ua_save/Uh_save; on failure they are restored.
+    Returns (converged, iterations, final RMS residual, or minus the estimated
+    iteration error η‖Δ‖ when an adaptive step stopped on its increment). The stage
+    values before the step are kept in work.Ua_save/Uh_save; on failure they are
+    restored.
     """
     newton = setup.newton
     s = setup.tableau.A.shape[0]
@@ -304,7 +445,8 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
     factorization, scratch = memory.factorization, work.solve
     Ua_save[:] = Ua
     Uh_save[:] = Uh
-    if memory.has_previous[0] and (not setup.step_control.adaptive
+    adaptive = setup.step_control.adaptive
+    if memory.has_previous[0] and (not adaptive
                                    or _same_step(memory.previous_dt_s[0], dt)):
         # predictor: linear extrapolation of the stage values of the last two steps (of
         # equal size when adaptive; fixed steps keep it across a halving, as before)
@@ -314,12 +456,30 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
                     Ua[i, n, k] = 2.0 * Ua_save[i, n, k] - Ua_prev[i, n, k]
             for k in range(9):
                 Uh[i, k] = 2.0 * Uh_save[i, k] - Uh_prev[i, k]
+    elif adaptive and memory.has_previous[0]:
+        # after a change of size (adaptive): the last step's stage polynomial (the
+        # Lagrange interpolant of its stage values at c), extrapolated to this step's
+        # stage times t + c_j dt, i.e. τ = 1 + c_j dt / dt_prev of the last step
+        _extrapolate_stages(setup.tableau.c, dt / memory.previous_dt_s[0], Ua_save,
+                            Uh_save, Ua, Uh)
     if setup.step_control.guards and setup.step_control.predictor_distance_max > 0.0:
         work.Ua_pred[:] = Ua  # for the predictor–corrector guard
+    # adaptive: the increment test only where the tension law is smooth over the step,
+    # every element as taut or slack as at the factorization's step and none about to
+    # change (a Jacobian with the stiffness of an element that the iterate has slack
+    # makes the increments small while the iterate is not converged: measured, Case J's
+    # snatches)
+    increment_test = False
+    if adaptive:
+        increment_test = _tension_regime(state.x, state.v, state.p, state.pdot, node_start,
+                                         node_count, dt, work.taut)
     if (memory.jacobian_age[0] >= newton.jacobian_reuse_steps
             or not _same_step(memory.jacobian_dt_s[0], dt)):
         _refresh_jacobian(setup, state, controls, t, dt, memory, work, stats)  # + residual
         memory.jacobian_age[0] = 0
+        if adaptive:
+            memory.jacobian_taut[:] = work.taut
+            memory.jacobian_regime_ok[0] = increment_test
     else:
         assemble(setup, state, controls, t, dt, RESIDUAL_ONLY, work.assembly)
     memory.jacobian_age[0] += 1
@@ -327,6 +487,13 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
     rms_prev = rms0
     it = 0
     rms = rms0
+    if increment_test:
+        increment_test = memory.jacobian_regime_ok[0] and _same_regime(
+            work.taut, memory.jacobian_taut, node_start, node_count)
+    if adaptive and not increment_test:
+        memory.contraction[0] = 1.0  # measure θ again before a first-iteration stop
+    eta = 1.0
+    size_prev = 0.0
     while it < newton.max_iterations:
         solve(res_a, res_h, node_start, node_count, factorization, scratch, du_a, du_h)
         for jt in range(node_start.shape[0]):
@@ -339,9 +506,28 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
             for k in range(9):
                 Uh[i, k] -= du_h[i, k]
         it += 1
+        if increment_test:
+            # the increment test: the remaining error of the iterate is about
+            # η‖Δ‖, the contraction θ measured from the second iteration on and
+            # carried (decayed) from the last step for the first
+            size = _increment_size(setup.tableau.A, setup.tableau.A2, du_a, du_h,
+                                   state.p, node_start, node_count, setup.step_control, dt)
+            if it == 1:
+                eta = max(memory.contraction[0], CONTRACTION_MIN) ** CONTRACTION_DECAY
+            elif size < size_prev:
+                theta = size / size_prev
+                eta = theta / (1.0 - theta)
+            else:
+                eta = np.inf
+            size_prev = size
+            if eta * size <= NEWTON_INCREMENT_TOLERANCE:  # also rejects NaN
+                memory.contraction[0] = eta
+                return True, it, -eta * size  # < 0: stopped on the increment
         assemble(setup, state, controls, t, dt, RESIDUAL_ONLY, work.assembly)
         rms = _rms(res_a, res_h, node_start, node_count)
         if rms <= newton.tolerance:
+            if increment_test and np.isfinite(eta):
+                memory.contraction[0] = eta
             return True, it, rms
         if not np.isfinite(rms) or rms > DIVERGENCE_RATIO * max(rms0, newton.tolerance):
             break
@@ -350,6 +536,7 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
         if refresh:
             _refresh_jacobian(setup, state, controls, t, dt, memory, work, stats)
             memory.jacobian_age[0] = 1
+            memory.jacobian_regime_ok[0] = False  # evaluated at an iterate, not checked
     _reject_stages(setup, memory, work, state)
     return False, it, rms
 
@@ -507,11 +694,16 @@ def _guard_failure(sc, A2, model, state, x_save, p_save, Ua_pred, dt, energy_bef
 
 @njit(cache=True, inline="always")
 def _record_step(stats, it, rms, dt, err):
+    """rms: the final RMS residual, or minus the estimated iteration error η‖Δ‖ of a
+    step stopped on its increment (_solve_stages)."""
     st = stats[0]
     st.steps += 1
     st.newton_iterations += it
     st.newton_iterations_max = max(st.newton_iterations_max, it)
-    st.residual_max = max(st.residual_max, rms)
+    if rms >= 0.0:
+        st.residual_max = max(st.residual_max, rms)
+    else:
+        st.newton_increment_max = max(st.newton_increment_max, -rms)
     if st.dt_smallest_s == 0.0 or dt < st.dt_smallest_s:
         st.dt_smallest_s = dt
     st.error_max = max(st.error_max, err)
@@ -911,6 +1103,7 @@ def add_stats(total, part):
     a.predictor_distance_max = max(a.predictor_distance_max, b.predictor_distance_max)
     a.energy_change_max = max(a.energy_change_max, b.energy_change_max)
     a.events_located += b.events_located
+    a.newton_increment_max = max(a.newton_increment_max, b.newton_increment_max)
 
 
 @njit(cache=True)
@@ -932,6 +1125,7 @@ def _zero_stats(stats):
     st.predictor_distance_max = 0.0
     st.energy_change_max = 0.0
     st.events_located = 0
+    st.newton_increment_max = 0.0
 
 
 def kernel_state(state) -> KernelState:

@@ -1,0 +1,96 @@
+"""The Newton iteration of adaptive steps (issue #13, docs/model.md §7 and §18): the
+predictor after a change of step size extrapolates the last step's stage polynomial,
+and an iteration stopped on its increment (`gauss.NEWTON_INCREMENT_TOLERANCE`) is
+within that many error scales of the fully converged stage values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from esail_ros.integrator import gauss
+from esail_ros.integrator.block_solve import factor, solve
+from esail_ros.integrator.tableaux import gauss_legendre
+from esail_ros.model.kernels import Controls, assemble
+from esail_ros.model.parameters import load_parameter_file
+from esail_ros.simulation import Simulation
+
+
+@pytest.mark.parametrize("stages", [1, 2, 3])
+@pytest.mark.parametrize("ratio", [0.5, 1.0, 2.0, 0.3125])
+def test_the_predictor_after_a_size_change_is_exact_for_the_stage_polynomial(stages,
+                                                                              ratio):
+    # stage values of a polynomial of degree s − 1 in time (what the collocation
+    # polynomial of s stages is) extrapolate exactly to the next step's stage times
+    c = gauss_legendre(stages).c
+    rng = np.random.default_rng(stages)
+    coef_a = rng.normal(size=(stages, 4, 3))  # a(t) = Σ_q coef[q] t^q, per node
+    coef_h = rng.normal(size=(stages, 9))
+    h_last, t_last = 0.01, 3.0
+
+    def at(t):
+        a = sum(coef_a[q] * t**q for q in range(stages))
+        u = sum(coef_h[q] * t**q for q in range(stages))
+        return a, u
+
+    Ua_last = np.array([at(t_last + ci * h_last)[0] for ci in c])
+    Uh_last = np.array([at(t_last + ci * h_last)[1] for ci in c])
+    Ua, Uh = np.zeros_like(Ua_last), np.zeros_like(Uh_last)
+    gauss._extrapolate_stages(c, ratio, Ua_last, Uh_last, Ua, Uh)
+    t_next = t_last + h_last
+    for j, cj in enumerate(c):
+        want_a, want_h = at(t_next + cj * ratio * h_last)
+        np.testing.assert_allclose(Ua[j], want_a, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(Uh[j], want_h, rtol=1e-9, atol=1e-9)
+
+
+def _converged(sim, h):
+    """Newton from the fork's current stage values to a residual of 1e-12 with a fresh
+    Jacobian at each iteration (Python-level), in place."""
+    st = gauss.kernel_state(sim.state)
+    memory, work = sim._memory, sim._work
+    controls = Controls(sim.last_thrust_n, sim.last_torque_body_nm)
+    for _ in range(20):
+        assemble(sim.setup, st, controls, sim.t_s, h, True, work.assembly)
+        rms = gauss._rms(work.assembly.res_a, work.assembly.res_h, st.node_start,
+                         st.node_count)
+        if rms <= 1e-12:  # (the round-off floor is ~2e-13)
+            return
+        factor(work.assembly.jacobian, st.node_start, st.node_count, memory.factorization,
+               work.solve)
+        solve(work.assembly.res_a, work.assembly.res_h, st.node_start, st.node_count,
+              memory.factorization, work.solve, work.du_a, work.du_h)
+        for jt in range(len(st.node_start)):
+            n1, n = st.node_start[jt], st.node_count[jt]
+            st.Ua[:, n1 + 1:n1 + n] -= work.du_a[:, n1 + 1:n1 + n]
+        st.Uh[:] -= work.du_h
+    raise AssertionError(f"reference Newton did not converge (rms {rms:.1e})")
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("case", ["E", "J"])
+def test_a_step_stopped_on_its_increment_is_within_the_tolerance(case):
+    # taut tethers: the adaptive steps stop on the increment; each such step's stage
+    # values lie within NEWTON_INCREMENT_TOLERANCE error scales of the converged ones
+    params = load_parameter_file(case).replace(step_control="adaptive", dt_max_s=0.01)
+    sim = Simulation(params)
+    sim.advance_periods(300)  # 3 s: the contraction has been measured
+    h = 0.01
+    stopped = 0
+    for _ in range(40):
+        fork = sim.fork()
+        st = gauss.kernel_state(fork.state)
+        controls = Controls(fork.last_thrust_n, fork.last_torque_body_nm)
+        converged, iterations, rms = gauss._solve_stages(
+            fork.setup, st, controls, fork.t_s, h, fork._memory, fork._work, gauss.new_stats())
+        assert converged
+        if rms < 0.0:  # stopped on the increment
+            stopped += 1
+            Ua, Uh = st.Ua.copy(), st.Uh.copy()
+            _converged(fork, h)
+            distance = gauss._increment_size(
+                fork.setup.tableau.A, fork.setup.tableau.A2, Ua - st.Ua, Uh - st.Uh,
+                st.p, st.node_start, st.node_count, fork.setup.step_control, h)
+            assert distance <= gauss.NEWTON_INCREMENT_TOLERANCE, (iterations, distance, -rms)
+        sim.advance_periods(1)
+    assert stopped >= 20
