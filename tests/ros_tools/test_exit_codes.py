@@ -128,10 +128,12 @@ def _finish(proc: subprocess.Popen, timeout_s: float) -> tuple[str, str]:
 
 @pytest.mark.timeout(200)
 def test_launch_returns_the_simulators_verdict_step_failed(tmp_path):
-    # Newton cannot reach 1e-30 in 2 iterations and no halving is allowed: the first
-    # step fails (the batch run of the same file stops with step_failed at t = 0)
+    # fixed steps: Newton cannot reach 1e-30 in 2 iterations and no halving is allowed,
+    # so the first step fails (the batch run of the same file stops with step_failed at
+    # t = 0). Adaptive steps would not fail: they also stop Newton on its increment
+    # (docs/model.md §7)
     params = short_params(tmp_path, shared={
-        "dt_s": 0.005, "end_time_s": 1.0, "newton_tolerance": 1e-30,
+        "step_control": "fixed", "dt_s": 0.005, "end_time_s": 1.0, "newton_tolerance": 1e-30,
         "newton_max_iterations": 2, "max_step_halvings": 0})
     proc = _launch(tmp_path, params, tmp_path / "failed.mcap")
     out, err = _finish(proc, 180)
