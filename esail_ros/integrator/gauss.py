@@ -374,6 +374,42 @@ def _same_regime(taut, taut_then, node_start, node_count):
     return True
 
 
+@njit(cache=True, inline="always")
+def _largest_node_shift(A2, a, a_ref, has_ref, p, node_start, node_count, atol_m, rtol,
+                        dt):
+    """The largest change of a free node's stage position that the stage accelerations
+    a (less a_ref, if has_ref) make, Δx_i = Δt² Σ_k (A²)_ik (a_k − a_ref,k), over
+    atol_m + rtol · L_j (L_j tether j's deployed length from p); and the longest L_j.
+    The one measure of the Newton increment test and of guard (b)."""
+    s = A2.shape[0]
+    h2 = dt * dt
+    dmax = 0.0
+    deployed_max = 0.0
+    for jt in range(node_start.shape[0]):
+        n1 = node_start[jt]
+        last = n1 + node_count[jt] - 1
+        deployed = p[last] - p[n1]
+        deployed_max = max(deployed_max, deployed)
+        scale = atol_m + rtol * deployed
+        for n in range(n1 + 1, last + 1):
+            for i in range(s):
+                d0 = 0.0
+                d1 = 0.0
+                d2 = 0.0
+                for k in range(s):
+                    w = h2 * A2[i, k]
+                    if has_ref:
+                        d0 += w * (a[k, n, 0] - a_ref[k, n, 0])
+                        d1 += w * (a[k, n, 1] - a_ref[k, n, 1])
+                        d2 += w * (a[k, n, 2] - a_ref[k, n, 2])
+                    else:
+                        d0 += w * a[k, n, 0]
+                        d1 += w * a[k, n, 1]
+                        d2 += w * a[k, n, 2]
+                dmax = max(dmax, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / scale)
+    return dmax, deployed_max
+
+
 @njit(cache=True)
 def _increment_size(A, A2, du_a, du_h, p, node_start, node_count, sc, dt):
     """The size of a Newton increment (du_a, du_h) in error scales, like the error
@@ -383,25 +419,8 @@ def _increment_size(A, A2, du_a, du_h, p, node_start, node_count, sc, dt):
     Δt² Σ_k (A²)_ik Δω̇_k, over atol_rad."""
     s = A.shape[0]
     h2 = dt * dt
-    size = 0.0
-    deployed_max = 0.0
-    for jt in range(node_start.shape[0]):
-        n1 = node_start[jt]
-        last = n1 + node_count[jt] - 1
-        deployed = p[last] - p[n1]
-        deployed_max = max(deployed_max, deployed)
-        scale = sc.atol_m + sc.rtol * deployed
-        for n in range(n1 + 1, last + 1):
-            for i in range(s):
-                d0 = 0.0
-                d1 = 0.0
-                d2 = 0.0
-                for k in range(s):
-                    w = h2 * A2[i, k]
-                    d0 += w * du_a[k, n, 0]
-                    d1 += w * du_a[k, n, 1]
-                    d2 += w * du_a[k, n, 2]
-                size = max(size, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / scale)
+    size, deployed_max = _largest_node_shift(A2, du_a, du_a, False, p, node_start,
+                                             node_count, sc.atol_m, sc.rtol, dt)
     scale_hub = sc.atol_m + sc.rtol * deployed_max
     for i in range(s):
         x0 = 0.0
@@ -620,25 +639,8 @@ def _predictor_distance(A2, Ua, Ua_pred, p0, node_start, node_count, atol_m, rto
     each scaled like the error estimate by atol_m + rtol · L_j (L_j the tether's deployed
     length before the step, from p0). A converged corrector many scales away from its
     predictor has jumped to another root of the non-smooth stage equations."""
-    s = A2.shape[0]
-    h2 = dt * dt
-    dmax = 0.0
-    for jt in range(node_start.shape[0]):
-        n1 = node_start[jt]
-        last = n1 + node_count[jt] - 1
-        scale = atol_m + rtol * (p0[last] - p0[n1])
-        for n in range(n1 + 1, last + 1):
-            for i in range(s):
-                d0 = 0.0
-                d1 = 0.0
-                d2 = 0.0
-                for k in range(s):
-                    w = h2 * A2[i, k]
-                    d0 += w * (Ua[k, n, 0] - Ua_pred[k, n, 0])
-                    d1 += w * (Ua[k, n, 1] - Ua_pred[k, n, 1])
-                    d2 += w * (Ua[k, n, 2] - Ua_pred[k, n, 2])
-                dmax = max(dmax, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / scale)
-    return dmax
+    return _largest_node_shift(A2, Ua, Ua_pred, True, p0, node_start, node_count,
+                               atol_m, rtol, dt)[0]
 
 
 @njit(cache=True)
