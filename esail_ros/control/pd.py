@@ -59,14 +59,14 @@ def desired_attitude(t, Rd0, omega_d):
 
 @njit(cache=True, inline="always")
 def desired_attitude_into(out, t, Rd0, omega_d, m):
-    """out[0:9] = Θ_d(t), Θ̇_d(t), Θ̈_d(t) (see desired_attitude), with m a (4, 3, 3)
+    """out[0:9] = Θ_d(t), Θ̇_d(t), Θ̈_d(t) (`desired_attitude` returns them), with m a (4, 3, 3)
     scratch: no allocation (the kernels call it at every stage of a step with continuous
     control). The same operations, in the same order, as the matrix expressions
 
         R_d = R_d(0) R(ω_d/|ω_d|, |ω_d| t),  Θ_d = Θ(R_d),  Θ̇_d = J(Θ_d) ω_d,
         Θ̈_d = −J J̇₁ J ω_d   (J̇₁ for the rates Θ̇_d)
 
-    summed as dense.mm does (from 0.0, over the inner index in order)."""
+    each product summed from 0.0 over the inner index in order (dense.mm3_into)."""
     wn = np.sqrt(omega_d[0] ** 2 + omega_d[1] ** 2 + omega_d[2] ** 2)
     Rd = Rd0
     if wn > 0.0:
@@ -121,7 +121,7 @@ def pd_net_torque(euler, omega, th_d, thd_d, thdd_d, kp, kd, H):
     t0 = v0
     t1 = sf * st / ct * v0 + cf * v1 + sf / ct * v2
     t2 = cf * st / ct * v0 - sf * v1 + cf / ct * v2
-    # J̇₁ for the rates Θ̇ (frames.kinematic_matrix_inverse_rate)
+    # J̇₁ for the rates Θ̇ (frames.kinematic_matrix_inverse_rate_into)
     D02 = -ct * thd1
     D11 = -sf * thd0
     D12 = -st * sf * thd1 + ct * cf * thd0

@@ -80,42 +80,16 @@ def array3(a):
     return np.array([a[0], a[1], a[2]])
 
 
-@njit(cache=True)
-def skew3(a):
-    """S(a) with S(a) b = a × b."""
-    S = np.zeros((3, 3))
-    S[0, 1] = -a[2]
-    S[0, 2] = a[1]
-    S[1, 0] = a[2]
-    S[1, 2] = -a[0]
-    S[2, 0] = -a[1]
-    S[2, 1] = a[0]
-    return S
-
-
 @njit(cache=True, inline="always")
 def skew3_rows(a):
-    """S(a) as three row tuples (no allocation), the entries of skew3."""
+    """S(a), the cross-product matrix (S(a) b = a × b), as three row tuples (no
+    allocation)."""
     return ((0.0, -a[2], a[1]), (a[2], 0.0, -a[0]), (-a[1], a[0], 0.0))
-
-
-@njit(cache=True)
-def mm(A, B):
-    """A B for small dense matrices (new array, dtype of A)."""
-    n, k = A.shape
-    p = B.shape[1]
-    C = np.zeros((n, p), dtype=A.dtype)
-    for i in range(n):
-        for l in range(k):
-            a = A[i, l]
-            for j in range(p):
-                C[i, j] += a * B[l, j]
-    return C
 
 
 @njit(cache=True, inline="always")
 def mm3_into(C, A, B):
-    """C = A B for 3×3 matrices, in place, summed as mm (from 0.0, l in order)."""
+    """C = A B for 3×3 matrices, in place, each entry summed from 0.0 over l in order."""
     for i in range(3):
         for j in range(3):
             C[i, j] = 0.0
@@ -123,21 +97,6 @@ def mm3_into(C, A, B):
             a = A[i, l]
             for j in range(3):
                 C[i, j] += a * B[l, j]
-
-
-@njit(cache=True)
-def mmt(A, B):
-    """A Bᵀ for small dense matrices."""
-    n, k = A.shape
-    p = B.shape[0]
-    C = np.zeros((n, p), dtype=A.dtype)
-    for i in range(n):
-        for j in range(p):
-            acc = 0.0
-            for l in range(k):
-                acc += A[i, l] * B[j, l]
-            C[i, j] = acc
-    return C
 
 
 @njit(cache=True, inline="always")

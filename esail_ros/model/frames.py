@@ -44,14 +44,6 @@ def rotation_b2g_rows(euler):
 
 
 @njit(cache=True)
-def rotation_b2g_derivatives(euler):
-    """∂T_b2g/∂Θ_k for k = 0, 1, 2, shape (3, 3, 3) indexed [k, row, col]."""
-    d = np.empty((3, 3, 3), dtype=euler.dtype)
-    rotation_b2g_derivatives_into(d, euler)
-    return d
-
-
-@njit(cache=True)
 def rotation_b2g_derivatives_into(d, euler):
     """d = ∂T_b2g/∂Θ, in place (no allocation)."""
     phi, theta, psi = euler[0], euler[1], euler[2]
@@ -83,14 +75,6 @@ def rotation_b2g_derivatives_into(d, euler):
     d[2, 1, 0] = ct * cp
     d[2, 1, 1] = -cf * sp + st * sf * cp
     d[2, 1, 2] = sp * sf + cf * st * cp
-
-
-@njit(cache=True)
-def kinematic_matrix(euler):
-    """J(Θ), shape (3, 3), with Θ̇ = J(Θ) ω (ω in the body frame). Singular at θ = ±90°."""
-    J = np.empty((3, 3), dtype=euler.dtype)
-    kinematic_matrix_into(J, euler)
-    return J
 
 
 @njit(cache=True)
@@ -129,16 +113,8 @@ def kinematic_matrix_inverse(euler):
 
 
 @njit(cache=True)
-def kinematic_matrix_inverse_rate(euler, euler_rate):
-    """J̇₁ = dJ₁/dt for the Euler rates Θ̇, shape (3, 3)."""
-    D = np.empty((3, 3), dtype=euler.dtype)
-    kinematic_matrix_inverse_rate_into(D, euler, euler_rate)
-    return D
-
-
-@njit(cache=True)
 def kinematic_matrix_inverse_rate_into(D, euler, euler_rate):
-    """D = J̇₁ (see kinematic_matrix_inverse_rate), in place (no allocation)."""
+    """D = J̇₁ = dJ₁/dt for the Euler rates Θ̇, shape (3, 3), in place (no allocation)."""
     phi, theta = euler[0], euler[1]
     dphi, dtheta = euler_rate[0], euler_rate[1]
     cf, sf = np.cos(phi), np.sin(phi)
@@ -152,16 +128,9 @@ def kinematic_matrix_inverse_rate_into(D, euler, euler_rate):
 
 
 @njit(cache=True)
-def euler_from_rotation(R):
-    """Z-Y-X Euler angles (φ, θ, ψ) of a rotation matrix, ψ in (−π, π]."""
-    out = np.empty(3)
-    euler_from_rotation_into(out, R)
-    return out
-
-
-@njit(cache=True)
 def euler_from_rotation_into(out, R):
-    """out[0:3] = the Euler angles of R (see euler_from_rotation), no allocation."""
+    """out[0:3] = the Z-Y-X Euler angles (φ, θ, ψ) of a rotation matrix R, ψ in (−π, π]
+    (no allocation)."""
     s = -R[2, 0]
     if s > 1.0:
         s = 1.0
@@ -173,16 +142,9 @@ def euler_from_rotation_into(out, R):
 
 
 @njit(cache=True)
-def axis_angle_rotation(axis_unit, angle_rad):
-    """Rotation matrix of a right-handed rotation by angle about a unit axis (Rodrigues)."""
-    R = np.empty((3, 3))
-    axis_angle_rotation_into(R, axis_unit, angle_rad)
-    return R
-
-
-@njit(cache=True)
 def axis_angle_rotation_into(R, axis_unit, angle_rad):
-    """R = the rotation of axis_angle_rotation (axis an array or a tuple), in place."""
+    """R = the right-handed rotation by angle_rad about a unit axis (Rodrigues; the axis
+    an array or a tuple), in place."""
     kx, ky, kz = axis_unit[0], axis_unit[1], axis_unit[2]
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     v = 1.0 - c

@@ -758,7 +758,7 @@ def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, k
             dFa_dKom[a_, c_] = dFa_da1 * da1_dKom[a_, c_]
             dFh_dTh[a_, c_] = dFa_dTh[a_, c_] + rhoA_pd1 * dv1_dTh[a_, c_]
             dFh_dOm[a_, c_] = dFa_dOm[a_, c_] + rhoA_pd1 * dv1_dOm[a_, c_]
-    # SrRt = S(r) T_b2gᵀ (summed as dense.mmt)
+    # SrRt = S(r) T_b2gᵀ (each entry summed from 0.0 over l in order)
     for a_ in range(3):
         for c_ in range(3):
             acc = 0.0
@@ -831,7 +831,7 @@ def _hub_rows(law, continuous_control, mu, i, ti, th, om, Xs, Kth, Kom, ms, H, t
         for a_ in range(3):
             dHub_db[i, a_, a_] += ms
         dHub_dKom[i, 6:9] += H
-        # gyroscopic ∂(ω × Hω)/∂ω = S(ω) H − S(Hω), summed as dense.mm (no allocation)
+        # gyroscopic ∂(ω × Hω)/∂ω = S(ω) H − S(Hω), summed as dense.mm3_into (no allocation)
         S_om = skew3_rows(om)
         S_Hom = skew3_rows(Hom)
         for a_ in range(3):
