@@ -28,7 +28,6 @@ from .integrator.gauss import (
     DIVISION_TOLERANCE_M,
     FAIL_REASONS,
     STATUS_END,
-    NewtonMemory,
     PeriodPlan,
     _zero_stats,
     add_stats,
@@ -146,26 +145,6 @@ class Snapshot:
     extra: dict = field(default_factory=dict)
 
 
-def _copy_memory_into(memory: NewtonMemory, spare: NewtonMemory | None) -> NewtonMemory:
-    """`copy_memory(memory)`, written into the arrays of ``spare`` (the memory an adopted
-    fork replaced) when it has the same node layout: a lockstep run's forks then hold one
-    of two NewtonMemory objects, whose types the integrator's entries keep
-    (`ResolvedCall`'s held fingerprints; a new object costs its fingerprint, ~90 us a
-    period in the worker, holding the GIL). Both come from `allocate_memory` or
-    `copy_memory` of one simulation (C-contiguous arrays of its dtypes, shapes set by
-    its stages, tethers and node count), so the node count decides."""
-    if spare is None or spare.Ua_prev.shape != memory.Ua_prev.shape:
-        return copy_memory(memory)
-    copy = np.copyto
-    for a, b in zip(memory, spare, strict=True):
-        if type(a) is np.ndarray:
-            copy(b, a)
-        else:  # a Factorization
-            for x, y in zip(a, b, strict=True):
-                copy(y, x)
-    return spare
-
-
 class Simulation:
     """The E-sail deployment simulation, advanced one control period at a time.
 
@@ -273,7 +252,7 @@ class Simulation:
             elif kind is list:
                 value = list(value)  # of immutable tuples
             elif name == "_memory":
-                value = _copy_memory_into(value, spare_memory)
+                value = copy_memory(value, into=spare_memory)
             theirs[name] = value
         # scratch of its own: the spare one if it fits this layout (StepWork keeps nothing
         # between calls), else new; a fork per control period would otherwise allocate

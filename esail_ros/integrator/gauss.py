@@ -196,11 +196,24 @@ def allocate_memory(stages: int, node_total: int, tether_count: int,
                         np.zeros(node_total, dtype=np.bool_), np.zeros(1, dtype=np.bool_))
 
 
-def copy_memory(memory: NewtonMemory) -> NewtonMemory:
-    """An independent copy (for Simulation.fork)."""
-    return NewtonMemory(*(Factorization(*(a.copy() for a in value))
-                          if isinstance(value, Factorization) else value.copy()
-                          for value in memory))
+def copy_memory(memory: NewtonMemory, into: NewtonMemory | None = None) -> NewtonMemory:
+    """An independent copy (for Simulation.fork). ``into``: a NewtonMemory of the same
+    simulation whose arrays take the copy when its node layout is the same (then it is
+    returned): keeping the same object keeps the types the integrator's entries hold
+    (`ResolvedCall`'s held fingerprints; a new object costs its fingerprint, ~90 us a
+    period in the lockstep worker, holding the GIL). Both come from `allocate_memory` or
+    `copy_memory` of one simulation, so the node count decides."""
+    if into is None or into.Ua_prev.shape != memory.Ua_prev.shape:
+        return NewtonMemory(*(Factorization(*(a.copy() for a in value))
+                              if isinstance(value, Factorization) else value.copy()
+                              for value in memory))
+    for value, target in zip(memory, into, strict=True):
+        if isinstance(value, Factorization):
+            for a, b in zip(value, target, strict=True):
+                np.copyto(b, a)
+        else:
+            np.copyto(target, value)
+    return into
 
 
 def allocate_step_work(stages: int, node_total: int, tether_count: int) -> StepWork:
