@@ -35,7 +35,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, types
 from numba.core import cgutils
-from numba.extending import intrinsic
+from numba.core.datamodel.models import ArrayModel
+from numba.extending import intrinsic, lower_cast, register_model
 
 from ..control.pd import (
     PDLaw,
@@ -284,31 +285,89 @@ def allocate_workspace(stages: int, node_total: int, tether_count: int) -> Works
 # ----------------------------------------------------------------------------
 # borrowed records: the calling convention of the stepping kernels
 # ----------------------------------------------------------------------------
-def _without_reference_counts(context, builder, ty, value):
-    """`value` of numba type `ty` with the meminfo of every array in it set to NULL."""
+class BorrowedArray(types.Array):
+    """The numba type of a borrowed array (`borrowed`): an array whose references numba
+    does not count. Same layout and operations as types.Array; its data model lists no
+    meminfo (`BorrowedArrayModel`), so that binding, passing or dropping one emits no
+    call of NRT_incref/NRT_decref. Views of it (indexing, slicing, transposes,
+    reshapes: `copy` with the same dtype and no readonly change, which is how numba
+    types a view) are borrowed too; anything numba allocates from it (`.copy()`,
+    `astype`, comparisons, arithmetic) is typed as an ordinary, counted array."""
+
+    def __init__(self, dtype, ndim, layout, readonly=False, name=None, aligned=True):
+        if name is None:
+            name = (f"borrowed {'readonly ' if readonly else ''}"
+                    f"{'' if aligned else 'unaligned '}array({dtype}, {ndim}d, {layout})")
+        super().__init__(dtype, ndim, layout, readonly=readonly, name=name, aligned=aligned)
+
+    def copy(self, dtype=None, ndim=None, layout=None, readonly=None):
+        plain = super().copy(dtype=dtype, ndim=ndim, layout=layout, readonly=readonly)
+        if readonly is None and (dtype is None or dtype == self.dtype):
+            return _borrowed_type(plain)
+        return plain
+
+
+@register_model(BorrowedArray)
+class BorrowedArrayModel(ArrayModel):
+    """An array's data model without its meminfo for numba's reference counting (the
+    only user of `traverse`): no NRT_incref/NRT_decref for a BorrowedArray."""
+
+    def traverse(self, builder):
+        return []
+
+
+@lower_cast(BorrowedArray, types.Array)
+def _borrowed_to_counted(context, builder, fromty, toty, value):
+    """Where a borrowed and a counted array meet (a variable assigned either): the value
+    as it is, its meminfo NULL, so that counting it is a test and a return."""
+    return value
+
+
+def _borrowed_type(ty):
+    """`ty` with every array in it (records, tuples, nested) a BorrowedArray."""
+    if isinstance(ty, types.Array) and not isinstance(ty, BorrowedArray):
+        return BorrowedArray(ty.dtype, ty.ndim, ty.layout, readonly=not ty.mutable,
+                             aligned=ty.aligned)
+    if isinstance(ty, types.BaseTuple):  # named tuples (records) and tuples, nested
+        members = [_borrowed_type(member) for member in ty.types]
+        pyclass = getattr(ty, "instance_class", tuple)
+        return types.BaseTuple.from_types(members, pyclass)
+    return ty
+
+
+def _without_reference_counts(context, builder, ty, borrowed_ty, value):
+    """`value` of numba type `ty` as a value of `borrowed_ty` (`_borrowed_type(ty)`), the
+    meminfo of every array in it set to NULL. (A tuple is rebuilt member by member: a
+    record of equal members becomes a homogeneous tuple, another LLVM type.)"""
     if isinstance(ty, types.Array):
         array = cgutils.create_struct_proxy(ty)(context, builder, value=value)
         array.meminfo = cgutils.get_null_value(array.meminfo.type)
         return array._getvalue()
     if isinstance(ty, types.BaseTuple):  # named tuples (records) and tuples, nested
-        for index, member in enumerate(ty.types):
+        out = cgutils.get_null_value(context.get_value_type(borrowed_ty))
+        for index, (member, borrowed_member) in enumerate(zip(ty.types, borrowed_ty.types,
+                                                               strict=True)):
             item = builder.extract_value(value, index)
-            value = builder.insert_value(
-                value, _without_reference_counts(context, builder, member, item), index)
+            out = builder.insert_value(out, _without_reference_counts(
+                context, builder, member, borrowed_member, item), index)
+        return out
     return value
 
 
 @intrinsic
 def borrowed(typingctx, record):
-    """The same record (or array, or tuple of them) whose arrays are borrowed views:
-    the same data and shapes, no reference count.
+    """The same record (or array, or tuple of them) whose arrays are borrowed: the same
+    data and shapes, typed as BorrowedArray, whose references numba does not count.
 
-    Why: numba counts a reference (an atomic increment and decrement, ~17 ns the pair)
-    for every array of every record a compiled function binds: at each call of a
-    helper, for every record argument, and for every record attribute it reads. The
-    step's records hold ~150 arrays and a step makes ~30 such calls, so the counting
-    cost more than the arithmetic of a short tether. A borrowed array has no meminfo,
-    and numba's reference count of a NULL meminfo is a test and a return.
+    Why: numba counts a reference for every array of every record a compiled function
+    binds: at each call of a helper, for every record argument, for every record
+    attribute it reads and every view it makes, each a call of the noinline
+    NRT_incref/NRT_decref (an atomic operation on a counted array; on a NULL meminfo a
+    test and a return, but still a call, and a call that LLVM must assume writes
+    memory). The step's records hold ~150 arrays, so the calls cost more than the
+    arithmetic of a short tether. A BorrowedArray's data model has no meminfo to count,
+    so numba emits none of these calls; its meminfo is also set to NULL, so that a
+    counted array made from it (a variable that is either) counts nothing.
 
     Safe while the caller's own (counted) records stay alive, that is for the duration
     of the call that borrows them: the entry points called from Python (advance_steps,
@@ -316,9 +375,10 @@ def borrowed(typingctx, record):
     borrowed array is stored anywhere or returned.
     """
     def codegen(context, builder, signature, args):
-        return _without_reference_counts(context, builder, signature.args[0], args[0])
+        return _without_reference_counts(context, builder, signature.args[0],
+                                         signature.return_type, args[0])
 
-    return record(record), codegen
+    return _borrowed_type(record)(record), codegen
 
 
 # ----------------------------------------------------------------------------
