@@ -128,25 +128,85 @@ def mm_into(C, A, B):
 
 
 @njit(cache=True, inline="always")
-def mv_into(y, A, x):
-    """y = A x (in place of y)."""
+def _mv_rows(y, A, x, subtract):
+    """y = A x, or y −= A x with `subtract`; y must not overlap x.
+
+    Each row is summed from 0.0 over the columns in order (so the result is the same,
+    bit for bit, as one row at a time), but six (then three) rows at once: the sums of
+    a row are a chain of dependent additions, whose latency, not their number, bounds a
+    one-row loop over the 6- and 18-long rows of the stage blocks (s = 2); six
+    independent chains fill the pipeline."""
     n, k = A.shape
-    for i in range(n):
+    i = 0
+    while i + 6 <= n:
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        a3 = 0.0
+        a4 = 0.0
+        a5 = 0.0
+        for l in range(k):
+            xl = x[l]
+            a0 += A[i, l] * xl
+            a1 += A[i + 1, l] * xl
+            a2 += A[i + 2, l] * xl
+            a3 += A[i + 3, l] * xl
+            a4 += A[i + 4, l] * xl
+            a5 += A[i + 5, l] * xl
+        if subtract:
+            y[i] -= a0
+            y[i + 1] -= a1
+            y[i + 2] -= a2
+            y[i + 3] -= a3
+            y[i + 4] -= a4
+            y[i + 5] -= a5
+        else:
+            y[i] = a0
+            y[i + 1] = a1
+            y[i + 2] = a2
+            y[i + 3] = a3
+            y[i + 4] = a4
+            y[i + 5] = a5
+        i += 6
+    while i + 3 <= n:
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for l in range(k):
+            xl = x[l]
+            a0 += A[i, l] * xl
+            a1 += A[i + 1, l] * xl
+            a2 += A[i + 2, l] * xl
+        if subtract:
+            y[i] -= a0
+            y[i + 1] -= a1
+            y[i + 2] -= a2
+        else:
+            y[i] = a0
+            y[i + 1] = a1
+            y[i + 2] = a2
+        i += 3
+    while i < n:
         acc = 0.0
         for l in range(k):
             acc += A[i, l] * x[l]
-        y[i] = acc
+        if subtract:
+            y[i] -= acc
+        else:
+            y[i] = acc
+        i += 1
+
+
+@njit(cache=True, inline="always")
+def mv_into(y, A, x):
+    """y = A x (in place of y; y must not overlap x)."""
+    _mv_rows(y, A, x, False)
 
 
 @njit(cache=True, inline="always")
 def mv_sub_into(y, A, x):
-    """y −= A x (in place)."""
-    n, k = A.shape
-    for i in range(n):
-        acc = 0.0
-        for l in range(k):
-            acc += A[i, l] * x[l]
-        y[i] -= acc
+    """y −= A x (in place; y must not overlap x)."""
+    _mv_rows(y, A, x, True)
 
 
 @njit(cache=True)
