@@ -89,7 +89,8 @@ def desired_attitude_into(out, t, Rd0, omega_d, m):
         out[6 + r] = (-Q[r, 0]) * omega_d[0] + (-Q[r, 1]) * omega_d[1] + (-Q[r, 2]) * omega_d[2]
 
 
-@njit(cache=True)
+# error_model="numpy": no zero test before each division (see model.kernels.assemble)
+@njit(cache=True, error_model="numpy")
 def pd_net_torque(euler, omega, th_d, thd_d, thdd_d, kp, kd, H):
     """τ_c + M_g of the PD law (Eq. 35), body frame, as a tuple:
 

@@ -66,7 +66,8 @@ def allocate_solve_scratch(stages: int, node_total: int) -> SolveScratch:
                         z((Nn, 3 * s)), z(3 * s), z(9 * s), z(9 * s))
 
 
-@njit(cache=True)
+# error_model="numpy": no zero test before each division (see model.kernels.assemble)
+@njit(cache=True, error_model="numpy")
 def factor(jac, node_start, node_count, fac, scratch):
     """Factor the bordered block-tridiagonal Jacobian `jac` (a BlockJacobian) into `fac`.
 
@@ -104,7 +105,8 @@ def factor(jac, node_start, node_count, fac, scratch):
     return inv_into(fac.Sinv, S, scratch.schur_b)
 
 
-@njit(cache=True)
+# error_model="numpy": no zero test before each division (see model.kernels.assemble)
+@njit(cache=True, error_model="numpy")
 def solve(res_a, res_h, node_start, node_count, fac, scratch, out_a, out_h):
     """Solve J u = r for the residual res_a (s, Nn, 3), res_h (s, 9) with the
     factorization `fac`.

@@ -209,7 +209,8 @@ def mv_sub_into(y, A, x):
     _mv_rows(y, A, x, True)
 
 
-@njit(cache=True)
+# error_model="numpy": no zero test before each division (see model.kernels.assemble)
+@njit(cache=True, error_model="numpy")
 def inv_into(Ainv, A, scratch):
     """Ainv = A⁻¹ by Gauss–Jordan elimination with partial pivoting.
 

@@ -77,7 +77,8 @@ def rotation_b2g_derivatives_into(d, euler):
     d[2, 1, 2] = sp * sf + cf * st * cp
 
 
-@njit(cache=True)
+# error_model="numpy": no zero test before each division (see model.kernels.assemble)
+@njit(cache=True, error_model="numpy")
 def kinematic_matrix_into(J, euler):
     """J = J(Θ), in place (no allocation)."""
     r0, r1, r2 = kinematic_matrix_rows(euler)

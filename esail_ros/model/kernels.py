@@ -707,7 +707,8 @@ def _tether_rows(model, state, thrust_n, i, b, G, R, dR, om, Kom, ci_dt, r_Vs, w
     return torque_sum
 
 
-@njit(cache=True)
+# error_model="numpy": no zero test before each division (see kernels.assemble)
+@njit(cache=True, error_model="numpy")
 def _first_element_derivatives(model, state, i, jt, R, dR, om, a1b, wr, G, ka, kb, ev,
                                Maa, Mab, cxA, cxB, cvA, cvB, Lp, local):
     """Derivatives of λ and of node 2's row through the moving node, whose position,
@@ -934,7 +935,8 @@ def _kinematic_rate_jacobian_sub(D, euler, omega):
             D[r, k] -= f[r].imag / h
 
 
-@njit(cache=True)
+# error_model="numpy": no zero test before each division (see kernels.assemble)
+@njit(cache=True, error_model="numpy")
 def _couple_stages(tab, state, dt, jac, local, Gs):
     """Combine the per-stage local derivatives into the stage-coupled Jacobian blocks
     (chain rule through x_i = … + Δt² Σ A²_ij a_j, v_i = … + Δt Σ A_ij a_j)."""
@@ -999,7 +1001,10 @@ def _couple_stages(tab, state, dt, jac, local, Gs):
                                                       + dij * dHub_dKom[i, hr, c_])
 
 
-@njit(cache=True)
+# error_model="numpy": float divisions as IEEE (a zero divisor gives inf/NaN, which
+# the Newton iteration's finite-residual test rejects) instead of numba's test and
+# branch to raise ZeroDivisionError before each one; results are otherwise the same
+@njit(cache=True, error_model="numpy")
 def assemble(setup, state, controls, t0, dt, want_jac, work):
     """Residuals of the s-stage collocation equations at the unknowns (state.Ua, state.Uh)
     for the step from t0 (s) of size dt (s), into work.res_a, work.res_h; with want_jac
