@@ -13,6 +13,8 @@ its memory or is a view whose base chain ends at an owner.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import pytest
 from numba import njit
@@ -27,7 +29,7 @@ from esail_ros.integrator.gauss import (
     new_stats,
 )
 from esail_ros.integrator.sampling import allocate_output_series
-from esail_ros.model.kernels import borrowed
+from esail_ros.model.kernels import BorrowedArray, borrowed
 from esail_ros.model.parameters import load_parameter_file
 from esail_ros.simulation import Simulation
 
@@ -129,3 +131,52 @@ def test_simulation_and_results_hold_owned_arrays(case, control, fixed_dt):
     assert unowned_arrays({"sim": sim, "outputs": outputs, "snapshot": snapshot}) == []
     result = run_case(params, duration_s=20.0, progress=False)
     assert unowned_arrays({"arrays": result.arrays, "summary": result.summary}) == []
+
+
+class _Pair(NamedTuple):
+    a: np.ndarray
+    b: np.ndarray
+
+
+@njit
+def _read_borrowed(pair, i):
+    pair = borrowed(pair)
+    row = pair.b[i]  # a view of a borrowed array
+    return row[0] + pair.a[i]
+
+
+@njit
+def _copy_of_borrowed(a):
+    return borrowed(a).copy()
+
+
+def _compiled_body(llvm: str, name: str) -> str:
+    """The LLVM IR of the compiled function `name` itself (not its Python wrapper, which
+    counts the arrays it unboxes)."""
+    bodies = [chunk.split("\n}\n")[0] for chunk in llvm.split("\ndefine ")[1:]]
+    (body,) = [b for b in bodies if name in b.split("(")[0] and "cpython" not in
+               b.split("(")[0] and "cfunc" not in b.split("(")[0]]
+    return body
+
+
+def test_borrowed_arrays_are_not_reference_counted():
+    # BorrowedArray's data model has no meminfo: binding, viewing and dropping the arrays
+    # of a borrowed record emits no NRT_incref/NRT_decref call (the reason it exists)
+    pair = _Pair(np.arange(3.0), np.arange(12.0).reshape(3, 4))
+    assert _read_borrowed(pair, 1) == 4.0 + 1.0
+    (sig,) = _read_borrowed.signatures
+    body = _compiled_body(_read_borrowed.inspect_llvm(sig), "_read_borrowed")
+    assert "call void @NRT_incref" not in body and "call void @NRT_decref" not in body
+    _return_borrowed_view(np.arange(5.0))
+    view_type = _return_borrowed_view.nopython_signatures[0].return_type
+    assert isinstance(view_type, BorrowedArray)
+
+
+def test_what_is_allocated_from_a_borrowed_array_is_counted():
+    # a copy is an ordinary array that holds its memory (typed borrowed, it would never
+    # be freed, and a borrowed view of it would be a dangling pointer)
+    a = np.arange(4.0)
+    b = _copy_of_borrowed(a)
+    assert np.array_equal(a, b) and b is not a and unowned_arrays({"b": b}) == []
+    copy_type = _copy_of_borrowed.nopython_signatures[0].return_type
+    assert not isinstance(copy_type, BorrowedArray)
