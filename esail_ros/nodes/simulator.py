@@ -270,6 +270,7 @@ class SimulatorNode(Node):
         self.last_odom_wall = 0.0
         self.run.reset()
         self.rate_topics_due = RateSchedule(self.publish_rate_hz, self.tc_s, self.sim.t_s)
+        self.rate_topics_stamp_ns = -1  # stamp of the rate topics last published
         self.clock_due = RateSchedule(self.clock_rate_hz, self.tc_s, self.sim.t_s)
         self.counts = core.StepCounts()
         self.rtf = core.RealTimeFactor(time.monotonic(), float(self.sim.t_s))
@@ -343,7 +344,8 @@ class SimulatorNode(Node):
             self._publish_clock()  # after the odometry: off the round trip's path
         if tf.TF_TOPIC in self.pub:
             self._publish_tf()
-        if self.rate_topics_due.due(self.sim.t_s, force_all):
+        # while paused a tick is a requested ~/step: a viewer shows every stepped state
+        if self.rate_topics_due.due(self.sim.t_s, force_all or self.run.paused):
             self._publish_rate_topics()
         if force_all:
             self._publish_diagnostics()  # a start, a reset, a stop
@@ -355,6 +357,7 @@ class SimulatorNode(Node):
         `Simulation.tether_outputs` (`StateTopics`: the messages conversions builds from a
         snapshot, without the snapshot and the typed messages)."""
         st, t_ns = self.sim.state, self.t_ns
+        self.rate_topics_stamp_ns = t_ns
         out = self.sim.tether_outputs()
         cloud, markers = self.state_topics.cloud_and_markers(t_ns, st, out, self.sim.jammed)
         self.pub[names.TETHER_POINTS].publish(cloud)
@@ -736,6 +739,9 @@ class SimulatorNode(Node):
         self.watch.rearm(time.monotonic())  # no timeout for the time paused
         response.success = True
         response.message = f"{'paused' if self.run.paused else 'running'} at t = {self.sim.t_s} s"
+        if (self.run.paused and self.run.started and self.run.stop_reason is None
+                and self.rate_topics_stamp_ns != self.t_ns):
+            self._publish_rate_topics()  # a viewer shows the state the run stopped at
         self._publish_diagnostics()
         if not self.run.paused:
             self._maybe_advance()

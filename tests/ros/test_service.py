@@ -376,6 +376,48 @@ def test_pause_step_reset_services(tmp_path, procs, peer):
 
 
 @pytest.mark.timeout(150)
+def test_a_viewer_sees_the_paused_state_and_every_step(tmp_path, procs, peer):
+    """At 20 Hz the state topics go out every fifth 0.01-s tick, but while paused each
+    ~/step publishes them, and a pause publishes the state it stopped at: the markers
+    and the cloud (here the reels) stamped with the odometry's time, step after step."""
+    from nav_msgs.msg import Odometry
+    from std_srvs.srv import SetBool, Trigger
+
+    params_file = _live_params(tmp_path)
+    watch = Watch(peer)
+    odom: list = []
+    peer.node.create_subscription(Odometry, names.HUB_ODOM, odom.append, qos.STATE)
+    procs.node("controller", "controller", params_file)
+    procs.node("simulator", "simulator", params_file, "publish_rate_hz:=20.0")
+    watch.wait_t(0.1)
+    pause, step, _ = _simulator_clients(peer)
+    call = functools.partial(_call, peer)
+
+    def odom_t_s() -> float:
+        return conv.stamp_s(odom[-1].header.stamp)
+
+    # pause until the last odometry falls between two 20-Hz instants (up to 20 tries):
+    # before, the state topics stayed at the previous instant
+    for _ in range(20):
+        assert call(pause, SetBool.Request(data=True)).success
+        peer.spin(0.5)
+        if round(odom_t_s() / TC_S) % 5:
+            break
+        assert call(pause, SetBool.Request(data=False)).success
+        peer.spin(0.05)
+    t0 = odom_t_s()
+    assert round(t0 / TC_S) % 5, "every pause landed on a 20-Hz instant"
+    assert abs(watch.t_s - t0) < 1e-9, f"paused at {t0} s, state topics at {watch.t_s} s"
+    for k in range(1, 4):
+        n_reels = len(watch.reels)
+        assert call(step, Trigger.Request()).success
+        assert peer.spin(5, lambda n=n_reels: len(watch.reels) > n), f"step {k}: no state"
+        peer.spin(0.3)
+        assert len(watch.reels) == n_reels + 1, f"step {k}: state published twice"
+        assert abs(watch.t_s - (t0 + k * TC_S)) < 1e-9 and abs(odom_t_s() - watch.t_s) < 1e-9
+
+
+@pytest.mark.timeout(150)
 def test_step_waits_for_the_commands_of_its_own_tick(tmp_path, procs, peer):
     """~/step never integrates on the last tick's commands: with no controller, the
     step is held until a controller answers the current state, then exactly one
