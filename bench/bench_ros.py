@@ -2,7 +2,7 @@
 
     python bench/bench_ros.py [--duration 100] [--case E] [--control-period S]
                               [--no-composed] [--no-separate] [--compare-executors]
-                              [--compare-plain] [--compare-no-intra]
+                              [--compare-ahead] [--compare-no-intra]
                               [--sim-param NAME:=VALUE] [--no-recorder-run]
                               [--threads] [--py-spy DIR]
 
@@ -18,7 +18,7 @@ CPU per control tick of each process over the run (user + system from
 process CPU for comparison), then a summary table; for the separate run also the
 recording's topic table and whether the per-tick topics are complete. With
 --compare-executors the separate run is repeated with rclpy's SingleThreadedExecutor
-in every node; with --compare-plain with ``predict_commands:=false``; with
+in every node; with --compare-ahead with ``predict_commands:=true`` (integrated ahead); with
 --compare-no-intra the composed run is repeated with its messages over DDS (``-p
 intra_process:=false``: no intra-process delivery, `esail_ros.nodes.intra`). With --threads the
 CPU per tick of each process is also split by thread name (``main``: the Python main
@@ -265,8 +265,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="also run without the recorder (to split the cost)")
     ap.add_argument("--control-period", type=float, default=None, metavar="S",
                     help="override control_period_s of the case (lockstep tick), s")
-    ap.add_argument("--compare-plain", action="store_true",
-                    help="also run with predict_commands:=false (no period integrated ahead)")
+    ap.add_argument("--compare-ahead", action="store_true",
+                    help="also run with predict_commands:=true (each period integrated ahead)")
     ap.add_argument("--sim-param", action="append", default=[], metavar="NAME:=VALUE",
                     help="extra simulator parameter of every ROS run (e.g. clock_rate_hz:=20)")
     ap.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
@@ -311,10 +311,10 @@ def main(argv: list[str] | None = None) -> int:
         if not args.no_separate:
             runs["separate"] = run_ros(args.case, args.duration, work, "events",
                                        sim_params=sim, label="separate", **common)
-        if args.compare_plain:
-            runs["separate, plain (predict_commands false)"] = run_ros(
-                args.case, args.duration, work, "events", label="plain",
-                sim_params=[*sim, "predict_commands:=false"], **common)
+        if args.compare_ahead:
+            runs["separate, integrated ahead (predict_commands true)"] = run_ros(
+                args.case, args.duration, work, "events", label="ahead",
+                sim_params=[*sim, "predict_commands:=true"], **common)
         if args.compare_executors:
             runs["separate, single executor"] = run_ros(
                 args.case, args.duration, work, "single", sim_params=sim, label="single",

@@ -57,7 +57,7 @@
     duration_s: 0.0  # 0 = end_time_s
     wait_for_subscribers: false
     executor: "events"  # events | single
-    predict_commands: true  # lockstep: integrate ahead on the predicted commands (same result)
+    predict_commands: false  # lockstep: integrate ahead on the predicted commands (same result; pays where a period costs more than a fork and a core is free)
     clock_rate_hz: 0.0  # /clock rate in sim time; 0 = at every control tick
 /**/esail_controller:
   ros__parameters:

@@ -17,10 +17,11 @@ that /tf into the recording from the odometry instead (`esail_ros.nodes.recorder
 
 The lockstep bookkeeping is ROS-free (`esail_ros.lockstep`): `TickCommands` matches
 the commands to the tick, `SpeculativeStepper` integrates the period ahead on the
-commands it predicts while they travel (``predict_commands``; the result is the
-same bit for bit, only faster). So are the run state, the start gate and the values
-of /diagnostics (`esail_ros.service_core`). `SimulatorNode` wires them to topics,
-timers and services.
+commands it predicts while they travel (``predict_commands``, off by default: the
+result is the same bit for bit, and it saves wall time only where a period's physics
+costs more than the fork, on a core of its own; docs/service.md). So are the run
+state, the start gate and the values of /diagnostics (`esail_ros.service_core`).
+`SimulatorNode` wires them to topics, timers and services.
 """
 
 from __future__ import annotations
@@ -95,7 +96,7 @@ NODE_PARAMETERS: dict[str, object] = {
     "duration_s": 0.0,
     "wait_for_subscribers": False,
     "executor": "events",
-    "predict_commands": True,
+    "predict_commands": False,
     "clock_rate_hz": 0.0,
     "max_torque_nm": DEFAULT_MAX_TORQUE_NM,
     "max_thrust_n": DEFAULT_MAX_THRUST_N,

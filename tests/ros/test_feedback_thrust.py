@@ -56,7 +56,8 @@ def test_lockstep_feedback_thrust_equals_sampled_batch(tmp_path, procs):
     bag = tmp_path / "run.mcap"
     procs.node("recorder", "recorder", params_file, f"output:={bag}")
     procs.node("controller", "controller", params_file)
-    sim = procs.node("simulator", "simulator", params_file, "wait_for_subscribers:=true")
+    sim = procs.node("simulator", "simulator", params_file, "wait_for_subscribers:=true",
+                     "predict_commands:=true")
     assert _wait_exit(sim, 150) == 0, procs.log("simulator")
     time.sleep(1.0)
     procs.stop("controller")
