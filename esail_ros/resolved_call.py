@@ -3,8 +3,9 @@
 `ResolvedCall` wraps a numba dispatcher: the first call with new argument types goes
 through the dispatcher, later calls with the same types go straight to the machine code
 (the overload's ``entry_point``). Used where a compiled function is called from Python at
-every control period with nested records (`esail_ros.simulation`, the integrator's
-entries; `esail_ros.control.laws`, the sampled PD law of every tick).
+every control period with nested records (`esail_ros.control.laws`, the sampled PD law
+of every tick). The integrator's entries went further: their held records are bound in
+one structref (`esail_ros.integrator.held`), whose typing by the dispatcher is cheap.
 """
 
 from __future__ import annotations

@@ -31,15 +31,14 @@ from .integrator.gauss import (
     PeriodPlan,
     _zero_stats,
     add_stats,
-    advance_interval,
     advance_periods,
-    advance_steps,
     allocate_memory,
     allocate_step_work,
     copy_memory,
     kernel_state,
     new_stats,
 )
+from .integrator.held import HeldBinder, advance_interval_held, advance_steps_held
 from .integrator.sampling import NO_OUTPUTS, OutputSeries, sample_outputs
 from .integrator.tableaux import gauss_legendre
 from .model import kernels
@@ -61,14 +60,15 @@ from .model.outputs import (
 )
 from .model.parameters import ModelParameters
 from .model.tether import SystemState, anchor_frames, divide_first_element, initial_state
-from .resolved_call import ResolvedCall
 
 CONTROL_MODES = ("continuous", "sampled", "external", "off")
 
 
-#: the integrator's entries called once per period (or per step batch) from Python
-_advance_interval = ResolvedCall(advance_interval, held=(0, 5, 6))
-_advance_steps = ResolvedCall(advance_steps, held=(0, 6, 7))
+#: the setup, Newton memory and step work of the integrator's entries called once per
+#: period (or per batch of steps) from Python, bound in one record (`integrator.held`:
+#: one pointer to unbox instead of ~150 arrays; through numba's own dispatcher, whose
+#: typing of the few remaining arguments cost less than `ResolvedCall`'s fingerprints)
+_held = HeldBinder()
 
 
 def conservative(params: ModelParameters, control: str) -> bool:
@@ -450,10 +450,10 @@ class Simulation:
             if self.before_kernel is not None:
                 self.before_kernel()
             stats = new_stats()
-            status, t = _advance_interval(
-                self.setup, kernel_state(st), Controls(self.last_thrust_n,
-                                                       self.last_torque_body_nm),
-                st.t_s, t_stop, self._memory, self._work, stats)
+            status, t = advance_interval_held(
+                _held(self.setup, self._memory, self._work), kernel_state(st),
+                Controls(self.last_thrust_n, self.last_torque_body_nm), st.t_s, t_stop,
+                stats)
             st.t_s = t
             add_stats(self.stats, stats)
             add_stats(self._period_stats, stats)
@@ -526,9 +526,9 @@ class Simulation:
         if self.before_kernel is not None:
             self.before_kernel()  # e.g. a thread handshake: the kernel releases the GIL
         stats = new_stats()
-        status, done = _advance_steps(
-            self.setup, kernel_state(st), Controls(thrust, torque), st.t_s, dt, n_steps,
-            self._memory, self._work, stats)
+        status, done = advance_steps_held(
+            _held(self.setup, self._memory, self._work), kernel_state(st),
+            Controls(thrust, torque), st.t_s, dt, n_steps, stats)
         st.t_s = st.t_s + done * dt
         add_stats(self.stats, stats)
         add_stats(self._period_stats, stats)

@@ -1,0 +1,96 @@
+"""The integrator's held records bound in one numba structref, for calls from Python.
+
+A compiled function called from Python unboxes every array of its arguments at every
+call. The setup, the Newton memory and the step work hold some 150 arrays, and they
+are replaced only now and then: a new node layout, a fork. `bind` puts the three in
+one `HeldRecords` (a structref: one pointer to unbox), and `advance_interval_held` /
+`advance_steps_held` take it in their place. They call the integrator's own
+`advance_interval` / `advance_steps`, so the arithmetic is the same and so are the
+results, bit for bit (tests/model/test_held.py). The arrays are shared, not copied:
+what the integrator writes into the memory or the work is there for the next call
+through either path.
+
+Measured (Case E, an empty interval, 3,000 calls, load 3-4): 79-112 us a call through
+`ResolvedCall` with the three records, 21-31 us through the bound one.
+"""
+
+from __future__ import annotations
+
+import numba
+from numba import njit, types
+from numba.experimental import structref
+
+from .gauss import advance_interval, advance_steps
+
+
+@structref.register
+class HeldRecordsType(types.StructRef):
+    """Numba type of `HeldRecords`: fields setup, memory, work (their record types)."""
+
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class HeldRecords(structref.StructRefProxy):
+    """Python handle of a setup, Newton memory and step work bound together (`bind`).
+
+    Built by the compiled `_bind`, never by this class's constructor: the proxy's
+    constructor is compiled in every process and cannot be cached."""
+
+
+structref.define_boxing(HeldRecordsType, HeldRecords)
+
+
+@njit(cache=True)
+def _bind(records_type, setup, memory, work):
+    held = structref.new(records_type)
+    held.setup = setup
+    held.memory = memory
+    held.work = work
+    return held
+
+
+def bind(setup, memory, work) -> HeldRecords:
+    """The three records bound in one `HeldRecords` (their arrays shared)."""
+    records_type = HeldRecordsType([("setup", numba.typeof(setup)),
+                                    ("memory", numba.typeof(memory)),
+                                    ("work", numba.typeof(work))])
+    return _bind(records_type, setup, memory, work)
+
+
+class HeldBinder:
+    """The `HeldRecords` of the last `KEPT` (setup, memory, work) triples, by identity.
+
+    The records are kept with their binding, so that an id is not reused while it is
+    here; a fork alternates between two memories and two works."""
+
+    KEPT = 8
+
+    def __init__(self) -> None:
+        self._bound: dict[tuple[int, int, int], tuple[object, object, object,
+                                                       HeldRecords]] = {}
+
+    def __call__(self, setup, memory, work) -> HeldRecords:
+        key = (id(setup), id(memory), id(work))
+        kept = self._bound.get(key)
+        if kept is not None and kept[0] is setup and kept[1] is memory and kept[2] is work:
+            return kept[3]
+        if len(self._bound) >= self.KEPT:
+            self._bound.pop(next(iter(self._bound)))
+        held = bind(setup, memory, work)
+        self._bound[key] = (setup, memory, work, held)
+        return held
+
+
+@njit(cache=True, nogil=True)
+def advance_interval_held(held, state, controls, t_start, t_end, stats):
+    """`gauss.advance_interval` with the held records bound in ``held``."""
+    return advance_interval(held.setup, state, controls, t_start, t_end, held.memory,
+                            held.work, stats)
+
+
+@njit(cache=True, nogil=True)
+def advance_steps_held(held, state, controls, t, dt, n_steps, stats):
+    """`gauss.advance_steps` with the held records bound in ``held``."""
+    return advance_steps(held.setup, state, controls, t, dt, n_steps, held.memory,
+                         held.work, stats)
