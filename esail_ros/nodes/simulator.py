@@ -17,10 +17,11 @@ that /tf into the recording from the odometry instead (`esail_ros.nodes.recorder
 
 The lockstep bookkeeping is ROS-free (`esail_ros.lockstep`): `TickCommands` matches
 the commands to the tick, `SpeculativeStepper` integrates the period ahead on the
-commands it predicts while they travel (``predict_commands``; the result is the
-same bit for bit, only faster). So are the run state, the start gate and the values
-of /diagnostics (`esail_ros.service_core`). `SimulatorNode` wires them to topics,
-timers and services.
+commands it predicts while they travel (``predict_commands``, off by default: the
+result is the same bit for bit, and it saves wall time only where a period's physics
+costs more than the fork, on a core of its own; docs/service.md). So are the run
+state, the start gate and the values of /diagnostics (`esail_ros.service_core`).
+`SimulatorNode` wires them to topics, timers and services.
 """
 
 from __future__ import annotations
@@ -95,7 +96,7 @@ NODE_PARAMETERS: dict[str, object] = {
     "duration_s": 0.0,
     "wait_for_subscribers": False,
     "executor": "events",
-    "predict_commands": True,
+    "predict_commands": False,
     "clock_rate_hz": 0.0,
     "max_torque_nm": DEFAULT_MAX_TORQUE_NM,
     "max_thrust_n": DEFAULT_MAX_THRUST_N,
@@ -270,6 +271,7 @@ class SimulatorNode(Node):
         self.last_odom_wall = 0.0
         self.run.reset()
         self.rate_topics_due = RateSchedule(self.publish_rate_hz, self.tc_s, self.sim.t_s)
+        self.rate_topics_stamp_ns = -1  # stamp of the rate topics last published
         self.clock_due = RateSchedule(self.clock_rate_hz, self.tc_s, self.sim.t_s)
         self.counts = core.StepCounts()
         self.rtf = core.RealTimeFactor(time.monotonic(), float(self.sim.t_s))
@@ -343,7 +345,8 @@ class SimulatorNode(Node):
             self._publish_clock()  # after the odometry: off the round trip's path
         if tf.TF_TOPIC in self.pub:
             self._publish_tf()
-        if self.rate_topics_due.due(self.sim.t_s, force_all):
+        # while paused a tick is a requested ~/step: a viewer shows every stepped state
+        if self.rate_topics_due.due(self.sim.t_s, force_all or self.run.paused):
             self._publish_rate_topics()
         if force_all:
             self._publish_diagnostics()  # a start, a reset, a stop
@@ -355,6 +358,7 @@ class SimulatorNode(Node):
         `Simulation.tether_outputs` (`StateTopics`: the messages conversions builds from a
         snapshot, without the snapshot and the typed messages)."""
         st, t_ns = self.sim.state, self.t_ns
+        self.rate_topics_stamp_ns = t_ns
         out = self.sim.tether_outputs()
         cloud, markers = self.state_topics.cloud_and_markers(t_ns, st, out, self.sim.jammed)
         self.pub[names.TETHER_POINTS].publish(cloud)
@@ -736,6 +740,9 @@ class SimulatorNode(Node):
         self.watch.rearm(time.monotonic())  # no timeout for the time paused
         response.success = True
         response.message = f"{'paused' if self.run.paused else 'running'} at t = {self.sim.t_s} s"
+        if (self.run.paused and self.run.started and self.run.stop_reason is None
+                and self.rate_topics_stamp_ns != self.t_ns):
+            self._publish_rate_topics()  # a viewer shows the state the run stopped at
         self._publish_diagnostics()
         if not self.run.paused:
             self._maybe_advance()
