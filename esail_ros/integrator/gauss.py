@@ -15,13 +15,15 @@ to `jacobian_reuse_steps` steps, across calls and control periods (`NewtonMemory
 it); it is re-evaluated at the current iterate when an iteration contracts the residual
 by less than JACOBIAN_REFRESH_RATIO, for the step after one that needed more than two
 iterations, and whenever the step size changes. The predictor of a step's stage values
-is the linear extrapolation of the two previous steps' values (adaptive steps, after a
-change of size: the last step's stage polynomial extrapolated).
+is the linear extrapolation of the two previous steps' values (adaptive steps: after a
+change of size, the last step's stage polynomial extrapolated; at equal sizes where the
+tension law is smooth, a blend of the two, PREDICTOR_BLEND).
 
 Adaptive steps also stop Newton on its increment (Hairer & Wanner, Solving ODEs II,
 IV.8): when η‖Δ‖ ≤ NEWTON_INCREMENT_TOLERANCE error scales, θ the contraction of the
-increments (carried from the last step for the first iteration) and η = θ/(1 − θ),
-where the tension law is smooth over the step (`_tension_regime`; docs/model.md §7).
+increments and η = θ/(1 − θ) (for the first iteration: the last measured η scaled by the
+Jacobian's age), where the tension law is smooth over the step (`_tension_regime`;
+docs/model.md §7).
 """
 
 from __future__ import annotations
@@ -70,10 +72,17 @@ JACOBIAN_REFRESH_RATIO = 0.1  # refresh the Jacobian when rms_new > ratio * rms_
 #: run (measured, Case J at 1e-3: tether 1's libration 3.6e-4° off the fine reference,
 #: 917 steps rejected by the estimate; at the residual test alone 5.4e-5°)
 NEWTON_INCREMENT_TOLERANCE = 1e-6
-#: the first iteration's η is the last one's to this power (RADAU5): it grows back
-#: towards 1 over the steps that stop after one iteration, so that θ is measured again
-CONTRACTION_DECAY = 0.8
-CONTRACTION_MIN = 1e-16
+#: The first iteration's η: θ grows with the Jacobian's age (measured, Cases E and J
+#: at 0.01 s: θ ≈ 4e-4 to 5e-4 per step since the factorization), so the last measured
+#: η is scaled by the steps since the factorization, now over then (docs/model.md §7).
+#: After this many steps in a row stopped on their first increment, a step measures θ
+#: again (a second iteration) before the next may stop on its first.
+FIRST_ITERATION_STOPS_MAX = 4
+#: adaptive steps of equal size where the tension law is smooth: the predictor is this
+#: share of the last step's stage polynomial extrapolated, the rest the linear
+#: extrapolation of the last two steps (measured: the blend that leaves the smallest
+#: first increment in Cases E and J, docs/step_control.md)
+PREDICTOR_BLEND = 0.3
 DIVERGENCE_RATIO = 1e6  # give up when the residual grows this much over its start
 STATUS_END = 4  # advance_periods: the end time was reached
 #: an element "reached" L_max within this (m): adaptive steps land on the division time,
@@ -153,6 +162,10 @@ class NewtonMemory(NamedTuple):
     #: adaptive: η = θ/(1 − θ) of the last Newton iteration (θ its contraction of the
     #: increments), for the increment test of the next step's first iteration
     contraction: np.ndarray  # (1,)
+    #: adaptive: the Jacobian's age (jacobian_age, ≥ 2) when `contraction` was measured
+    contraction_age: np.ndarray  # (1,)
+    #: adaptive: steps in a row that stopped on their first increment
+    first_iteration_stops: np.ndarray  # (1,) int64
     #: adaptive: which elements (n → n + 1, at n) were taut at the start of the step at
     #: whose predictor the factorization was evaluated, and whether none was about to
     #: change (`_tension_regime`); the increment test needs the same regime
@@ -193,6 +206,7 @@ def allocate_memory(stages: int, node_total: int, tether_count: int,
                         np.zeros(1, dtype=np.int64),
                         allocate_factorization(1, node_total, tether_count),
                         np.full(1, reuse_limit, dtype=np.int64), np.ones(1),
+                        np.full(1, 2.0), np.zeros(1, dtype=np.int64),
                         np.zeros(node_total, dtype=np.bool_), np.zeros(1, dtype=np.bool_))
 
 
@@ -456,6 +470,16 @@ def _increment_size(A, A2, du_a, du_h, p, node_start, node_count, sc, dt):
     return size
 
 
+@njit(cache=True, inline="always")
+def _keep_contraction(memory, eta):
+    """Keep η measured in a step (from its second iteration on) with the Jacobian's age,
+    for the first-iteration test of the next steps; not at the factorization's own step
+    (age 1), where θ is that of Newton with a fresh Jacobian."""
+    if memory.jacobian_age[0] >= 2:
+        memory.contraction[0] = eta
+        memory.contraction_age[0] = memory.jacobian_age[0]
+
+
 @njit(cache=True)
 def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
     """Predict and solve one step's stage equations by simplified Newton.
@@ -478,8 +502,31 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
     Ua_save[:] = Ua
     Uh_save[:] = Uh
     adaptive = setup.step_control.adaptive
-    if memory.has_previous[0] and (not adaptive
-                                   or _same_step(memory.previous_dt_s[0], dt)):
+    # the tension regime of the step (a function of the start state): where it is smooth
+    # the predictor may extrapolate the last step's stage polynomial, and Newton may stop
+    # on its increment
+    smooth = False
+    if adaptive:
+        smooth = _tension_regime(state.x, state.v, state.p, state.pdot, node_start,
+                                 node_count, dt, work.taut)
+    if (smooth and memory.has_previous[0]
+            and _same_step(memory.previous_dt_s[0], dt)):
+        # adaptive, equal steps, smooth: PREDICTOR_BLEND of the last step's stage
+        # polynomial extrapolated, the rest the linear extrapolation of the last two
+        # steps. Both are exact for stage values linear in time (s = 2); their errors,
+        # dominated by the light first free node's unresolved axial oscillation, partly
+        # cancel (docs/model.md §7)
+        _extrapolate_stages(setup.tableau.c, 1.0, Ua_save, Uh_save, Ua, Uh)
+        for i in range(s):
+            for n in range(Nn):
+                for k in range(3):
+                    Ua[i, n, k] = (PREDICTOR_BLEND * Ua[i, n, k] + (1.0 - PREDICTOR_BLEND)
+                                   * (2.0 * Ua_save[i, n, k] - Ua_prev[i, n, k]))
+            for k in range(9):
+                Uh[i, k] = (PREDICTOR_BLEND * Uh[i, k] + (1.0 - PREDICTOR_BLEND)
+                            * (2.0 * Uh_save[i, k] - Uh_prev[i, k]))
+    elif memory.has_previous[0] and (not adaptive
+                                     or _same_step(memory.previous_dt_s[0], dt)):
         # predictor: linear extrapolation of the stage values of the last two steps (of
         # equal size when adaptive; fixed steps keep it across a halving, as before)
         for i in range(s):
@@ -501,10 +548,7 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
     # change (a Jacobian with the stiffness of an element that the iterate has slack
     # makes the increments small while the iterate is not converged: measured, Case J's
     # snatches)
-    increment_test = False
-    if adaptive:
-        increment_test = _tension_regime(state.x, state.v, state.p, state.pdot, node_start,
-                                         node_count, dt, work.taut)
+    increment_test = smooth
     if (memory.jacobian_age[0] >= newton.jacobian_reuse_steps
             or not _same_step(memory.jacobian_dt_s[0], dt)):
         _refresh_jacobian(setup, state, controls, t, dt, memory, work, stats)  # + residual
@@ -524,6 +568,7 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
             work.taut, memory.jacobian_taut, node_start, node_count)
     if adaptive and not increment_test:
         memory.contraction[0] = 1.0  # measure θ again before a first-iteration stop
+        memory.contraction_age[0] = 2.0
     eta = 1.0
     size_prev = 0.0
     while it < newton.max_iterations:
@@ -540,12 +585,18 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
         it += 1
         if increment_test:
             # the increment test: the remaining error of the iterate is about
-            # η‖Δ‖, the contraction θ measured from the second iteration on and
-            # carried (decayed) from the last step for the first
+            # η‖Δ‖, the contraction θ measured from the second iteration on and, for
+            # the first, the last measured one scaled by the Jacobian's age
             size = _increment_size(setup.tableau.A, setup.tableau.A2, du_a, du_h,
                                    state.p, node_start, node_count, setup.step_control, dt)
             if it == 1:
-                eta = max(memory.contraction[0], CONTRACTION_MIN) ** CONTRACTION_DECAY
+                if memory.first_iteration_stops[0] >= FIRST_ITERATION_STOPS_MAX:
+                    eta = np.inf  # measure θ in this step
+                else:
+                    # θ ∝ the steps since the factorization (≥ 1: a fresh one's θ is
+                    # quadratic in the increment, not measured by this model)
+                    eta = (memory.contraction[0] * max(memory.jacobian_age[0] - 1.0, 1.0)
+                           / (memory.contraction_age[0] - 1.0))
             elif size < size_prev:
                 theta = size / size_prev
                 eta = theta / (1.0 - theta)
@@ -553,13 +604,17 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
                 eta = np.inf
             size_prev = size
             if eta * size <= NEWTON_INCREMENT_TOLERANCE:  # also rejects NaN
-                memory.contraction[0] = eta
+                if it == 1:
+                    memory.first_iteration_stops[0] += 1
+                else:
+                    memory.first_iteration_stops[0] = 0
+                    _keep_contraction(memory, eta)
                 return True, it, -eta * size  # < 0: stopped on the increment
         assemble(setup, state, controls, t, dt, RESIDUAL_ONLY, work.assembly)
         rms = _rms(res_a, res_h, node_start, node_count)
         if rms <= newton.tolerance:
-            if increment_test and np.isfinite(eta):
-                memory.contraction[0] = eta
+            if increment_test and it > 1 and np.isfinite(eta):
+                _keep_contraction(memory, eta)
             return True, it, rms
         if not np.isfinite(rms) or rms > DIVERGENCE_RATIO * max(rms0, newton.tolerance):
             break

@@ -154,10 +154,13 @@ def test_a_fork_continues_like_the_original():
 
 @pytest.mark.timeout(120)
 def test_an_impossible_tolerance_stops_with_step_failed_and_the_reason():
-    # a tether 1e6 times stiffer (axial periods of microseconds) with the smallest step
-    # 1 ms: the error estimate cannot be met, and the run says so instead of going on
+    # a tether 1e8 times stiffer (axial periods of 0.1 ms) with the smallest step 1 ms:
+    # the stage equations cannot be solved at any allowed step, and the run says so
+    # instead of going on. (1e6 times stiffer is no longer such a configuration: since
+    # the blended predictor of docs/model.md §7 the unresolved axial modes are not
+    # excited in its first 60 s, and it passes the error estimate at 0.01 s steps.)
     params = load_parameter_file("J").replace(
-        step_control="adaptive", youngs_modulus_pa=7.0e16, dt_min_s=1e-3, end_time_s=60.0)
+        step_control="adaptive", youngs_modulus_pa=7.0e18, dt_min_s=1e-3, end_time_s=60.0)
     sim = Simulation(params)
     while not sim.finished:
         sim.advance_periods(500)
