@@ -4,7 +4,7 @@ of the project (e.g. the commit before the core rewrite), side by side in one ru
     python bench/bench_core.py [--baseline DIR] [--quick]
 
 For each code base, in a fresh process each (numba caches warm, compilation outside
-the timing): Case E at dt 0.01 s and at the paper's 0.0005 s (real-time factor), and
+the timing): Case E over 750 s at dt 0.01 s and at the paper's 0.0005 s (real-time factor), and
 the cost per element-step with long initial tethers (100, 300 and 1000 elements in
 all, dt 0.01 s, no control). CPU time of the process (time.process_time), so that
 other load on the machine counts less; compare the ratios.
@@ -73,8 +73,12 @@ def main() -> None:
     bases = [("this", HERE)] + ([("baseline", args.baseline.resolve())] if args.baseline
                                 else [])
     span = 0.25 if args.quick else 1.0
-    rows = [("Case E, dt 0.01 s, RTF", "case_e", 0.01, 100.0 * span, "rtf"),
-            ("Case E, dt 0.0005 s, RTF", "case_e", 0.0005, 20.0 * span, "rtf")]
+    # Case E over the 750 s: the tethers grow from 1 to 8 elements, so a shorter
+    # span measures a cheaper step (the first 20 s at dt 0.0005 s: RTF 31.5, against
+    # 18.2 over 750 s, same code); the first 100 s as the quick view of the early steps
+    rows = [("Case E 750 s, dt 0.01 s, RTF", "case_e", 0.01, 750.0 * span, "rtf"),
+            ("Case E 750 s, dt 0.0005 s, RTF", "case_e", 0.0005, 750.0 * span, "rtf"),
+            ("Case E 0-100 s, dt 0.0005 s, RTF", "case_e", 0.0005, 100.0 * span, "rtf")]
     for n in (100, 300, 1000):
         rows.append((f"{n} elements, us per element-step", "elements", n, 20.0 * span,
                      "us_per_element_step"))
