@@ -12,7 +12,8 @@ foxglove/esail.json, and /tf, which its 3-D panel follows) or to every channel
 stop, from its log), the CPU seconds of each node process and of the client's thread,
 and, for the bridge runs, the message frames and bytes the client received and their
 rate per wall second; then the wall-time ratio with / without the bridge (target
-<= 1.1): the ratio of the medians and each pair's ratio. ``--keep-recording`` keeps
+<= 1.1): the median of the pairs' ratios (each pair adjacent in time), each pair's
+ratio, and the ratio of the medians. ``--keep-recording`` keeps
 the last bridge run's recording (the README's picture is rendered from such a file).
 """
 
@@ -235,12 +236,17 @@ def main() -> int:
             Path(args.keep_recording).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy(bridge[-1]["bag"], args.keep_recording)
             print(f"recording of the last bridge run: {args.keep_recording}")
-    ratio = statistics.median(b["wall_s"] for b in bridge) / statistics.median(
+    # each pair's runs are adjacent in time, so its ratio cancels the machine's drift
+    # (the runs without the bridge of one invocation ranged 12.5-20.1 s); the ratio of
+    # the medians mixes runs minutes apart
+    pair_ratios = [b["wall_s"] / p["wall_s"] for p, b in zip(plain, bridge, strict=True)]
+    ratio_of_medians = statistics.median(b["wall_s"] for b in bridge) / statistics.median(
         p["wall_s"] for p in plain)
-    pairs = ", ".join(f"{b['wall_s'] / p['wall_s']:.3f}"
-                      for p, b in zip(plain, bridge, strict=True))
+    pairs = ", ".join(f"{r:.3f}" for r in pair_ratios)
     print(f"Case {args.case}, {args.duration:g} s: wall time with the bridge and one client / "
-          f"without = {ratio:.3f} (target <= 1.1; medians of {args.repeat}; pairs {pairs})")
+          f"without = {statistics.median(pair_ratios):.3f} (target <= 1.1; median of "
+          f"{args.repeat} alternated pairs: {pairs}; ratio of the medians "
+          f"{ratio_of_medians:.3f})")
     return 0
 
 
