@@ -15,6 +15,30 @@ from collections.abc import Callable
 from numba._dispatcher import compute_fingerprint
 
 
+class KeptByIdentity:
+    """What ``make(*objects)`` gave for the last ``kept`` tuples of objects, by identity.
+
+    The objects are kept with their value, so that an id is not reused while it is
+    here; the oldest entry makes room. For records replaced only now and then (a node
+    layout, a fork), whose derived value (a type fingerprint, a binding) costs more to
+    make than to look up."""
+
+    def __init__(self, kept: int) -> None:
+        self._kept = kept
+        self._values: dict[tuple[int, ...], tuple[tuple, object]] = {}
+
+    def get(self, objects: tuple, make: Callable):
+        key = tuple(map(id, objects))
+        found = self._values.get(key)
+        if found is not None and all(a is b for a, b in zip(found[0], objects, strict=True)):
+            return found[1]
+        if len(self._values) >= self._kept:
+            self._values.pop(next(iter(self._values)))
+        value = make(*objects)
+        self._values[key] = (objects, value)
+        return value
+
+
 class ResolvedCall:
     """A compiled function called straight through the machine code its arguments'
     types resolved to (the ``entry_point`` of numba's overload), without the
@@ -40,17 +64,10 @@ class ResolvedCall:
         self._dispatcher = dispatcher
         self._held = held
         self._entries: dict[tuple, Callable] = {}
-        self._held_fingerprints: dict[int, tuple[object, bytes]] = {}
+        self._held_fingerprints = KeptByIdentity(self.HELD_KEPT)
 
     def _held_fingerprint(self, value: object) -> bytes:
-        kept = self._held_fingerprints.get(id(value))
-        if kept is not None and kept[0] is value:
-            return kept[1]
-        if len(self._held_fingerprints) >= self.HELD_KEPT:
-            self._held_fingerprints.pop(next(iter(self._held_fingerprints)))
-        fingerprint = compute_fingerprint(value)
-        self._held_fingerprints[id(value)] = (value, fingerprint)
-        return fingerprint
+        return self._held_fingerprints.get((value,), compute_fingerprint)
 
     def __call__(self, *args):
         held = self._held

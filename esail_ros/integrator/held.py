@@ -20,6 +20,7 @@ import numba
 from numba import njit, types
 from numba.experimental import structref
 
+from ..resolved_call import KeptByIdentity
 from .gauss import advance_interval, advance_steps
 
 
@@ -59,27 +60,17 @@ def bind(setup, memory, work) -> HeldRecords:
 
 
 class HeldBinder:
-    """The `HeldRecords` of the last `KEPT` (setup, memory, work) triples, by identity.
-
-    The records are kept with their binding, so that an id is not reused while it is
-    here; a fork alternates between two memories and two works."""
+    """The `HeldRecords` of the last `KEPT` (setup, memory, work) triples, by identity
+    (`resolved_call.KeptByIdentity`); a fork alternates between two memories and two
+    works."""
 
     KEPT = 8
 
     def __init__(self) -> None:
-        self._bound: dict[tuple[int, int, int], tuple[object, object, object,
-                                                       HeldRecords]] = {}
+        self._bound = KeptByIdentity(self.KEPT)
 
     def __call__(self, setup, memory, work) -> HeldRecords:
-        key = (id(setup), id(memory), id(work))
-        kept = self._bound.get(key)
-        if kept is not None and kept[0] is setup and kept[1] is memory and kept[2] is work:
-            return kept[3]
-        if len(self._bound) >= self.KEPT:
-            self._bound.pop(next(iter(self._bound)))
-        held = bind(setup, memory, work)
-        self._bound[key] = (setup, memory, work, held)
-        return held
+        return self._bound.get((setup, memory, work), bind)
 
 
 @njit(cache=True, nogil=True)
