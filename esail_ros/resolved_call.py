@@ -27,6 +27,9 @@ class KeptByIdentity:
         self._kept = kept
         self._values: dict[tuple[int, ...], tuple[tuple, object]] = {}
 
+    def __len__(self) -> int:
+        return len(self._values)
+
     def get(self, objects: tuple, make: Callable):
         key = tuple(map(id, objects))
         found = self._values.get(key)

@@ -210,10 +210,11 @@ def test_live_view_advertises_forwards_the_recording_and_controls_the_simulator(
                     4: names.FAULT_STATUS}
             await c.subscribe(subs)
             # the broadcast time follows the simulation
-            await c.until(lambda: c.times_ns and c.times_ns[-1] >= 500_000_000, 400,
-                          "sim time 0.5 s")
-            # (/clock is a stream: at most stream_rate_hz time frames per wall second)
-            assert c.times_ns == sorted(c.times_ns) and len(set(c.times_ns)) >= 5
+            # (/clock is a stream: at most stream_rate_hz time frames per wall second, so
+            # a fast run may cover 0.5 s of sim time in four frames; wait for five)
+            await c.until(lambda: len(set(c.times_ns)) >= 5 and c.times_ns[-1] >= 500_000_000,
+                          400, "five time frames and sim time 0.5 s")
+            assert c.times_ns == sorted(c.times_ns)
             await c.until(lambda: len(c.messages.get(1, [])) >= 5, 30, "point clouds")
 
             base = f"{names.DEFAULT_NAMESPACE}/{names.SIMULATOR_NODE}"
