@@ -276,6 +276,10 @@ def run_simulation(sim: Simulation, duration_s: float, progress: bool = False,
         summary.update(step_control="adaptive", rtol=params.rtol, atol_m=params.atol_m,
                        steps_rejected=int(stats["steps_rejected"]),
                        events_located=int(stats["events_located"]),
+                       # the predictor guard's rejections and its largest distance of
+                       # an accepted step, in error scales (docs/model.md §18)
+                       rejected_predictor=int(stats["rejected_predictor"]),
+                       predictor_distance_max=float(stats["predictor_distance_max"]),
                        dt_smallest_s=float(stats["dt_smallest_s"]),
                        dt_mean_s=float(sim.t_s / steps) if steps else None)
     return arrays, summary

@@ -31,14 +31,16 @@ from .integrator.gauss import (
     PeriodPlan,
     _zero_stats,
     add_stats,
+    advance_interval,
     advance_periods,
+    advance_steps,
     allocate_memory,
     allocate_step_work,
     copy_memory,
     kernel_state,
     new_stats,
 )
-from .integrator.held import HeldBinder, advance_interval_held, advance_steps_held
+from .integrator.held import HeldBinder
 from .integrator.sampling import NO_OUTPUTS, OutputSeries, sample_outputs
 from .integrator.tableaux import gauss_legendre
 from .model import kernels
@@ -64,10 +66,9 @@ from .model.tether import SystemState, anchor_frames, divide_first_element, init
 CONTROL_MODES = ("continuous", "sampled", "external", "off")
 
 
-#: the setup, Newton memory and step work of the integrator's entries called once per
-#: period (or per batch of steps) from Python, bound in one record (`integrator.held`:
-#: one pointer to unbox instead of ~150 arrays; through numba's own dispatcher, whose
-#: typing of the few remaining arguments cost less than `ResolvedCall`'s fingerprints)
+#: the setup, Newton memory and step work that the integrator's entries take, bound in
+#: one record (`integrator.held`): a call from Python, once a period in the ROS node,
+#: unboxes one pointer instead of ~150 arrays
 _held = HeldBinder()
 
 
@@ -380,8 +381,8 @@ class Simulation:
         if self.before_kernel is not None:
             self.before_kernel()
         status, periods, steps_in, t, torque = advance_periods(
-            self.setup, self._plan, kernel_state(st), thrust, self.jammed, st.t_s,
-            self._period_index, n_periods, self._memory, self._work, self.stats,
+            _held(self.setup, self._memory, self._work), self._plan, kernel_state(st),
+            thrust, self.jammed, st.t_s, self._period_index, n_periods, self.stats,
             self._period_stats, NO_OUTPUTS if outputs is None else outputs)
         st.t_s = t
         self.last_thrust_n = thrust
@@ -450,7 +451,7 @@ class Simulation:
             if self.before_kernel is not None:
                 self.before_kernel()
             stats = new_stats()
-            status, t = advance_interval_held(
+            status, t = advance_interval(
                 _held(self.setup, self._memory, self._work), kernel_state(st),
                 Controls(self.last_thrust_n, self.last_torque_body_nm), st.t_s, t_stop,
                 stats)
@@ -526,7 +527,7 @@ class Simulation:
         if self.before_kernel is not None:
             self.before_kernel()  # e.g. a thread handshake: the kernel releases the GIL
         stats = new_stats()
-        status, done = advance_steps_held(
+        status, done = advance_steps(
             _held(self.setup, self._memory, self._work), kernel_state(st),
             Controls(thrust, torque), st.t_s, dt, n_steps, stats)
         st.t_s = st.t_s + done * dt

@@ -28,38 +28,44 @@ def child_env() -> dict[str, str]:
     return env
 
 
-#: The warm-up of the entries called from Python (a Simulation advanced period by period,
-#: as the ROS node does), in a child process: it compiles the integrator for Python's
-#: records, the batch loop for its borrowed ones (`kernels.borrowed`), so the two share
-#: no machine code and compile on two cores at once.
-_WARM_UP_FROM_PYTHON = """
+#: The warm-up's half in a child process: adaptive steps, a period at a time from Python
+#: (as the ROS node runs): it compiles `gauss.advance_interval` and what it calls.
+_WARM_UP_ADAPTIVE = """
 import numpy as np
 from esail_ros.model.parameters import load_parameter_file
 from esail_ros.simulation import Simulation
-for params in (load_parameter_file("A"), load_parameter_file("A").replace(dt_s=0.01)):
-    sim = Simulation(params, control="external")
-    sim.advance(np.zeros(3), np.zeros(sim.params.tether_count))
-    sim.snapshot()
+sim = Simulation(load_parameter_file("A"), control="external")
+sim.advance(np.zeros(3), np.zeros(sim.params.tether_count))
+sim.snapshot()
 """
 
 
 def pytest_sessionstart(session) -> None:
     """Compile the numba kernels (or load them from the on-disk cache) once, before any
     test runs: a cold compile takes minutes on a loaded 2-core machine and would count
-    against the first test's timeout (it did: 120 s fixture timeouts). Every mode's
-    entry point is called once, a few control periods of Case A: the batch loop here,
-    the entries from Python in a child at the same time (cold: 9.8 min one after the
-    other on two idle cores)."""
+    against the first test's timeout (it did: 120 s fixture timeouts). Every entry point
+    is called once, a few control periods of Case A. Each entry has one compiled
+    overload for every caller (`integrator.held`), so the work splits on two cores:
+    adaptive steps in a child, fixed steps and the sampler here; then the period loop
+    here, which calls both and loads the child's from the on-disk cache."""
     import subprocess
     import sys
 
-    from esail_ros.batch import run_case
+    import numpy as np
 
-    child = subprocess.Popen([sys.executable, "-c", _WARM_UP_FROM_PYTHON], env=child_env())
+    from esail_ros.batch import run_case
+    from esail_ros.integrator.sampling import allocate_output_series
+    from esail_ros.model.parameters import load_parameter_file
+    from esail_ros.simulation import Simulation
+
+    child = subprocess.Popen([sys.executable, "-c", _WARM_UP_ADAPTIVE], env=child_env())
+    sim = Simulation(load_parameter_file("A").replace(dt_s=0.01), control="external")
+    sim.advance(np.zeros(3), np.zeros(sim.params.tether_count))
+    sim.sample_outputs(allocate_output_series(1, sim.params.tether_count, every=1))
+    if child.wait() != 0:
+        raise RuntimeError("the warm-up of adaptive steps (a child process) failed")
     for control in ("sampled", "continuous"):
         run_case("A", duration_s=0.03, dt_s=0.01, control=control, progress=False)
     # the feedback thrust law's entries from Python (the compiled loop is the same)
     run_case("A", duration_s=0.03, dt_s=0.01, control="sampled", progress=False,
              thrust_law="feedback")
-    if child.wait() != 0:
-        raise RuntimeError("the warm-up of the entries called from Python failed")

@@ -806,8 +806,9 @@ def _time_to_division(model, state):
 
 
 @njit(cache=True, nogil=True)  # nogil: the lockstep node integrates ahead in a thread
-def advance_steps(setup, state, controls, t, dt, n_steps, memory, work, stats):
-    """Advance up to n_steps steps of size dt (s) from time t (s), in place.
+def advance_steps(held, state, controls, t, dt, n_steps, stats):
+    """Advance up to n_steps steps of size dt (s) from time t (s), in place. ``held``
+    binds the setup, Newton memory and step work (`integrator.held.bind`).
 
     Returns (status, steps_done). Stops early after a step that makes a variable-length
     element reach L_max (STATUS_DIVIDE), after a step that wraps a tether
@@ -815,8 +816,8 @@ def advance_steps(setup, state, controls, t, dt, n_steps, memory, work, stats):
     (STATUS_FAILED, state untouched, memory.fail_reason says which). stats (a
     STEP_STATS record array) accumulates.
     """
-    setup, state, controls = borrowed(setup), borrowed(state), borrowed(controls)
-    memory, work, stats = borrowed(memory), borrowed(work), borrowed(stats)
+    setup, memory, work = borrowed(held.setup), borrowed(held.memory), borrowed(held.work)
+    state, controls, stats = borrowed(state), borrowed(controls), borrowed(stats)
     sc = setup.step_control
     guards = sc.guards
     steps = 0
@@ -942,8 +943,9 @@ def _transition_in_step(setup, state, h, work):
 
 
 @njit(cache=True, nogil=True)
-def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats):
-    """Adaptive steps from t_start to exactly t_end (s), in place.
+def advance_interval(held, state, controls, t_start, t_end, stats):
+    """Adaptive steps from t_start to exactly t_end (s), in place. ``held`` binds the
+    setup, Newton memory and step work (`integrator.held.bind`).
 
     Steps are t_end − t_start halved k times (k ≥ 0), each beginning at a multiple of
     its own size, so that they land on t_end, and the sequence depends on the state
@@ -959,8 +961,8 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
     that reached t, or STATUS_FAILED at t when the step needed is below dt_min_s
     (memory.fail_reason says why).
     """
-    setup, state, controls = borrowed(setup), borrowed(state), borrowed(controls)
-    memory, work, stats = borrowed(memory), borrowed(work), borrowed(stats)
+    setup, memory, work = borrowed(held.setup), borrowed(held.memory), borrowed(held.work)
+    state, controls, stats = borrowed(state), borrowed(controls), borrowed(stats)
     sc = setup.step_control
     order = setup.tableau.A.shape[0] + 2  # of the error estimate in h
     span = t_end - t_start
@@ -1093,10 +1095,11 @@ class PeriodPlan(NamedTuple):
 
 
 @njit(cache=True, nogil=True)
-def advance_periods(setup, plan, state, thrust_n, jammed, t, period_index, n_periods,
-                    memory, work, stats, period_stats, outputs):
+def advance_periods(held, plan, state, thrust_n, jammed, t, period_index, n_periods,
+                    stats, period_stats, outputs):
     """Run up to n_periods whole control periods from time t (s), the end of period
-    `period_index` (periods counted from 1). thrust_n (m,) is held; with the feedback
+    `period_index` (periods counted from 1); ``held`` binds the setup, Newton memory and
+    step work (`integrator.held.bind`). thrust_n (m,) is held; with the feedback
     thrust law it is overwritten at each period's start by the law's thrust (zero for
     the tethers `jammed`), so it holds the last period's on return.
 
@@ -1110,9 +1113,8 @@ def advance_periods(setup, plan, state, thrust_n, jammed, t, period_index, n_per
     when the steps are fixed (the caller finishes that period).
     period_stats holds the statistics of the last period begun.
     """
-    setup, plan, state = borrowed(setup), borrowed(plan), borrowed(state)
-    thrust_n, jammed = borrowed(thrust_n), borrowed(jammed)
-    memory, work, stats = borrowed(memory), borrowed(work), borrowed(stats)
+    setup, plan, state = borrowed(held.setup), borrowed(plan), borrowed(state)
+    thrust_n, jammed, stats = borrowed(thrust_n), borrowed(jammed), borrowed(stats)
     period_stats, outputs = borrowed(period_stats), borrowed(outputs)
     torque = np.zeros(3)
     for k in range(n_periods):
@@ -1126,15 +1128,14 @@ def advance_periods(setup, plan, state, thrust_n, jammed, t, period_index, n_per
         _zero_stats(period_stats)
         if setup.step_control.adaptive:
             status, t_reached = advance_interval(
-                setup, state, Controls(thrust_n, torque), t,
-                (period_index + k + 1) * plan.control_period_s, memory, work, period_stats)
+                held, state, Controls(thrust_n, torque), t,
+                (period_index + k + 1) * plan.control_period_s, period_stats)
             add_stats(stats, period_stats)
             if status != STATUS_OK:
                 return status, k, 0, t_reached, torque
         else:
-            status, done = advance_steps(setup, state, Controls(thrust_n, torque), t,
-                                         plan.dt_s, plan.steps_per_period, memory, work,
-                                         period_stats)
+            status, done = advance_steps(held, state, Controls(thrust_n, torque), t,
+                                         plan.dt_s, plan.steps_per_period, period_stats)
             add_stats(stats, period_stats)
             if status != STATUS_OK:
                 return status, k, done, t + done * plan.dt_s, torque

@@ -1,14 +1,16 @@
-"""The integrator's held records bound in one numba structref, for calls from Python.
+"""The integrator's held records bound in one numba structref: what its entries take.
 
 A compiled function called from Python unboxes every array of its arguments at every
 call. The setup, the Newton memory and the step work hold some 150 arrays, and they
 are replaced only now and then: a new node layout, a fork. `bind` puts the three in
-one `HeldRecords` (a structref: one pointer to unbox), and `advance_interval_held` /
-`advance_steps_held` take it in their place. They call the integrator's own
-`advance_interval` / `advance_steps`, so the arithmetic is the same and so are the
-results, bit for bit (tests/model/test_held.py). The arrays are shared, not copied:
-what the integrator writes into the memory or the work is there for the next call
-through either path.
+one `HeldRecords` (a structref: one pointer to unbox), which `gauss.advance_steps`,
+`advance_interval` and `advance_periods` take in their place. The arrays are shared,
+not copied: what the integrator writes into the memory or the work is there for the
+next call (tests/model/test_held.py).
+
+One record for every caller also means one compiled overload of each entry: the
+period loop (`advance_periods`) and a period integrated from Python (the ROS node)
+call the same machine code, compiled once.
 
 Measured (Case E, an empty interval, 3,000 calls, load 3-4): 79-112 us a call through
 `ResolvedCall` with the three records, 21-31 us through the bound one.
@@ -21,7 +23,6 @@ from numba import njit, types
 from numba.experimental import structref
 
 from ..resolved_call import KeptByIdentity
-from .gauss import advance_interval, advance_steps
 
 
 @structref.register
@@ -71,17 +72,3 @@ class HeldBinder:
 
     def __call__(self, setup, memory, work) -> HeldRecords:
         return self._bound.get((setup, memory, work), bind)
-
-
-@njit(cache=True, nogil=True)
-def advance_interval_held(held, state, controls, t_start, t_end, stats):
-    """`gauss.advance_interval` with the held records bound in ``held``."""
-    return advance_interval(held.setup, state, controls, t_start, t_end, held.memory,
-                            held.work, stats)
-
-
-@njit(cache=True, nogil=True)
-def advance_steps_held(held, state, controls, t, dt, n_steps, stats):
-    """`gauss.advance_steps` with the held records bound in ``held``."""
-    return advance_steps(held.setup, state, controls, t, dt, n_steps, held.memory,
-                         held.work, stats)

@@ -28,6 +28,7 @@ from esail_ros.integrator.gauss import (
     kernel_state,
     new_stats,
 )
+from esail_ros.integrator.held import bind
 from esail_ros.integrator.sampling import allocate_output_series
 from esail_ros.model.kernels import BorrowedArray, borrowed
 from esail_ros.model.parameters import load_parameter_file
@@ -86,19 +87,18 @@ def _entry_point_returns(params) -> list:
     sim = Simulation(params)
     st = sim.state
     controls = Controls(sim.last_thrust_n, np.zeros(3))
-    returned = [advance_steps(sim.setup, kernel_state(st), controls, st.t_s, sim.dt_s, 3,
-                              sim._memory, sim._work, new_stats())]
+    held = bind(sim.setup, sim._memory, sim._work)
+    returned = [advance_steps(held, kernel_state(st), controls, st.t_s, sim.dt_s, 3,
+                              new_stats())]
     st.t_s += 3 * sim.dt_s
     periods = round(st.t_s / sim.control_period_s) + 1
-    returned.append(advance_interval(sim.setup, kernel_state(st), controls, st.t_s,
-                                     periods * sim.control_period_s, sim._memory,
-                                     sim._work, new_stats()))
+    returned.append(advance_interval(held, kernel_state(st), controls, st.t_s,
+                                     periods * sim.control_period_s, new_stats()))
     st.t_s = returned[-1][1]
     outputs = allocate_output_series(4, params.tether_count, every=1)
-    returned.append(advance_periods(sim.setup, sim._plan, kernel_state(st),
+    returned.append(advance_periods(held, sim._plan, kernel_state(st),
                                     sim.last_thrust_n.copy(), sim.jammed, st.t_s, periods,
-                                    3, sim._memory, sim._work, sim.stats, new_stats(),
-                                    outputs))
+                                    3, sim.stats, new_stats(), outputs))
     returned.append(outputs)
     return returned
 

@@ -245,7 +245,8 @@ def test_the_predictor_guard_alone_on_the_non_physical_roots(case, t_false_wrap)
 def test_the_predictor_guard_stays_silent_on_the_cases(case):
     # the first 50 s of every case, adaptive (its own settings) and fixed 0.01 s: no
     # step rejected by the predictor guard, the largest distance far inside the bound
-    # (all ten over 750 s: bench/bench_guards.py, docs/model.md §18)
+    # (G and I to their wrap: tests/model/test_step_control.py; all ten over 750 s:
+    # bench/bench_guards.py, docs/model.md §18)
     for params in (load_parameter_file(case).replace(end_time_s=50.0),
                    load_parameter_file(case).replace(end_time_s=50.0, dt_s=0.01)):
         sim = Simulation(params)
@@ -255,17 +256,3 @@ def test_the_predictor_guard_stays_silent_on_the_cases(case):
         assert sim.stop_reason == "end_time"
         assert st["rejected_predictor"] == 0 and st["rejected_energy"] == 0
         assert st["predictor_distance_max"] < 0.1 * params.predictor_distance_max
-
-
-@pytest.mark.timeout(600)
-@pytest.mark.parametrize("case", ["G", "I"])
-def test_the_predictor_guard_stays_silent_on_the_slack_cases_to_their_wrap(case):
-    # the slack tethers' snatches give the largest distances of the ten cases at their
-    # own (adaptive) settings: 77 error scales in G, 10 in I, against the bound 1,000
-    sim = Simulation(load_parameter_file(case))
-    while not sim.finished:
-        sim.advance_periods(10_000)
-    st = sim.stats[0]
-    assert sim.stop_reason == "wrap"
-    assert st["rejected_predictor"] == 0
-    assert st["predictor_distance_max"] < 0.2 * sim.params.predictor_distance_max

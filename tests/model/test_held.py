@@ -1,14 +1,15 @@
 """The integrator's held records bound in one structref (`esail_ros.integrator.held`):
-a run through them equals a run through the integrator's plain entries bit for bit,
-across divisions, a jam and fork/adopt, because the bound records share the arrays
-that the Simulation keeps (a copy would leave its Newton memory stale)."""
+a run through the binder's kept bindings equals a run that binds the records anew at
+every call, bit for bit, across divisions, a jam and fork/adopt, because the bound
+records share the arrays that the Simulation keeps (a copy would leave its Newton
+memory stale). And every caller takes the one compiled overload of each entry."""
 
 import numpy as np
 import pytest
 
 from esail_ros import simulation as simulation_module
 from esail_ros.integrator import gauss
-from esail_ros.integrator.held import HeldBinder, HeldRecords
+from esail_ros.integrator.held import HeldBinder, HeldRecords, bind
 from esail_ros.model.parameters import load_parameter_file
 from esail_ros.simulation import Simulation
 
@@ -45,23 +46,30 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_a_run_through_the_held_records_equals_the_plain_entries(case, monkeypatch):
+def test_a_run_through_kept_bindings_equals_one_bound_anew_at_every_call(case, monkeypatch):
     overrides, periods, jam_period, fork_every = CASES[case]
     params = load_parameter_file("E").replace(**overrides)
-    held_run = _run(params, periods, jam_period, fork_every)
-    assert held_run.divisions > 0 or case == "adaptive"
+    kept_run = _run(params, periods, jam_period, fork_every)
+    assert kept_run.divisions > 0 or case == "adaptive"
     with monkeypatch.context() as m:
-        m.setattr(simulation_module, "_held", lambda *records: records)
-        m.setattr(simulation_module, "advance_interval_held",
-                  lambda held, state, controls, t0, t1, stats: gauss.advance_interval(
-                      held[0], state, controls, t0, t1, held[1], held[2], stats))
-        m.setattr(simulation_module, "advance_steps_held",
-                  lambda held, state, controls, t, dt, n, stats: gauss.advance_steps(
-                      held[0], state, controls, t, dt, n, held[1], held[2], stats))
-        plain_run = _run(params, periods, jam_period, fork_every)
-    assert held_run.t_s == plain_run.t_s > 0.0
-    assert same_state(held_run, plain_run)
-    assert int(held_run.stats["steps"][0]) > 0
+        m.setattr(simulation_module, "_held", bind)
+        fresh_run = _run(params, periods, jam_period, fork_every)
+    assert kept_run.t_s == fresh_run.t_s > 0.0
+    assert same_state(kept_run, fresh_run)
+    assert int(kept_run.stats["steps"][0]) > 0
+
+
+def test_every_caller_takes_the_one_overload_of_each_entry():
+    # the period loop, a period from Python, fixed and adaptive steps, a fork: one
+    # record type, so each entry compiles once (twice cost minutes of cold compile)
+    for overrides in ({}, dict(step_control="fixed", dt_s=0.01)):
+        sim = Simulation(load_parameter_file("E").replace(end_time_s=1.0, **overrides))
+        sim.advance_periods(3)
+        sim.advance(np.zeros(3), np.full(sim.params.tether_count, sim.params.thrust_n))
+        fork = sim.fork()
+        fork.advance()
+    for entry in (gauss.advance_steps, gauss.advance_interval, gauss.advance_periods):
+        assert len(entry.signatures) == 1, (entry.__name__, entry.signatures)
 
 
 def test_the_binder_binds_each_triple_once():

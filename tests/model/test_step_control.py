@@ -74,6 +74,13 @@ def test_cases_g_and_i_wrap_where_the_fine_step_wraps(case):
     # spikes of a few 1e-2 N, v·sqrt(k m) for a remote unit meeting its tether at cm/s),
     # which 1-s samples catch or miss; the non-physical roots reached hundreds of N
     assert _max_tension(result.arrays) <= 1.0
+    # the slack tethers' snatches give the largest predictor distances of the ten cases
+    # at their own (adaptive) settings: 77 error scales in G, 10 in I, against the bound
+    # 1,000; the guard rejects no step (the first 50 s of every case:
+    # tests/model/test_guards.py)
+    bound = load_parameter_file(case).predictor_distance_max
+    assert result.summary["rejected_predictor"] == 0
+    assert result.summary["predictor_distance_max"] < 0.2 * bound
 
 
 @pytest.mark.timeout(120)
