@@ -57,7 +57,7 @@ def _strain_at(x0, v0, p0, x1, v1, p1, n, h, tau):
     return element_strain(a[0], a[1], a[2], b[0], b[1], b[2], Lp)[0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")  # IEEE division, no zero test (kernels.assemble)
 def first_transition(x0, v0, p0, x1, v1, p1, node_start, node_count, h, fraction_min,
                      ea_n, rho_a_kg_m, atol_m, rtol):
     """The fraction τ of the step (start state x0, v0, p0; end x1, v1, p1; size h) at

@@ -171,6 +171,10 @@ class NewtonMemory(NamedTuple):
     #: change (`_tension_regime`); the increment test needs the same regime
     jacobian_taut: np.ndarray  # (Nn,) bool
     jacobian_regime_ok: np.ndarray  # (1,) bool
+    #: adaptive: steps in a row that skipped the error estimate, and the last estimate
+    #: made (inf when it was not made at the largest step); see ESTIMATE_SKIP_ERROR
+    estimate_skips: np.ndarray  # (1,) int64
+    error_last: np.ndarray  # (1,)
 
 
 class StepWork(NamedTuple):
@@ -207,16 +211,17 @@ def allocate_memory(stages: int, node_total: int, tether_count: int,
                         allocate_factorization(1, node_total, tether_count),
                         np.full(1, reuse_limit, dtype=np.int64), np.ones(1),
                         np.full(1, 2.0), np.zeros(1, dtype=np.int64),
-                        np.zeros(node_total, dtype=np.bool_), np.zeros(1, dtype=np.bool_))
+                        np.zeros(node_total, dtype=np.bool_), np.zeros(1, dtype=np.bool_),
+                        np.zeros(1, dtype=np.int64), np.full(1, np.inf))
 
 
 def copy_memory(memory: NewtonMemory, into: NewtonMemory | None = None) -> NewtonMemory:
     """An independent copy (for Simulation.fork). ``into``: a NewtonMemory of the same
     simulation whose arrays take the copy when its node layout is the same (then it is
-    returned): keeping the same object keeps the types the integrator's entries hold
-    (`ResolvedCall`'s held fingerprints; a new object costs its fingerprint, ~90 us a
-    period in the lockstep worker, holding the GIL). Both come from `allocate_memory` or
-    `copy_memory` of one simulation, so the node count decides."""
+    returned): keeping the same object keeps its binding in `integrator.held`
+    (`HeldBinder` binds the setup, memory and work by identity; a new object costs a new
+    binding). Both come from `allocate_memory` or `copy_memory` of one simulation, so the
+    node count decides."""
     if into is None or into.Ua_prev.shape != memory.Ua_prev.shape:
         return NewtonMemory(*(Factorization(*(a.copy() for a in value))
                               if isinstance(value, Factorization) else value.copy()
@@ -241,7 +246,7 @@ def allocate_step_work(stages: int, node_total: int, tether_count: int) -> StepW
                     np.zeros(Nn, dtype=np.bool_))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")  # IEEE division, no zero test (kernels.assemble)
 def _rms(res_a, res_h, node_start, node_count):
     """RMS of the stage residuals of the free nodes and the hub (raw units, as the
     paper: N, rad/s and N m mixed)."""
@@ -347,19 +352,49 @@ def _same_step(a, b):
 @njit(cache=True, inline="always")
 def _extrapolate_stages(c, ratio, Ua_last, Uh_last, Ua, Uh):
     """Ua, Uh at τ = 1 + ratio · c_j of the polynomial through (c_i, Ua_last[i]):
-    the stage predictor after a change of step size (ratio = new / last step)."""
+    the stage predictor after a change of step size (ratio = new / last step).
+    Element by element: an array expression (w * Ua_last[i]) would allocate a temporary
+    at each term (measured: 8 allocations a step, s = 2)."""
     s = c.shape[0]
-    Ua[:] = 0.0
-    Uh[:] = 0.0
+    Nn = Ua.shape[1]
     for j in range(s):
         tau = 1.0 + ratio * c[j]
+        for n in range(Nn):
+            for k in range(3):
+                Ua[j, n, k] = 0.0
+        for k in range(9):
+            Uh[j, k] = 0.0
         for i in range(s):
             w = 1.0
             for m in range(s):
                 if m != i:
                     w *= (tau - c[m]) / (c[i] - c[m])
-            Ua[j] += w * Ua_last[i]
-            Uh[j] += w * Uh_last[i]
+            for n in range(Nn):
+                for k in range(3):
+                    Ua[j, n, k] += w * Ua_last[i, n, k]
+            for k in range(9):
+                Uh[j, k] += w * Uh_last[i, k]
+
+
+@njit(cache=True, inline="always")
+def _blend_predictor(c, Ua_last, Uh_last, Ua_before, Uh_before, Ua, Uh):
+    """The predictor of adaptive steps of equal size where the tension law is smooth:
+    PREDICTOR_BLEND of the last step's stage polynomial extrapolated (from its stage
+    values Ua_last at c) plus the rest of the linear extrapolation across the last two
+    steps (Ua_before the stage values of the step before), into Ua, Uh. Both parts are
+    exact for stage values linear in time when s ≥ 2; their errors, dominated by the
+    light first free node's unresolved axial oscillation, partly cancel (docs/model.md
+    §7)."""
+    _extrapolate_stages(c, 1.0, Ua_last, Uh_last, Ua, Uh)
+    s, Nn = Ua.shape[0], Ua.shape[1]
+    for i in range(s):
+        for n in range(Nn):
+            for k in range(3):
+                Ua[i, n, k] = (PREDICTOR_BLEND * Ua[i, n, k] + (1.0 - PREDICTOR_BLEND)
+                               * (2.0 * Ua_last[i, n, k] - Ua_before[i, n, k]))
+        for k in range(9):
+            Uh[i, k] = (PREDICTOR_BLEND * Uh[i, k] + (1.0 - PREDICTOR_BLEND)
+                        * (2.0 * Uh_last[i, k] - Uh_before[i, k]))
 
 
 #: an element is "about to change" between taut and slack when its strain, extrapolated
@@ -367,7 +402,7 @@ def _extrapolate_stages(c, ratio, Ua_last, Uh_last, Ua, Uh):
 REGIME_HORIZON_STEPS = 2.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")  # IEEE division, no zero test (kernels.assemble)
 def _tension_regime(x, v, p, pdot, node_start, node_count, dt, taut):
     """Each element's state at the start of a step, taut (ε > 0) or slack, into taut
     (element n → n + 1 at n); True if none is about to change: ε + REGIME_HORIZON_STEPS ·
@@ -437,7 +472,7 @@ def _largest_node_shift(A2, a, a_ref, has_ref, p, node_start, node_count, atol_m
     return dmax, deployed_max
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")  # IEEE division, no zero test (kernels.assemble)
 def _increment_size(A, A2, du_a, du_h, p, node_start, node_count, sc, dt):
     """The size of a Newton increment (du_a, du_h) in error scales, like the error
     estimate's: the largest change of a stage position it makes, Δx_i = Δt² Σ_k (A²)_ik
@@ -511,20 +546,9 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
                                  node_count, dt, work.taut)
     if (smooth and memory.has_previous[0]
             and _same_step(memory.previous_dt_s[0], dt)):
-        # adaptive, equal steps, smooth: PREDICTOR_BLEND of the last step's stage
-        # polynomial extrapolated, the rest the linear extrapolation of the last two
-        # steps. Both are exact for stage values linear in time (s = 2); their errors,
-        # dominated by the light first free node's unresolved axial oscillation, partly
-        # cancel (docs/model.md §7)
-        _extrapolate_stages(setup.tableau.c, 1.0, Ua_save, Uh_save, Ua, Uh)
-        for i in range(s):
-            for n in range(Nn):
-                for k in range(3):
-                    Ua[i, n, k] = (PREDICTOR_BLEND * Ua[i, n, k] + (1.0 - PREDICTOR_BLEND)
-                                   * (2.0 * Ua_save[i, n, k] - Ua_prev[i, n, k]))
-            for k in range(9):
-                Uh[i, k] = (PREDICTOR_BLEND * Uh[i, k] + (1.0 - PREDICTOR_BLEND)
-                            * (2.0 * Uh_save[i, k] - Uh_prev[i, k]))
+        # adaptive, equal steps, smooth: the blend of the stage polynomial and the
+        # linear extrapolation (_blend_predictor)
+        _blend_predictor(setup.tableau.c, Ua_save, Uh_save, Ua_prev, Uh_prev, Ua, Uh)
     elif memory.has_previous[0] and (not adaptive
                                      or _same_step(memory.previous_dt_s[0], dt)):
         # predictor: linear extrapolation of the stage values of the last two steps (of
@@ -671,19 +695,47 @@ def _undo_guarded_step(setup, state, memory, work, stats, reason):
 
 
 @njit(cache=True, inline="always")
-def _commit(setup, state, dt, it, memory, work):
-    """Write the converged step into the state (positions, velocities, hub, reels)."""
+def _remember_step(setup, dt, it, memory, work):
+    """What a committed step leaves for the next one's predictor and Jacobian."""
     memory.Ua_prev[:] = work.Ua_save
     memory.Uh_prev[:] = work.Uh_save
     memory.has_previous[0] = True
     memory.previous_dt_s[0] = dt
     if it > 2:
         memory.jacobian_age[0] = setup.newton.jacobian_reuse_steps  # slow: fresh next step
+
+
+@njit(cache=True, inline="always")
+def _commit(setup, state, dt, it, memory, work):
+    """Write the converged step into the state (positions, velocities, hub, reels)."""
+    _remember_step(setup, dt, it, memory, work)
     _accept(setup.tableau, state, dt)
     _place_moving_nodes(setup.model, state, dt)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _exchange_state(x, v, p, hub, x_other, v_other, p_other, hub_other):
+    """Exchange the contents of two states (adaptive steps: the end state that event
+    location built becomes the state, without building it again)."""
+    for n in range(x.shape[0]):
+        for k in range(3):
+            a = x[n, k]
+            x[n, k] = x_other[n, k]
+            x_other[n, k] = a
+            b = v[n, k]
+            v[n, k] = v_other[n, k]
+            v_other[n, k] = b
+    for n in range(p.shape[0]):
+        a = p[n]
+        p[n] = p_other[n]
+        p_other[n] = a
+    for k in range(hub.shape[0]):
+        a = hub[k]
+        hub[k] = hub_other[k]
+        hub_other[k] = a
+
+
+@njit(cache=True, error_model="numpy")  # IEEE division, no zero test (kernels.assemble)
 def _strain_jump_exceeded(x0, p0, x, p, node_start, node_count, limit):
     """Guard (a): True if an element's strain changed by more than `limit` over the step
     (x0, p0 before it). A larger jump means Newton found a root that is not the
@@ -700,7 +752,7 @@ def _strain_jump_exceeded(x0, p0, x, p, node_start, node_count, limit):
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")  # IEEE division, no zero test (kernels.assemble)
 def _predictor_distance(A2, Ua, Ua_pred, p0, node_start, node_count, atol_m, rtol, dt):
     """Guard (b): the largest distance of the converged stage positions from the
     predicted ones, x_i − x_i,pred = Δt² Σ_k (A²)_ik (a_k − a_k,pred), over the free nodes,
@@ -848,7 +900,7 @@ def advance_steps(setup, state, controls, t, dt, n_steps, memory, work, stats):
     return STATUS_OK, steps
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")  # IEEE division, no zero test (kernels.assemble)
 def error_estimate(setup, state, controls, t, dt, memory, work):
     """The scaled local error of the step just solved (stage values in state.Ua/Uh,
     start state untouched): ≤ 1 passes. See kernels.StepControl.
@@ -914,6 +966,16 @@ def error_estimate(setup, state, controls, t, dt, memory, work):
 
 
 ERROR_SAFETY = 0.9  # the step that the estimate predicts to pass, times this
+#: At the largest step the estimate can only reject the step (it cannot double it). A
+#: step there whose Newton iteration stopped on its increment (so the tension law is
+#: smooth over it, `_tension_regime`) skips the estimate while the last estimate, made
+#: at the largest step, was at most ESTIMATE_SKIP_ERROR, for up to ESTIMATE_SKIP_STEPS
+#: steps in a row: the estimate, O(h^(s+2)) of a smooth motion, does not grow 100-fold
+#: within 8 steps there (measured, Case E 750 s at 0.01 s: at most 2.3e-3; Case J after
+#: its jam 0.06-0.96, never skipped). The skipped estimates cost a residual and a solve
+#: each; the state's evolution is unchanged unless one of them would have rejected
+ESTIMATE_SKIP_ERROR = 0.01
+ESTIMATE_SKIP_STEPS = 7
 LEVELS_MAX = 40  # an interval is split into at most 2**LEVELS_MAX steps
 #: a step shortened to a transition, and what it leaves of the step, are at least this
 #: many dt_min_s
@@ -926,7 +988,8 @@ def _transition_in_step(setup, state, h, work):
     of the step just solved (stage values in state.Ua/Uh, start state untouched) at
     which an element first goes taut or slack, or 1.0 (none, or within
     event_fraction_min of an end). The step's end state is built in the guards' save
-    arrays (work.x_save, ...), which the commit overwrites with the start state."""
+    arrays (work.x_save, ...); advance_interval exchanges it with the state when the step
+    is committed (then the save arrays hold the start state)."""
     _save_state(state.x, state.v, state.p, state.hub, work.x_save, work.v_save,
                 work.p_save, work.hub_save)
     end = KernelState(work.hub_save, work.x_save, work.v_save, work.p_save, state.pdot,
@@ -1012,7 +1075,16 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
                 stats[0].events_located += 1
                 event_h = tau * h
                 continue
-        err = error_estimate(setup, state, controls, t, h, memory, work)
+        at_largest = h * 2.0 > sc.dt_max_s * (1.0 + 1e-6)
+        if (rms < 0.0 and at_largest and memory.error_last[0] <= ESTIMATE_SKIP_ERROR
+                and memory.estimate_skips[0] < ESTIMATE_SKIP_STEPS):
+            err = 0.0  # skipped (ESTIMATE_SKIP_ERROR); rms < 0: stopped on the increment
+            memory.estimate_skips[0] += 1
+            memory.start_age[0] += 1  # the mass matrix's age counts steps, as before
+        else:
+            err = error_estimate(setup, state, controls, t, h, memory, work)
+            memory.estimate_skips[0] = 0
+            memory.error_last[0] = err if at_largest else np.inf
         if not err <= 1.0:  # also NaN
             _reject_stages(setup, memory, work, state)
             memory.fail_reason[0] = FAIL_MIN_STEP
@@ -1027,9 +1099,16 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
         energy_before = -1.0
         if sc.guards and sc.conservative:
             energy_before = _energy_before(sc, setup.model, state, controls)
-        _save_state(state.x, state.v, state.p, state.hub, work.x_save, work.v_save,
-                    work.p_save, work.hub_save)
-        _commit(setup, state, h, it, memory, work)
+        if sc.event_fraction_min > 0.0:
+            # event location built the end state into the save arrays: exchanged, the
+            # state is the step's end and the save arrays hold its start for the guards
+            _exchange_state(state.x, state.v, state.p, state.hub, work.x_save,
+                            work.v_save, work.p_save, work.hub_save)
+            _remember_step(setup, h, it, memory, work)
+        else:
+            _save_state(state.x, state.v, state.p, state.hub, work.x_save, work.v_save,
+                        work.p_save, work.hub_save)
+            _commit(setup, state, h, it, memory, work)
         if sc.guards:
             reason = _guard_failure(sc, setup.tableau.A2, setup.model, state, work.x_save,
                                     work.p_save, work.Ua_pred, h, energy_before, stats)

@@ -1,5 +1,6 @@
 """The Newton iteration of adaptive steps (issue #13, docs/model.md §7 and §18): the
-predictor after a change of step size extrapolates the last step's stage polynomial,
+predictor after a change of step size extrapolates the last step's stage polynomial, at
+equal sizes it blends that with the linear extrapolation across two steps,
 and an iteration stopped on its increment (`gauss.NEWTON_INCREMENT_TOLERANCE`) is
 within that many error scales of the fully converged stage values."""
 
@@ -42,6 +43,64 @@ def test_the_predictor_after_a_size_change_is_exact_for_the_stage_polynomial(sta
         want_a, want_h = at(t_next + cj * ratio * h_last)
         np.testing.assert_allclose(Ua[j], want_a, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(Uh[j], want_h, rtol=1e-9, atol=1e-9)
+
+
+def _stage_values(f, c, t0, h):
+    """Stage values (s, 4, 3) and (s, 9) of the per-component trajectory f(t) at the
+    stage times t0 + c_i h of a step of size h."""
+    return (np.array([f(t0 + ci * h, (4, 3)) for ci in c]),
+            np.array([f(t0 + ci * h, (9,)) for ci in c]))
+
+
+@pytest.mark.parametrize("stages", [2, 3])
+@pytest.mark.parametrize("h", [0.01, 0.0025])
+def test_the_blend_predictor_is_exact_for_stage_values_linear_in_time(stages, h):
+    # both of its parts reproduce a linear trajectory: the stage polynomial (degree
+    # s − 1 ≥ 1) and the linear extrapolation across two equal steps
+    c = gauss_legendre(stages).c
+    rng = np.random.default_rng(10 + stages)
+    a0_a, a1_a = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
+    a0_h, a1_h = rng.normal(size=9), rng.normal(size=9)
+
+    def f(t, shape):
+        return a0_a + a1_a * t if shape == (4, 3) else a0_h + a1_h * t
+
+    t_last = 7.0
+    Ua_before, Uh_before = _stage_values(f, c, t_last - h, h)
+    Ua_last, Uh_last = _stage_values(f, c, t_last, h)
+    Ua, Uh = np.zeros_like(Ua_last), np.zeros_like(Uh_last)
+    gauss._blend_predictor(c, Ua_last, Uh_last, Ua_before, Uh_before, Ua, Uh)
+    want_a, want_h = _stage_values(f, c, t_last + h, h)
+    np.testing.assert_allclose(Ua, want_a, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(Uh, want_h, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("h", [0.01, 0.005, 0.0025])
+def test_the_blend_predictor_error_for_a_quadratic_is_second_order(h):
+    # a(t) = q t²: the linear extrapolation 2a(t) − a(t − h) errs by −2 q h², the
+    # stage polynomial of two stages (the line through c_1, c_2) at τ = 1 + c_j by
+    # −q h² (τ − c_1)(τ − c_2); the predictor errs by the blend of the two, O(h²)
+    c = gauss_legendre(2).c
+    q_a = np.random.default_rng(3).normal(size=(4, 3))
+    q_h = np.random.default_rng(4).normal(size=9)
+
+    def f(t, shape):
+        return (q_a if shape == (4, 3) else q_h) * t * t
+
+    t_last = 2.0
+    Ua_before, Uh_before = _stage_values(f, c, t_last - h, h)
+    Ua_last, Uh_last = _stage_values(f, c, t_last, h)
+    Ua, Uh = np.zeros_like(Ua_last), np.zeros_like(Uh_last)
+    gauss._blend_predictor(c, Ua_last, Uh_last, Ua_before, Uh_before, Ua, Uh)
+    want_a, want_h = _stage_values(f, c, t_last + h, h)
+    w = gauss.PREDICTOR_BLEND
+    for j in range(2):
+        tau = 1.0 + c[j]
+        factor_j = -h * h * (w * (tau - c[0]) * (tau - c[1]) + (1.0 - w) * 2.0)
+        np.testing.assert_allclose(Ua[j] - want_a[j], factor_j * q_a, rtol=1e-6,
+                                   atol=1e-13)
+        np.testing.assert_allclose(Uh[j] - want_h[j], factor_j * q_h, rtol=1e-6,
+                                   atol=1e-13)
 
 
 def _converged(sim, h):
