@@ -967,13 +967,13 @@ def error_estimate(setup, state, controls, t, dt, memory, work):
 
 ERROR_SAFETY = 0.9  # the step that the estimate predicts to pass, times this
 #: At the largest step the estimate can only reject the step (it cannot double it). A
-#: step there whose Newton iteration stopped on its increment (so the tension law is
-#: smooth over it, `_tension_regime`) skips the estimate while the last estimate, made
-#: at the largest step, was at most ESTIMATE_SKIP_ERROR, for up to ESTIMATE_SKIP_STEPS
-#: steps in a row: the estimate, O(h^(s+2)) of a smooth motion, does not grow 100-fold
-#: within 8 steps there (measured, Case E 750 s at 0.01 s: at most 2.3e-3; Case J after
-#: its jam 0.06-0.96, never skipped). The skipped estimates cost a residual and a solve
-#: each; the state's evolution is unchanged unless one of them would have rejected
+#: step there over which the tension law is smooth (`_tension_regime`: no element about
+#: to go taut or slack) skips the estimate while the last estimate, made at the largest
+#: step, was at most ESTIMATE_SKIP_ERROR, for up to ESTIMATE_SKIP_STEPS steps in a row:
+#: the estimate, O(h^(s+2)) of a smooth motion, does not grow 100-fold within 8 steps
+#: there (measured, Case E 750 s at 0.01 s: at most 2.3e-3; Case J after its jam
+#: 0.06-0.96, never skipped). A skipped estimate saves a one-stage residual and a solve;
+#: the state's evolution is unchanged unless the estimate would have rejected the step
 ESTIMATE_SKIP_ERROR = 0.01
 ESTIMATE_SKIP_STEPS = 7
 LEVELS_MAX = 40  # an interval is split into at most 2**LEVELS_MAX steps
@@ -1076,9 +1076,13 @@ def advance_interval(setup, state, controls, t_start, t_end, memory, work, stats
                 event_h = tau * h
                 continue
         at_largest = h * 2.0 > sc.dt_max_s * (1.0 + 1e-6)
-        if (rms < 0.0 and at_largest and memory.error_last[0] <= ESTIMATE_SKIP_ERROR
-                and memory.estimate_skips[0] < ESTIMATE_SKIP_STEPS):
-            err = 0.0  # skipped (ESTIMATE_SKIP_ERROR); rms < 0: stopped on the increment
+        # (rms < 0: stopped on the Newton increment, which needs the regime smooth)
+        if (at_largest and memory.error_last[0] <= ESTIMATE_SKIP_ERROR
+                and memory.estimate_skips[0] < ESTIMATE_SKIP_STEPS
+                and (rms < 0.0 or _tension_regime(state.x, state.v, state.p, state.pdot,
+                                                  state.node_start, state.node_count, h,
+                                                  work.taut))):
+            err = 0.0  # skipped (ESTIMATE_SKIP_ERROR)
             memory.estimate_skips[0] += 1
             memory.start_age[0] += 1  # the mass matrix's age counts steps, as before
         else:
