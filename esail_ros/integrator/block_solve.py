@@ -18,21 +18,23 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ..model.dense import inv_into, mm_into, mm_sub_into, mv_into, mv_sub_into
+from ..model.dense import copy_into, inv_into, mm_into, mm_sub_into, mv_into, mv_sub_into
 
 
 class Factorization(NamedTuple):
-    """A factored Jacobian: Dinv[n] the inverted reduced diagonal blocks, Y[n] the
-    back-substituted border columns (tether block⁻¹ Bm), Sinv the inverted Schur
-    complement of the hub, and the copies of the blocks Up, Cm that a solve also
-    needs (so that a factorization is complete on its own: it outlives the Jacobian's
-    scratch arrays, across periods and into forks)."""
+    """A factored Jacobian, each tether eliminated from its tip: Dinv[n] the inverted
+    reduced diagonal blocks, W[n] = Up[n] Dinv[n + 1] (the multiplier that eliminates
+    node n + 1 from row n), Y[n] the reduced border columns (Bm[n] − W[n] Y[n + 1], not
+    back-substituted), Sinv the inverted Schur complement of the hub, and the copies of
+    the blocks Up, Cm that a solve also needs (so that a factorization is complete on
+    its own: it outlives the Jacobian's scratch arrays, across periods and into forks)."""
 
     Dinv: np.ndarray  # (Nn, 3s, 3s)
     Y: np.ndarray  # (Nn, 3s, 9s)
     Sinv: np.ndarray  # (9s, 9s)
     Up: np.ndarray  # (Nn, 3s, 3s)
     Cm: np.ndarray  # (m, 9s, 3s)
+    W: np.ndarray  # (Nn, 3s, 3s)
 
 
 class SolveScratch(NamedTuple):
@@ -55,7 +57,7 @@ def allocate_factorization(stages: int, node_total: int,
     s, Nn, m = stages, node_total, tether_count
     return Factorization(np.zeros((Nn, 3 * s, 3 * s)), np.zeros((Nn, 3 * s, 9 * s)),
                          np.zeros((9 * s, 9 * s)), np.zeros((Nn, 3 * s, 3 * s)),
-                         np.zeros((m, 9 * s, 3 * s)))
+                         np.zeros((m, 9 * s, 3 * s)), np.zeros((Nn, 3 * s, 3 * s)))
 
 
 def allocate_solve_scratch(stages: int, node_total: int) -> SolveScratch:
@@ -66,42 +68,99 @@ def allocate_solve_scratch(stages: int, node_total: int) -> SolveScratch:
                         z((Nn, 3 * s)), z(3 * s), z(9 * s), z(9 * s))
 
 
+#: of the 9 hub unknowns of a stage (K_Vs, K_Θ, K_ω), the nodes after a tether's first
+#: free node couple to the first TAIL_HUB_COLUMNS only: K_Vs through b (every node) and
+#: K_Θ through the thrust direction (the tip); K_ω only through the moving node, i.e.
+#: the first free node's row (model.kernels._first_element_derivatives). Eliminated
+#: from the tip, the reduced border of those nodes keeps that structure.
+TAIL_HUB_COLUMNS = 6
+
+
+@njit(cache=True, inline="always")
+def _mm_sub_tail_into(C, A, B):
+    """C −= A B over the hub columns 9 j + k, k < TAIL_HUB_COLUMNS, of every stage j (C,
+    B: (3s, 9s); the other columns of C untouched)."""
+    n, k = A.shape
+    stages = B.shape[1] // 9
+    for i in range(n):
+        for l in range(k):
+            a = A[i, l]
+            if a != 0.0:
+                for j in range(stages):
+                    for c in range(TAIL_HUB_COLUMNS):
+                        C[i, 9 * j + c] -= a * B[l, 9 * j + c]
+
+
+@njit(cache=True, inline="always")
+def _mv_sub_tail_into(y, A, x):
+    """y −= A x over the hub columns 9 j + k, k < TAIL_HUB_COLUMNS, of every stage j
+    (A: (3s, 9s)); three rows at a time (independent sums, see dense._mv_rows)."""
+    n = A.shape[0]
+    stages = A.shape[1] // 9
+    i = 0
+    while i + 3 <= n:
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for j in range(stages):
+            for c in range(TAIL_HUB_COLUMNS):
+                col = 9 * j + c
+                xl = x[col]
+                a0 += A[i, col] * xl
+                a1 += A[i + 1, col] * xl
+                a2 += A[i + 2, col] * xl
+        y[i] -= a0
+        y[i + 1] -= a1
+        y[i + 2] -= a2
+        i += 3
+    while i < n:
+        acc = 0.0
+        for j in range(stages):
+            for c in range(TAIL_HUB_COLUMNS):
+                acc += A[i, 9 * j + c] * x[9 * j + c]
+        y[i] -= acc
+        i += 1
+
+
 # error_model="numpy": no zero test before each division (see model.kernels.assemble)
 @njit(cache=True, error_model="numpy")
 def factor(jac, node_start, node_count, fac, scratch):
     """Factor the bordered block-tridiagonal Jacobian `jac` (a BlockJacobian) into `fac`.
 
+    Each tether is eliminated from its tip towards its first free node, the only node
+    the hub rows couple to: the Schur complement then needs only the first node's
+    reduced blocks (no back substitution of the border), and the reduced border of the
+    other nodes keeps their hub structure (TAIL_HUB_COLUMNS).
     Returns False if a block is singular (the factorization is then unusable).
     """
     Dg, Up, Bm, Cm = jac.Dg, jac.Up, jac.Bm, jac.Cm
-    Dinv, Y = fac.Dinv, fac.Y
-    fac.Up[:] = Up
-    fac.Cm[:] = Cm
-    Dh, W, gj = scratch.node_a, scratch.node_b, scratch.node_c
+    Dinv, Y, W = fac.Dinv, fac.Y, fac.W
+    copy_into(fac.Up, Up)
+    copy_into(fac.Cm, Cm)
+    Dh, gj = scratch.node_a, scratch.node_c
     S = scratch.schur
-    S[:] = jac.Hh
+    copy_into(S, jac.Hh)
     tmp = scratch.border
     for jt in range(node_start.shape[0]):
         first = node_start[jt] + 1
         last = node_start[jt] + node_count[jt] - 1
-        # forward elimination
-        for n in range(first, last + 1):
-            Dh[:] = Dg[n]
-            Y[n] = Bm[n]
-            if n > first:
-                mm_into(W, Up[n - 1], Dinv[n - 1])
-                mm_sub_into(Dh, W, Up[n - 1])
-                mm_sub_into(Y[n], W, Y[n - 1])
+        # elimination from the tip: W[n] = Up[n] D̃[n+1]⁻¹, D̃[n] = Dg[n] − W[n] Up[n]
+        # (the block of row n + 1 against node n equals Up[n]), Y[n] = Bm[n] − W[n] Y[n+1]
+        for n in range(last, first - 1, -1):
+            copy_into(Dh, Dg[n])
+            copy_into(Y[n], Bm[n])
+            if n < last:
+                mm_into(W[n], Up[n], Dinv[n + 1])
+                mm_sub_into(Dh, W[n], Up[n])
+                if n > first:
+                    _mm_sub_tail_into(Y[n], W[n], Y[n + 1])
+                else:  # every hub column of the first node
+                    mm_sub_into(Y[n], W[n], Y[n + 1])
             if not inv_into(Dinv[n], Dh, gj):
                 return False
-        # back substitution of the border columns
-        tmp[:] = Y[last]
-        mm_into(Y[last], Dinv[last], tmp)
-        for n in range(last - 1, first - 1, -1):
-            tmp[:] = Y[n]
-            mm_sub_into(tmp, Up[n], Y[n + 1])
-            mm_into(Y[n], Dinv[n], tmp)
-        mm_sub_into(S, Cm[jt], Y[first])
+        # the hub's Schur complement: S −= Cm D̃[first]⁻¹ Y[first]
+        mm_into(tmp, Dinv[first], Y[first])
+        mm_sub_into(S, Cm[jt], tmp)
     return inv_into(fac.Sinv, S, scratch.schur_b)
 
 
@@ -116,7 +175,7 @@ def solve(res_a, res_h, node_start, node_count, fac, scratch, out_a, out_h):
     """
     s = res_a.shape[0]
     Up, Cm = fac.Up, fac.Cm
-    Dinv, Y = fac.Dinv, fac.Y
+    Dinv, Y, W = fac.Dinv, fac.Y, fac.W
     z = scratch.z
     t = scratch.vec_node
     rh = scratch.vec_hub
@@ -126,20 +185,16 @@ def solve(res_a, res_h, node_start, node_count, fac, scratch, out_a, out_h):
     for jt in range(node_start.shape[0]):
         first = node_start[jt] + 1
         last = node_start[jt] + node_count[jt] - 1
-        for n in range(first, last + 1):
+        # the reduced residual from the tip: z[n] = r[n] − W[n] z[n+1]
+        for n in range(last, first - 1, -1):
             for i in range(s):
                 for k in range(3):
                     z[n, 3 * i + k] = res_a[i, n, k]
-            if n > first:
-                mv_into(t, Dinv[n - 1], z[n - 1])
-                mv_sub_into(z[n], Up[n - 1], t)
-        t[:] = z[last]
-        mv_into(z[last], Dinv[last], t)
-        for n in range(last - 1, first - 1, -1):
-            t[:] = z[n]
-            mv_sub_into(t, Up[n], z[n + 1])
-            mv_into(z[n], Dinv[n], t)
-        mv_sub_into(rh, Cm[jt], z[first])
+            if n < last:
+                mv_sub_into(z[n], W[n], z[n + 1])
+        # the hub's right-hand side: rh −= Cm D̃[first]⁻¹ z[first]
+        mv_into(t, Dinv[first], z[first])
+        mv_sub_into(rh, Cm[jt], t)
     uh = scratch.hub_correction
     mv_into(uh, fac.Sinv, rh)
     for i in range(s):
@@ -148,8 +203,16 @@ def solve(res_a, res_h, node_start, node_count, fac, scratch, out_a, out_h):
     for jt in range(node_start.shape[0]):
         first = node_start[jt] + 1
         last = node_start[jt] + node_count[jt] - 1
+        # from the first node to the tip: u[n] = D̃[n]⁻¹ (z[n] − Y[n] uh − Up[n−1] u[n−1]),
+        # u[n] kept in z[n]
         for n in range(first, last + 1):
-            mv_sub_into(z[n], Y[n], uh)
+            copy_into(t, z[n])
+            if n > first:
+                _mv_sub_tail_into(t, Y[n], uh)
+                mv_sub_into(t, Up[n - 1], z[n - 1])
+            else:
+                mv_sub_into(t, Y[n], uh)
+            mv_into(z[n], Dinv[n], t)
             for i in range(s):
                 for k in range(3):
                     out_a[i, n, k] = z[n, 3 * i + k]

@@ -35,7 +35,7 @@ from numba import njit
 
 from ..control.pd import PDLaw, pd_control_torque
 from ..control.thrust import FeedbackThrust, feedback_thrust_from_state
-from ..model.dense import cross3, mtv3_rows, mv3, mv3_rows, sub3
+from ..model.dense import copy_into, cross3, mtv3_rows, mv3, mv3_rows, sub3
 from ..model.frames import rotation_b2g_rows
 from ..model.kernels import (
     STATUS_DIVIDE,
@@ -88,6 +88,9 @@ STATUS_END = 4  # advance_periods: the end time was reached
 #: an element "reached" L_max within this (m): adaptive steps land on the division time,
 #: where the reeled length is L_max up to rounding
 DIVISION_TOLERANCE_M = 1e-9
+#: libration_exceeds answers without arctangents inside a cone of half-angle
+#: atan(1/2) = 0.4636 rad about the anchor's X' axis, for wrap angles at least this
+LIBRATION_CONE_RAD = 0.47
 
 #: assemble's want_jac as a run-time bool: a constant True/False would be typed as a
 #: literal and compile assemble twice, once per value (numba specialises on literals)
@@ -269,6 +272,12 @@ def libration_exceeds(model, hub, x, node_start, node_count):
         n1 = node_start[jt]
         nt = n1 + node_count[jt] - 1
         Ra = mv3(model.anchor_frames[jt], mtv3_rows(R, sub3(x[nt], x[n1])))
+        # a tether inside the cone |Ra₁|, |Ra₂| ≤ Ra₀ / 2 has both angles below
+        # atan(1/2) < 0.47 rad (ρ ≥ Ra₀): the same answer without the arctangents,
+        # which are a per-step cost of every tether
+        if (model.wrap_rad >= LIBRATION_CONE_RAD and Ra[0] > 0.0
+                and 2.0 * abs(Ra[1]) <= Ra[0] and 2.0 * abs(Ra[2]) <= Ra[0]):
+            continue
         alpha = np.arctan2(Ra[1], Ra[0])
         rho = Ra[0] * np.cos(alpha) + Ra[1] * np.sin(alpha)
         beta = np.arctan2(Ra[2], rho)
@@ -499,8 +508,8 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
     node_start, node_count = state.node_start, state.node_count
     res_a, res_h = work.assembly.res_a, work.assembly.res_h
     factorization, scratch = memory.factorization, work.solve
-    Ua_save[:] = Ua
-    Uh_save[:] = Uh
+    copy_into(Ua_save, Ua)
+    copy_into(Uh_save, Uh)
     adaptive = setup.step_control.adaptive
     # the tension regime of the step (a function of the start state): where it is smooth
     # the predictor may extrapolate the last step's stage polynomial, and Newton may stop
@@ -542,7 +551,7 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
         _extrapolate_stages(setup.tableau.c, dt / memory.previous_dt_s[0], Ua_save,
                             Uh_save, Ua, Uh)
     if setup.step_control.guards and setup.step_control.predictor_distance_max > 0.0:
-        work.Ua_pred[:] = Ua  # for the predictor–corrector guard
+        copy_into(work.Ua_pred, Ua)  # for the predictor–corrector guard
     # adaptive: the increment test only where the tension law is smooth over the step,
     # every element as taut or slack as at the factorization's step and none about to
     # change (a Jacobian with the stiffness of an element that the iterate has slack
@@ -642,10 +651,10 @@ def _reject_stages(setup, memory, work, state):
 # (kernels.borrowed), so that binding them counts no references.
 @njit(cache=True, inline="always")
 def _save_state(x, v, p, hub, x_save, v_save, p_save, hub_save):
-    x_save[:] = x
-    v_save[:] = v
-    p_save[:] = p
-    hub_save[:] = hub
+    copy_into(x_save, x)
+    copy_into(v_save, v)
+    copy_into(p_save, p)
+    copy_into(hub_save, hub)
 
 
 @njit(cache=True, inline="always")
@@ -673,8 +682,8 @@ def _undo_guarded_step(setup, state, memory, work, stats, reason):
 @njit(cache=True, inline="always")
 def _commit(setup, state, dt, it, memory, work):
     """Write the converged step into the state (positions, velocities, hub, reels)."""
-    memory.Ua_prev[:] = work.Ua_save
-    memory.Uh_prev[:] = work.Uh_save
+    copy_into(memory.Ua_prev, work.Ua_save)
+    copy_into(memory.Uh_prev, work.Uh_save)
     memory.has_previous[0] = True
     memory.previous_dt_s[0] = dt
     if it > 2:

@@ -100,6 +100,17 @@ def mm3_into(C, A, B):
 
 
 @njit(cache=True, inline="always")
+def copy_into(dst, src):
+    """dst[...] = src for C-contiguous arrays of the same shape, as one flat loop (numba's
+    `dst[:] = src` broadcasts, clamping every index, and is not vectorised: measured, the
+    step's nine such copies of its stage and node arrays were 1–2 % of a step)."""
+    d = dst.reshape(dst.size)
+    v = src.reshape(src.size)
+    for i in range(d.size):
+        d[i] = v[i]
+
+
+@njit(cache=True, inline="always")
 def mm_sub_into(C, A, B):
     """C −= A B (in place)."""
     n, k = A.shape
