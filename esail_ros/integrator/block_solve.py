@@ -18,7 +18,16 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ..model.dense import copy_into, inv_into, mm_into, mm_sub_into, mv_into, mv_sub_into
+from ..model.dense import (
+    copy1_into,
+    copy2_into,
+    copy3_into,
+    inv_into,
+    mm_into,
+    mm_sub_into,
+    mv_into,
+    mv_sub_into,
+)
 
 
 class Factorization(NamedTuple):
@@ -91,37 +100,6 @@ def _mm_sub_tail_into(C, A, B):
                         C[i, 9 * j + c] -= a * B[l, 9 * j + c]
 
 
-@njit(cache=True, inline="always")
-def _mv_sub_tail_into(y, A, x):
-    """y −= A x over the hub columns 9 j + k, k < TAIL_HUB_COLUMNS, of every stage j
-    (A: (3s, 9s)); three rows at a time (independent sums, see dense._mv_rows)."""
-    n = A.shape[0]
-    stages = A.shape[1] // 9
-    i = 0
-    while i + 3 <= n:
-        a0 = 0.0
-        a1 = 0.0
-        a2 = 0.0
-        for j in range(stages):
-            for c in range(TAIL_HUB_COLUMNS):
-                col = 9 * j + c
-                xl = x[col]
-                a0 += A[i, col] * xl
-                a1 += A[i + 1, col] * xl
-                a2 += A[i + 2, col] * xl
-        y[i] -= a0
-        y[i + 1] -= a1
-        y[i + 2] -= a2
-        i += 3
-    while i < n:
-        acc = 0.0
-        for j in range(stages):
-            for c in range(TAIL_HUB_COLUMNS):
-                acc += A[i, 9 * j + c] * x[9 * j + c]
-        y[i] -= acc
-        i += 1
-
-
 # error_model="numpy": no zero test before each division (see model.kernels.assemble)
 @njit(cache=True, error_model="numpy")
 def factor(jac, node_start, node_count, fac, scratch):
@@ -135,11 +113,11 @@ def factor(jac, node_start, node_count, fac, scratch):
     """
     Dg, Up, Bm, Cm = jac.Dg, jac.Up, jac.Bm, jac.Cm
     Dinv, Y, W = fac.Dinv, fac.Y, fac.W
-    copy_into(fac.Up, Up)
-    copy_into(fac.Cm, Cm)
+    copy3_into(fac.Up, Up)
+    copy3_into(fac.Cm, Cm)
     Dh, gj = scratch.node_a, scratch.node_c
     S = scratch.schur
-    copy_into(S, jac.Hh)
+    copy2_into(S, jac.Hh)
     tmp = scratch.border
     for jt in range(node_start.shape[0]):
         first = node_start[jt] + 1
@@ -147,8 +125,8 @@ def factor(jac, node_start, node_count, fac, scratch):
         # elimination from the tip: W[n] = Up[n] D̃[n+1]⁻¹, D̃[n] = Dg[n] − W[n] Up[n]
         # (the block of row n + 1 against node n equals Up[n]), Y[n] = Bm[n] − W[n] Y[n+1]
         for n in range(last, first - 1, -1):
-            copy_into(Dh, Dg[n])
-            copy_into(Y[n], Bm[n])
+            copy2_into(Dh, Dg[n])
+            copy2_into(Y[n], Bm[n])
             if n < last:
                 mm_into(W[n], Up[n], Dinv[n + 1])
                 mm_sub_into(Dh, W[n], Up[n])
@@ -204,14 +182,14 @@ def solve(res_a, res_h, node_start, node_count, fac, scratch, out_a, out_h):
         first = node_start[jt] + 1
         last = node_start[jt] + node_count[jt] - 1
         # from the first node to the tip: u[n] = D̃[n]⁻¹ (z[n] − Y[n] uh − Up[n−1] u[n−1]),
-        # u[n] kept in z[n]
+        # u[n] kept in z[n]. Y[n] uh over all 9s columns: the ones outside the tail are
+        # zero, and a sum over the tail's columns alone measured slower (a 12-long
+        # strided sum per row against 18 contiguous)
         for n in range(first, last + 1):
-            copy_into(t, z[n])
+            copy1_into(t, z[n])
+            mv_sub_into(t, Y[n], uh)
             if n > first:
-                _mv_sub_tail_into(t, Y[n], uh)
                 mv_sub_into(t, Up[n - 1], z[n - 1])
-            else:
-                mv_sub_into(t, Y[n], uh)
             mv_into(z[n], Dinv[n], t)
             for i in range(s):
                 for k in range(3):

@@ -35,7 +35,7 @@ from numba import njit
 
 from ..control.pd import PDLaw, pd_control_torque
 from ..control.thrust import FeedbackThrust, feedback_thrust_from_state
-from ..model.dense import copy_into, cross3, mtv3_rows, mv3, mv3_rows, sub3
+from ..model.dense import copy1_into, copy2_into, copy3_into, cross3, mtv3_rows, mv3, mv3_rows, sub3
 from ..model.frames import rotation_b2g_rows
 from ..model.kernels import (
     STATUS_DIVIDE,
@@ -508,8 +508,8 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
     node_start, node_count = state.node_start, state.node_count
     res_a, res_h = work.assembly.res_a, work.assembly.res_h
     factorization, scratch = memory.factorization, work.solve
-    copy_into(Ua_save, Ua)
-    copy_into(Uh_save, Uh)
+    copy3_into(Ua_save, Ua)
+    copy2_into(Uh_save, Uh)
     adaptive = setup.step_control.adaptive
     # the tension regime of the step (a function of the start state): where it is smooth
     # the predictor may extrapolate the last step's stage polynomial, and Newton may stop
@@ -551,7 +551,7 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
         _extrapolate_stages(setup.tableau.c, dt / memory.previous_dt_s[0], Ua_save,
                             Uh_save, Ua, Uh)
     if setup.step_control.guards and setup.step_control.predictor_distance_max > 0.0:
-        copy_into(work.Ua_pred, Ua)  # for the predictor–corrector guard
+        copy3_into(work.Ua_pred, Ua)  # for the predictor–corrector guard
     # adaptive: the increment test only where the tension law is smooth over the step,
     # every element as taut or slack as at the factorization's step and none about to
     # change (a Jacobian with the stiffness of an element that the iterate has slack
@@ -651,10 +651,10 @@ def _reject_stages(setup, memory, work, state):
 # (kernels.borrowed), so that binding them counts no references.
 @njit(cache=True, inline="always")
 def _save_state(x, v, p, hub, x_save, v_save, p_save, hub_save):
-    copy_into(x_save, x)
-    copy_into(v_save, v)
-    copy_into(p_save, p)
-    copy_into(hub_save, hub)
+    copy2_into(x_save, x)
+    copy2_into(v_save, v)
+    copy1_into(p_save, p)
+    copy1_into(hub_save, hub)
 
 
 @njit(cache=True, inline="always")
@@ -682,8 +682,8 @@ def _undo_guarded_step(setup, state, memory, work, stats, reason):
 @njit(cache=True, inline="always")
 def _commit(setup, state, dt, it, memory, work):
     """Write the converged step into the state (positions, velocities, hub, reels)."""
-    copy_into(memory.Ua_prev, work.Ua_save)
-    copy_into(memory.Uh_prev, work.Uh_save)
+    copy3_into(memory.Ua_prev, work.Ua_save)
+    copy2_into(memory.Uh_prev, work.Uh_save)
     memory.has_previous[0] = True
     memory.previous_dt_s[0] = dt
     if it > 2:

@@ -99,15 +99,31 @@ def mm3_into(C, A, B):
                 C[i, j] += a * B[l, j]
 
 
+# dst[...] = src for arrays of one shape, one function per rank, as plain nested loops:
+# numba's `dst[:] = src` broadcasts (an index clamp per element, not vectorised), and a
+# flat loop over reshaped views costs ~150 ns a call in the reshape (measured)
 @njit(cache=True, inline="always")
-def copy_into(dst, src):
-    """dst[...] = src for C-contiguous arrays of the same shape, as one flat loop (numba's
-    `dst[:] = src` broadcasts, clamping every index, and is not vectorised: measured, the
-    step's nine such copies of its stage and node arrays were 1–2 % of a step)."""
-    d = dst.reshape(dst.size)
-    v = src.reshape(src.size)
-    for i in range(d.size):
-        d[i] = v[i]
+def copy1_into(dst, src):
+    """dst[:] = src for 1-d arrays of one length."""
+    for i in range(dst.shape[0]):
+        dst[i] = src[i]
+
+
+@njit(cache=True, inline="always")
+def copy2_into(dst, src):
+    """dst[:] = src for 2-d arrays of one shape."""
+    for i in range(dst.shape[0]):
+        for j in range(dst.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+@njit(cache=True, inline="always")
+def copy3_into(dst, src):
+    """dst[:] = src for 3-d arrays of one shape."""
+    for i in range(dst.shape[0]):
+        for j in range(dst.shape[1]):
+            for k in range(dst.shape[2]):
+                dst[i, j, k] = src[i, j, k]
 
 
 @njit(cache=True, inline="always")
