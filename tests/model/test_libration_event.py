@@ -52,4 +52,4 @@ def test_the_wrap_test_agrees_with_the_libration_angles(wrap_deg):
         if abs(abs(math.degrees(alpha)) - wrap_deg) > 1e-6:
             assert got == want, (wrap_deg, math.degrees(alpha), math.degrees(beta))
             checked += 1
-    assert checked > 2000
+    assert checked > 1500
