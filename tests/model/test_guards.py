@@ -12,6 +12,9 @@ time moves with the last bits of the arithmetic.)
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -20,6 +23,8 @@ from esail_ros.model.outputs import energy_j
 from esail_ros.model.parameters import ModelParameters, load_parameter_file
 from esail_ros.model.tether import anchor_frames, initial_state
 from esail_ros.simulation import Simulation, conservative
+
+GOLDEN_DIR = Path(__file__).resolve().parents[1] / "golden"
 
 DEFAULTS = ModelParameters()
 
@@ -215,15 +220,20 @@ def _run_with_tension(params):
 
 
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("case,t_false_wrap", [("G", 112.06), ("I", 232.57)])
-def test_the_predictor_guard_alone_on_the_non_physical_roots(case, t_false_wrap):
+@pytest.mark.parametrize("case", ["G", "I"])
+def test_the_predictor_guard_alone_on_the_non_physical_roots(case):
     # The strain guard off. With the predictor guard out of reach (it still measures),
     # Newton's non-physical roots are accepted and the case "wraps" early with hundreds
-    # of newtons, at distances from the predictor far beyond the bound.
-    base = load_parameter_file(case).replace(dt_s=0.01, end_time_s=t_false_wrap + 30.0,
+    # of newtons, at distances from the predictor far beyond the bound. (When exactly is
+    # an artefact of round-off on a non-physical path: 112-113 s in G, 161-233 s in I
+    # across two orders of the solve's sums; the fine step wraps G at 369.7 s and I at
+    # 339.9 s, the golden results.)
+    physical_wrap_s = json.loads((GOLDEN_DIR / f"golden_{case}.json").read_text())[
+        "stop_time_s"]
+    base = load_parameter_file(case).replace(dt_s=0.01, end_time_s=physical_wrap_s,
                                              strain_jump_max=0.0)
     free, tension, _, _ = _run_with_tension(base.replace(predictor_distance_max=1e300))
-    assert free.stop_reason == "wrap" and abs(free.t_s - t_false_wrap) < 1.0
+    assert free.stop_reason == "wrap" and free.t_s < 0.75 * physical_wrap_s
     assert tension > 100.0
     assert free.stats[0]["predictor_distance_max"] > 10.0 * base.predictor_distance_max
     # With the predictor guard alone at its default bound: it fires while the tensions
@@ -234,7 +244,7 @@ def test_the_predictor_guard_alone_on_the_non_physical_roots(case, t_false_wrap)
     # (test_step_control.py::test_with_guards_dt_001_fixed_rejects_the_non_physical_root).
     guarded, tension, before, first = _run_with_tension(base)
     st = guarded.stats[0]
-    assert first is not None and first < t_false_wrap and before < 1.0
+    assert first is not None and first < free.t_s and before < 1.0
     assert st["rejected_predictor"] > 0 and st["rejected_strain"] == 0
     assert guarded.stop_reason == "step_failed", (guarded.stop_reason, guarded.t_s)
     assert "predictor_distance_max" in guarded.stop_detail
