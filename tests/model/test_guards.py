@@ -223,8 +223,8 @@ def _run_with_tension(params):
 @pytest.mark.parametrize("case", ["G", "I"])
 def test_the_predictor_guard_alone_on_the_non_physical_roots(case):
     # The strain guard off. With the predictor guard out of reach (it still measures),
-    # Newton's non-physical roots are accepted and the case "wraps" early with hundreds
-    # of newtons, at distances from the predictor far beyond the bound. (When exactly is
+    # Newton's non-physical roots are accepted and the case "wraps" early, at distances
+    # from the predictor far beyond the bound. (When exactly is
     # an artefact of round-off on a non-physical path: 112-113 s in G, 161-233 s in I
     # across two orders of the solve's sums; the fine step wraps G at 369.7 s and I at
     # 339.9 s, the golden results.)
@@ -232,9 +232,10 @@ def test_the_predictor_guard_alone_on_the_non_physical_roots(case):
         "stop_time_s"]
     base = load_parameter_file(case).replace(dt_s=0.01, end_time_s=physical_wrap_s,
                                              strain_jump_max=0.0)
-    free, tension, _, _ = _run_with_tension(base.replace(predictor_distance_max=1e300))
+    free, _, _, _ = _run_with_tension(base.replace(predictor_distance_max=1e300))
     assert free.stop_reason == "wrap" and free.t_s < 0.75 * physical_wrap_s
-    assert tension > 100.0
+    # (the hub tension shows it in G, 1,389 N; in I the wrong roots need not reach the
+    # hub's element: 0.65 N there at its wrap, while the distance was 1e7 error scales)
     assert free.stats[0]["predictor_distance_max"] > 10.0 * base.predictor_distance_max
     # With the predictor guard alone at its default bound: it fires while the tensions
     # are still below 1 N, and the run never reports the false wrap; but it does not keep

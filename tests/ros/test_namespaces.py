@@ -53,7 +53,11 @@ def test_two_namespaced_services_on_one_domain_do_not_cross(tmp_path, procs, pee
         common = ("--ros-args", "-r", f"__ns:=/{ns}", "--params-file", str(case_file),
                   "-p", f"deploy_speed_m_s:={speed}")
         procs.start(f"controller_{ns}", "esail_ros.nodes.controller", *common)
-        procs.start(f"simulator_{ns}", "esail_ros.nodes.simulator", *common)
+        # paced at 2x real time: at full speed two services outran this one reader by
+        # more than the states' history depth (1000) on a loaded machine, and it lost
+        # states whose answers it then saw (2026-12-17)
+        procs.start(f"simulator_{ns}", "esail_ros.nodes.simulator", *common,
+                    "-p", "real_time_factor:=2.0")
 
     def t_s(ns: str) -> float:
         odom = seen[ns]["odom"]
