@@ -1205,9 +1205,12 @@ def advance_periods(held, plan, state, thrust_n, jammed, t, period_index, n_peri
     when the steps are fixed (the caller finishes that period).
     period_stats holds the statistics of the last period begun.
     """
-    setup, plan, state = borrowed(held.setup), borrowed(plan), borrowed(state)
-    thrust_n, jammed, stats = borrowed(thrust_n), borrowed(jammed), borrowed(stats)
-    period_stats, outputs = borrowed(period_stats), borrowed(outputs)
+    # Nothing borrowed here (`kernels.borrowed`): the entries, the control laws and the
+    # sampler are called with the types a call from Python gives them, so each compiles
+    # once for both (borrowed records here compiled advance_steps and advance_interval a
+    # second time: 103 s of a cold start). The entries borrow inside; what is left here
+    # is a few reference counts a period.
+    setup = held.setup
     torque = np.zeros(3)
     for k in range(n_periods):
         if plan.control_mode == CONTROL_SAMPLED:

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from esail_ros import simulation as simulation_module
-from esail_ros.integrator import gauss
+from esail_ros.integrator import gauss, sampling
 from esail_ros.integrator.held import HeldBinder, HeldRecords, bind
+from esail_ros.integrator.sampling import allocate_output_series
 from esail_ros.model.parameters import load_parameter_file
 from esail_ros.simulation import Simulation
 
@@ -59,17 +60,28 @@ def test_a_run_through_kept_bindings_equals_one_bound_anew_at_every_call(case, m
     assert int(kept_run.stats["steps"][0]) > 0
 
 
+def _signatures(dispatcher) -> set:
+    """The signatures of `dispatcher` compiled in this process or in numba's on-disk
+    cache (its index: a function loaded from the cache registers no overload of its
+    callees here)."""
+    return set(dispatcher.signatures) | {key[0] for key in
+                                         dispatcher._cache._cache_file._load_index()}
+
+
 def test_every_caller_takes_the_one_overload_of_each_entry():
-    # the period loop, a period from Python, fixed and adaptive steps, a fork: one
-    # record type, so each entry compiles once (twice cost minutes of cold compile)
+    # the period loop, a period from Python, fixed and adaptive steps, a fork (and the
+    # session's warm-up, tests/conftest.py, before): one set of argument types, so each
+    # entry compiles once (twice cost minutes of a cold start)
     for overrides in ({}, dict(step_control="fixed", dt_s=0.01)):
         sim = Simulation(load_parameter_file("E").replace(end_time_s=1.0, **overrides))
         sim.advance_periods(3)
         sim.advance(np.zeros(3), np.full(sim.params.tether_count, sim.params.thrust_n))
+        sim.sample_outputs(allocate_output_series(1, sim.params.tether_count, every=1))
         fork = sim.fork()
         fork.advance()
-    for entry in (gauss.advance_steps, gauss.advance_interval, gauss.advance_periods):
-        assert len(entry.signatures) == 1, (entry.__name__, entry.signatures)
+    for entry in (gauss.advance_steps, gauss.advance_interval, gauss.advance_periods,
+                  sampling.sample_outputs):
+        assert len(_signatures(entry)) == 1, (entry.__name__, _signatures(entry))
 
 
 def test_the_binder_binds_each_triple_once():
