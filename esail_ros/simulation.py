@@ -375,13 +375,17 @@ class Simulation:
                 and self.state.t_s == self._period_index * self.control_period_s):
             self.sample_outputs(outputs)
 
+    def _held_records(self):
+        """The setup, Newton memory and step work bound for the integrator's entries."""
+        return _held(self.setup, self._memory, self._work)
+
     def _compiled_periods(self, n_periods: int, outputs: OutputSeries | None = None) -> int:
         thrust = thrust_command_n(self.params, self.jammed)  # zero for a jammed tether
         st = self.state
         if self.before_kernel is not None:
             self.before_kernel()
         status, periods, steps_in, t, torque = advance_periods(
-            _held(self.setup, self._memory, self._work), self._plan, kernel_state(st),
+            self._held_records(), self._plan, kernel_state(st),
             thrust, self.jammed, st.t_s, self._period_index, n_periods, self.stats,
             self._period_stats, NO_OUTPUTS if outputs is None else outputs)
         st.t_s = t
@@ -452,7 +456,7 @@ class Simulation:
                 self.before_kernel()
             stats = new_stats()
             status, t = advance_interval(
-                _held(self.setup, self._memory, self._work), kernel_state(st),
+                self._held_records(), kernel_state(st),
                 Controls(self.last_thrust_n, self.last_torque_body_nm), st.t_s, t_stop,
                 stats)
             st.t_s = t
@@ -528,7 +532,7 @@ class Simulation:
             self.before_kernel()  # e.g. a thread handshake: the kernel releases the GIL
         stats = new_stats()
         status, done = advance_steps(
-            _held(self.setup, self._memory, self._work), kernel_state(st),
+            self._held_records(), kernel_state(st),
             Controls(thrust, torque), st.t_s, dt, n_steps, stats)
         st.t_s = st.t_s + done * dt
         add_stats(self.stats, stats)

@@ -52,6 +52,17 @@ def _stage_values(f, c, t0, h):
             np.array([f(t0 + ci * h, (9,)) for ci in c]))
 
 
+def _blend_predicted(f, c, t_last, h):
+    """The blend predictor's stage values for the step after the one that began at
+    t_last (the step before it began at t_last − h) on the trajectory f, and the exact
+    ones: (Ua, Uh, want_a, want_h)."""
+    Ua_before, Uh_before = _stage_values(f, c, t_last - h, h)
+    Ua_last, Uh_last = _stage_values(f, c, t_last, h)
+    Ua, Uh = np.zeros_like(Ua_last), np.zeros_like(Uh_last)
+    gauss._blend_predictor(c, Ua_last, Uh_last, Ua_before, Uh_before, Ua, Uh)
+    return (Ua, Uh) + _stage_values(f, c, t_last + h, h)
+
+
 @pytest.mark.parametrize("stages", [2, 3])
 @pytest.mark.parametrize("h", [0.01, 0.0025])
 def test_the_blend_predictor_is_exact_for_stage_values_linear_in_time(stages, h):
@@ -66,11 +77,7 @@ def test_the_blend_predictor_is_exact_for_stage_values_linear_in_time(stages, h)
         return a0_a + a1_a * t if shape == (4, 3) else a0_h + a1_h * t
 
     t_last = 7.0
-    Ua_before, Uh_before = _stage_values(f, c, t_last - h, h)
-    Ua_last, Uh_last = _stage_values(f, c, t_last, h)
-    Ua, Uh = np.zeros_like(Ua_last), np.zeros_like(Uh_last)
-    gauss._blend_predictor(c, Ua_last, Uh_last, Ua_before, Uh_before, Ua, Uh)
-    want_a, want_h = _stage_values(f, c, t_last + h, h)
+    Ua, Uh, want_a, want_h = _blend_predicted(f, c, t_last, h)
     np.testing.assert_allclose(Ua, want_a, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(Uh, want_h, rtol=1e-12, atol=1e-12)
 
@@ -88,11 +95,7 @@ def test_the_blend_predictor_error_for_a_quadratic_is_second_order(h):
         return (q_a if shape == (4, 3) else q_h) * t * t
 
     t_last = 2.0
-    Ua_before, Uh_before = _stage_values(f, c, t_last - h, h)
-    Ua_last, Uh_last = _stage_values(f, c, t_last, h)
-    Ua, Uh = np.zeros_like(Ua_last), np.zeros_like(Uh_last)
-    gauss._blend_predictor(c, Ua_last, Uh_last, Ua_before, Uh_before, Ua, Uh)
-    want_a, want_h = _stage_values(f, c, t_last + h, h)
+    Ua, Uh, want_a, want_h = _blend_predicted(f, c, t_last, h)
     w = gauss.PREDICTOR_BLEND
     for j in range(2):
         tau = 1.0 + c[j]
