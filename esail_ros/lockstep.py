@@ -117,6 +117,37 @@ class RateSchedule:
         return True
 
 
+class Pacer:
+    """Lockstep at most ``real_time_factor`` times real time (0: as fast as it computes).
+
+    A tick is due when the wall clock (s, any monotonic origin) has caught up with its
+    simulated time (s) divided by the factor, counted from an anchor. A tick that comes
+    later than one period behind its due time re-anchors the schedule there, so that
+    after a pause, a hold or a slow stretch the run goes on at the factor instead of
+    racing to catch up.
+    """
+
+    def __init__(self, real_time_factor: float, tick_s: float) -> None:
+        self.real_time_factor = float(real_time_factor)
+        self.tick_wall_s = (float(tick_s) / self.real_time_factor
+                            if self.real_time_factor > 0 else 0.0)
+        self.anchor: tuple[float, float] | None = None  # (wall s, sim s)
+
+    def wait_s(self, now_s: float, t_s: float) -> float:
+        """Wall seconds until the tick at simulated time ``t_s`` is due (0: now)."""
+        if self.real_time_factor <= 0:
+            return 0.0
+        if self.anchor is None:
+            self.anchor = (now_s, t_s)
+            return 0.0
+        wall0, t0 = self.anchor
+        wait = wall0 + (t_s - t0) / self.real_time_factor - now_s
+        if wait < -self.tick_wall_s:
+            self.anchor = (now_s, t_s)  # behind: from here on, not catching up
+            return 0.0
+        return max(wait, 0.0)
+
+
 class CommandWatchdog:
     """When commands are late, on the wall clock (s, any monotonic origin).
 

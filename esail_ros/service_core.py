@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from msgs_util import names
+
 #: Levels of diagnostic_msgs/DiagnosticStatus (OK, WARN, ERROR), as integers.
 OK, WARN, ERROR = 0, 1, 2
 
@@ -140,6 +142,31 @@ def missing_for_start(graph: Mapping[str, TopicGraph], *, published: Sequence[st
     return missing
 
 
+def commanders_unseen_by_recorder(graph: Mapping[str, TopicGraph], *,
+                                  commands: Sequence[str], answer: str, recorder: str,
+                                  controller: str, namespace: str) -> list[str]:
+    """The controller's command publishers that the simulator's graph shows and the
+    recorder's ready ``answer`` does not name; empty: the recorder has them all.
+
+    The recorder is ready once every publisher *it* sees is matched; a stranger on our
+    command topics (any node of the namespace counts as a controller there) can make
+    that true before it has discovered the controller that the simulator's start gate
+    found, and the first ticks' commands would be lost. ``controller`` "": every node
+    of ``namespace`` publishing the commands, except the recorder."""
+    seen = names.ready_message_publishers(answer)
+    missing = []
+    for topic in commands:
+        g = graph.get(topic, TopicGraph())
+        if controller:
+            wanted = {names.full_name(namespace, controller)}
+        else:
+            wanted = {names.full_name(e.node_namespace, e.node_name) for e in g.publishers
+                      if e.node_namespace == namespace and e.node_name != recorder}
+        for node in sorted(wanted - set(seen.get(topic, ()))):
+            missing.append(f"{topic}: the recorder has not matched {node} yet")
+    return missing
+
+
 @dataclass
 class GraphTopic:
     """One topic of the whole graph (absolute name), for the diagnosis of the commands."""
@@ -152,7 +179,7 @@ class GraphTopic:
 
 
 def _fqn(e: Endpoint) -> str:
-    return f"{e.node_namespace.rstrip('/')}/{e.node_name}"
+    return names.full_name(e.node_namespace, e.node_name)
 
 
 def command_wiring_problems(topics: Sequence[GraphTopic], *,

@@ -5,6 +5,9 @@ These are the public interface: tests, tools and users rely on them.
 
 from __future__ import annotations
 
+import json
+from collections.abc import Mapping, Sequence
+
 # Nodes
 SIMULATOR_NODE = "esail_simulator"
 CONTROLLER_NODE = "esail_controller"
@@ -44,6 +47,9 @@ SRV_RESET = "~/reset"
 SRV_RECORDER_READY = "~/ready"
 #: ... as the simulator calls it: the recorder of its own namespace
 RECORDER_READY_SERVICE = f"{RECORDER_NODE}/ready"
+#: The recorder's ``~/ready`` answer when it is ready begins with this; the JSON object
+#: after it names, by relative command topic, the publishers (full node names) it matched.
+RECORDER_READY = "every publisher matched"
 
 
 def namespace_of(name: str) -> str:
@@ -66,6 +72,30 @@ def hardware_id(namespace: str) -> str:
     namespace without its leading '/' ('esail'), which tells services apart on the shared
     /diagnostics."""
     return namespace_of(namespace).strip("/") or DIAG_HARDWARE_ID
+
+
+def full_name(node_namespace: str, node_name: str) -> str:
+    """``/ns/name`` of a node (``/name`` in the root namespace)."""
+    return f"{node_namespace.rstrip('/')}/{node_name}"
+
+
+def recorder_ready_message(command_publishers: Mapping[str, Sequence[str]]) -> str:
+    """The recorder's ready answer: `RECORDER_READY`, then the JSON object of the command
+    topics' publishers it matched (relative topic -> full node names)."""
+    return f"{RECORDER_READY} " + json.dumps(
+        {topic: sorted(set(nodes)) for topic, nodes in command_publishers.items()},
+        sort_keys=True)
+
+
+def ready_message_publishers(message: str) -> dict[str, list[str]]:
+    """The publishers named by a `recorder_ready_message` ({} for any other text)."""
+    if not message.startswith(RECORDER_READY):
+        return {}
+    try:
+        found = json.loads(message[len(RECORDER_READY):])
+    except ValueError:
+        return {}
+    return found if isinstance(found, dict) else {}
 
 
 def node_service(node: str, service: str, namespace: str = DEFAULT_NAMESPACE) -> str:

@@ -31,8 +31,11 @@ each rescan, else at the first odometry), so /tf is never written twice.
 
 **Start handshake.** ``~/ready`` (std_srvs/SetBool; data: a controller belongs to the
 run) answers success once every publisher of the service's topics in the graph is
-matched, the simulator's and the controller's among them (`RecorderNode.unmatched`); the
-simulator with ``wait_for_subscribers`` starts only then.
+matched, the simulator's and the controller's among them (`RecorderNode.unmatched`).
+Its message then names the command topics' publishers
+(`msgs_util.names.recorder_ready_message`), and the simulator with
+``wait_for_subscribers`` starts only when its controller is among them (a stranger on
+the commands could otherwise be all the recorder had discovered yet).
 
 **File layout** (rosbag2 of Jazzy, ``rosbag2_storage_mcap``): profile ``ros2``;
 one schema per type, ``ros2msg`` text built as rosbag2 builds it
@@ -233,8 +236,20 @@ def make_node(argv: Sequence[str]):
             if not missing:
                 self.decide_tf_source()  # the simulator's publishers are all known now
             response.success = not missing
-            response.message = "; ".join(missing) if missing else "every publisher matched"
+            response.message = ("; ".join(missing) if missing
+                                else names.recorder_ready_message(self.command_publishers()))
             return response
+
+        def command_publishers(self) -> dict[str, list[str]]:
+            """Relative command topic -> full names of its publishers (all matched when
+            `unmatched` is empty), for the simulator to check its controller is there."""
+            out = {}
+            for rel in names.CONTROLLER_TOPICS:
+                topic = self.resolve_topic_name(rel)
+                out[rel] = [names.full_name(i.node_namespace, i.node_name)
+                            for i in self.get_publishers_info_by_topic(topic)
+                            if i.topic_type == self._types.get(topic)]
+            return out
 
         def decide_tf_source(self) -> str:
             """Record the simulator's live /tf, or synthesise /tf from the odometry

@@ -3,8 +3,9 @@
 Owns time (publishes /clock), steps the shared `Simulation` one control period at
 a time and publishes the state topics of docs/service.md. Lockstep (default): at
 each control tick t_k it publishes /clock and /esail/hub/odom, waits for the torque
-and thrust commands stamped t_k, then advances one period holding them. Free run
-(``lockstep:=false``): it advances on a wall-clock timer (paced by
+and thrust commands stamped t_k, then advances one period holding them, at most
+``real_time_factor`` times real time (0 = as fast as it computes; `lockstep.Pacer`).
+Free run (``lockstep:=false``): it advances on a wall-clock timer (paced by
 ``real_time_factor``; 0 = as fast as possible) with the latest commands.
 
 Odometry and /clock go out at every control tick (they are the controller's input);
@@ -54,7 +55,13 @@ from esail_ros.command_check import (
     Refusal,
 )
 from esail_ros.control.laws import SampledPD, TetherReadings, sampled_commands
-from esail_ros.lockstep import CommandWatchdog, RateSchedule, SpeculativeStepper, TickCommands
+from esail_ros.lockstep import (
+    CommandWatchdog,
+    Pacer,
+    RateSchedule,
+    SpeculativeStepper,
+    TickCommands,
+)
 from esail_ros.model.outputs import hub_quaternion_xyzw
 from esail_ros.model.parameters import ParameterError
 from esail_ros.service_core import OK, WARN
@@ -215,6 +222,9 @@ class SimulatorNode(Node):
         self._hold_ticker = self.create_timer(
             self.tc_s / (pace if pace else 1.0), self._on_ticker, clock=wall)
         self._hold_ticker.cancel()
+        # lockstep paced by real_time_factor: a one-shot wait for a tick that is early
+        self._pace_timer = self.create_timer(1.0, self._on_pace_timer, clock=wall)
+        self._pace_timer.cancel()
         #: the values of the odometry last sent (its prediction and its /tf read them)
         self._odom = wire.OdometryFields(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0),
                                          (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
@@ -266,6 +276,7 @@ class SimulatorNode(Node):
 
     def _reset_run_state(self) -> None:
         self.commands = TickCommands()
+        self.pacer = Pacer(self.real_time_factor if self.lockstep else 0.0, self.tc_s)
         self.step_pending = False  # ~/step asked while the tick's commands travel
         self.watch = CommandWatchdog(self.command_timeout_s, self.lockstep, time.monotonic())
         self.last_odom_wall = 0.0
@@ -520,10 +531,21 @@ class SimulatorNode(Node):
             return
         if self.run.paused and not self.step_pending:
             return
+        if not self.step_pending:  # a ~/step goes at once
+            wait = self.pacer.wait_s(time.monotonic(), float(self.sim.t_s))
+            if wait > 0.0:
+                self._pace_timer.timer_period_ns = max(1, int(wait * 1e9))
+                self._pace_timer.reset()
+                return
         self.step_pending = False
         if self.watch.timed_out:
             self._resume_after_timeout()
         self._tick(*self.commands.take())
+
+    def _on_pace_timer(self) -> None:
+        """The paced lockstep tick is due (`lockstep.Pacer`)."""
+        self._pace_timer.cancel()
+        self._maybe_advance()
 
     def _resume_after_timeout(self) -> None:
         self.watch.resumed()
@@ -680,9 +702,18 @@ class SimulatorNode(Node):
             self._ready_call = None
             answer = call.result()
             if answer is not None and answer.success:
-                return True
-            self.start_gate.recorder_says = (answer.message if answer is not None
-                                             else "no answer")
+                # its publishers all matched, but are ours among them? (a stranger on the
+                # commands can be all it has discovered yet)
+                unseen = core.commanders_unseen_by_recorder(
+                    self._graph(), commands=names.CONTROLLER_TOPICS, answer=answer.message,
+                    recorder=names.RECORDER_NODE, controller=self.controller_node,
+                    namespace=self.get_namespace()) if self.lockstep else []
+                if not unseen:
+                    return True
+                self.start_gate.recorder_says = "; ".join(unseen)
+            else:
+                self.start_gate.recorder_says = (answer.message if answer is not None
+                                                 else "no answer")
         now = time.monotonic()
         if (self._ready_call is None and now - self._ready_asked_wall > READY_ASK_PERIOD_S
                 and self._ready_client.service_is_ready()):
@@ -779,6 +810,7 @@ class SimulatorNode(Node):
 
     def _srv_reset(self, request, response):
         self._hold_ticker.cancel()
+        self._pace_timer.cancel()
         self.stepper.discard()
         self.stepper.reset_counters()
         self.gate.reset_counts()

@@ -344,7 +344,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--no-record", action="store_true", help="run without the recorder")
     ap.add_argument("--free-run", action="store_true", help="free-running, not lockstep")
     ap.add_argument("--real-time-factor", type=float, default=0.0,
-                    help="free-run pacing (0: as fast as possible)")
+                    help="pacing, lockstep or free run: at most this many times real "
+                    "time (0: as fast as possible)")
     ap.add_argument("--rate", type=float, default=0.0, help="publish_rate_hz (0: file's)")
     ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID to use")
     ap.add_argument("--log-dir", default="", help="node logs here (default: beside the bag)")
@@ -421,7 +422,9 @@ def _launch(args: argparse.Namespace, params_file: str, params,
     if args.duration > 0:
         sim_over.append(f"duration_s:={args.duration}")
     if args.free_run:
-        sim_over += ["lockstep:=false", f"real_time_factor:={args.real_time_factor}"]
+        sim_over.append("lockstep:=false")
+    if args.free_run or args.real_time_factor > 0:
+        sim_over.append(f"real_time_factor:={args.real_time_factor}")
     if args.rate > 0:
         sim_over.append(f"publish_rate_hz:={args.rate}")
     overrides = {"simulator": sim_over, "controller": [],

@@ -6,7 +6,7 @@ import pytest
 
 from esail_ros.control.laws import SampledPD, sampled_commands
 from esail_ros.integrator.block_solve import Factorization
-from esail_ros.lockstep import MISSES_BEFORE_BACKOFF, SpeculativeStepper, TickCommands
+from esail_ros.lockstep import MISSES_BEFORE_BACKOFF, Pacer, SpeculativeStepper, TickCommands
 from esail_ros.model.outputs import hub_quaternion_xyzw
 from esail_ros.model.parameters import load_parameter_file
 from esail_ros.simulation import Simulation
@@ -268,3 +268,20 @@ def test_rate_schedule_picks_ticks_without_drift():
     assert forced.due(0.0) and not forced.due(0.01) and forced.due(0.02, force=True)
     # a forced publication does not shift the schedule: 0.05 s is still due, then 0.1 s
     assert forced.due(0.05) and not forced.due(0.07) and forced.due(0.1)
+
+
+def test_pacer_holds_ticks_to_the_factor_and_never_races_to_catch_up():
+    pacer = Pacer(2.0, 0.01)  # 2x real time, 0.01-s ticks: a tick every 5 ms of wall
+    assert pacer.wait_s(100.0, 0.0) == 0.0  # the first tick anchors the schedule
+    # sim 0.01 s is due at wall 100.005 s: early ticks wait the difference
+    assert pacer.wait_s(100.001, 0.01) == pytest.approx(0.004)
+    assert pacer.wait_s(100.005, 0.01) == 0.0
+    assert pacer.wait_s(100.006, 0.02) == pytest.approx(0.004)
+    # late by less than a tick: no wait, the schedule kept (the next waits less)
+    assert pacer.wait_s(100.017, 0.03) == 0.0  # due at 100.015
+    assert pacer.wait_s(100.017, 0.04) == pytest.approx(0.003)  # due at 100.020
+    # after a pause of 5 s: re-anchored, the next tick one period later, not at once
+    assert pacer.wait_s(105.0, 0.05) == 0.0
+    assert pacer.wait_s(105.0, 0.06) == pytest.approx(0.005)
+    # 0: as fast as it computes
+    assert Pacer(0.0, 0.01).wait_s(1.0, 5.0) == 0.0

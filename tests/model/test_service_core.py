@@ -10,6 +10,7 @@ import pytest
 
 from esail_ros import service_core as core
 from esail_ros.command_check import REFUSAL_KINDS, CommandGate
+from msgs_util import names
 
 TYPES = {"/a": "pkg/msg/A", "/odom": "nav_msgs/msg/Odometry",
          "/cmd": "geometry_msgs/msg/WrenchStamped"}
@@ -281,3 +282,45 @@ def test_start_gate_with_a_controller_of_any_name_waits_for_the_commands():
     assert gate(g) == []
     g["/cmd"].publishers = [ep(REC, "/cmd")]  # the recorder is no controller
     assert gate(g) == ["/cmd (a publisher: the controller)"]
+
+
+def test_a_stranger_on_the_commands_does_not_stand_in_for_the_controller_at_the_recorder():
+    """The race of tests/ros/test_recording_complete.py[second_commander] (seen in a full
+    suite run, 16 of 101 torque commands missing): the recorder had matched the stranger,
+    its only publisher yet, and said ready while the simulator's graph showed the
+    controller. The simulator now checks the recorder named its controller."""
+    g = full_graph(ns="/esail")
+    g["/cmd"].publishers.append(ep("esail_test_peer", "/cmd", "/esail"))
+
+    def unseen(answer: str, controller: str = CTL) -> list[str]:
+        return core.commanders_unseen_by_recorder(g, commands=("/cmd",), answer=answer,
+                                                   recorder=REC, controller=controller,
+                                                   namespace="/esail")
+
+    stranger_only = names.recorder_ready_message({"/cmd": ["/esail/esail_test_peer"]})
+    both = names.recorder_ready_message({"/cmd": ["/esail/esail_test_peer",
+                                                  "/esail/esail_controller"]})
+    assert unseen(stranger_only) == ["/cmd: the recorder has not matched "
+                                     "/esail/esail_controller yet"]
+    assert unseen(both) == []
+    # the answer of a recorder that names nobody (an older one) is not taken as ready
+    assert unseen(names.RECORDER_READY) == ["/cmd: the recorder has not matched "
+                                            "/esail/esail_controller yet"]
+    # a controller of any name (""): every publisher of the namespace but the recorder
+    assert unseen(stranger_only, controller="") == ["/cmd: the recorder has not matched "
+                                                    "/esail/esail_controller yet"]
+    assert unseen(both, controller="") == []
+    g["/cmd"].publishers.append(ep(REC, "/cmd", "/esail"))
+    assert unseen(both, controller="") == []
+    # publishers of another namespace are another service's
+    g["/cmd"].publishers.append(ep("other_controller", "/cmd", "/other"))
+    assert unseen(both, controller="") == []
+
+
+def test_the_ready_message_round_trips_and_refuses_other_text():
+    message = names.recorder_ready_message({"cmd/torque": ["/esail/b", "/esail/a", "/esail/a"]})
+    assert message.startswith(names.RECORDER_READY)
+    assert names.ready_message_publishers(message) == {"cmd/torque": ["/esail/a", "/esail/b"]}
+    assert names.ready_message_publishers("cmd/torque: 1 of 2 publishers matched") == {}
+    assert names.ready_message_publishers(names.RECORDER_READY + " {not json") == {}
+    assert names.ready_message_publishers(names.RECORDER_READY + " [1, 2]") == {}

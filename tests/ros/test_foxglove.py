@@ -147,13 +147,17 @@ def _stamp_ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def _start_service(procs, tmp_path: Path, duration_s: float, bridge: tuple[str, ...] = ()):
+def _start_service(procs, tmp_path: Path, duration_s: float, bridge: tuple[str, ...] = (),
+                   real_time_factor: float = 0.0):
+    """The service with the bridge; ``real_time_factor`` > 0 paces the simulator (0: as
+    fast as it computes)."""
     params = short_params(tmp_path, shared={"dt_s": 0.002, "end_time_s": duration_s})
     bag = tmp_path / "live.mcap"
     procs.node("recorder", "recorder", params, f"output:={bag}")
     procs.node("foxglove", "foxglove", params, "port:=0", *bridge)
     procs.node("controller", "controller", params)
-    sim = procs.node("simulator", "simulator", params, "wait_for_subscribers:=true")
+    sim = procs.node("simulator", "simulator", params, "wait_for_subscribers:=true",
+                     f"real_time_factor:={real_time_factor}")
     return bag, sim
 
 
@@ -181,7 +185,10 @@ def _listening_tcp(pid: int) -> list[tuple[str, int]]:
 @pytest.mark.timeout(900)
 def test_live_view_advertises_forwards_the_recording_and_controls_the_simulator(
         tmp_path, procs):
-    bag, sim = _start_service(procs, tmp_path, duration_s=3.0)
+    # paced at real time: the frames a client gets are a stream at display rate (at most
+    # stream_rate_hz a wall second), so their count follows the run's wall time: unpaced, a
+    # faster machine's 3-s run gave the client 12 clouds, too few for the comparison below
+    bag, sim = _start_service(procs, tmp_path, duration_s=3.0, real_time_factor=1.0)
     port = _bridge_port(procs)
     # bind address: the only listening TCP socket of the bridge is on loopback
     listening = _listening_tcp(procs.procs["foxglove"].pid)

@@ -496,3 +496,29 @@ def test_free_run_is_paced_by_the_real_time_factor(tmp_path, procs, peer):
     assert 1.0 < rate < 2.5, f"sim s per wall s = {rate:.2f} (real_time_factor 2)"
     assert watch.diag_status(names.DIAG_RUN)[-1]["mode"] == "free_run"
     assert watch.thrust, "the controller answers in free run too"
+
+
+@pytest.mark.timeout(150)
+def test_real_time_factor_paces_lockstep(tmp_path, procs, peer):
+    """Lockstep with real_time_factor 2: simulated time runs at most twice the wall
+    clock (it computes 1 s of this case in well under 0.1 s of wall unpaced), so a
+    person watching live sees the run at the chosen speed."""
+    from nav_msgs.msg import Odometry
+
+    rtf, end_s = 2.0, 1.0
+    params_file = short_params(tmp_path, shared={"dt_s": 0.005, "end_time_s": end_s})
+    arrivals: list[tuple[float, float]] = []  # (wall s, sim s) of each odometry
+    peer.node.create_subscription(
+        Odometry, names.HUB_ODOM,
+        lambda m: arrivals.append((time.monotonic(), conv.stamp_s(m.header.stamp))),
+        qos.STATE)
+    procs.node("controller", "controller", params_file)
+    sim = procs.node("simulator", "simulator", params_file, f"real_time_factor:={rtf}")
+    assert peer.spin(120, lambda: sim.poll() is not None), procs.log("simulator")
+    assert sim.returncode == 0, procs.log("simulator")
+    peer.spin(0.5)
+    (wall0, t0), (wall1, t1) = arrivals[0], arrivals[-1]
+    assert t1 == pytest.approx(end_s)
+    # one tick of the pacer's own slack and 50 ms of delivery jitter at this end
+    assert wall1 - wall0 >= (t1 - t0) / rtf - TC_S / rtf - 0.05, \
+        f"{t1 - t0:.2f} s of sim time in {wall1 - wall0:.3f} s of wall"
