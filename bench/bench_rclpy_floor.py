@@ -1,7 +1,7 @@
 """The floor of a lockstep tick in rclpy: the service's per-tick graph with nothing else.
 
-    python bench/bench_rclpy_floor.py [--ticks 10000] [--composed] [--no-recorder]
-                                      [--controller-clock]
+    python bench/bench_rclpy_floor.py [--ticks 10000] [--composed [--intra]]
+                                      [--no-recorder] [--controller-clock]
 
 Three minimal nodes with the service's per-tick topics, types, QoS, DDS profile
 (loopback, SHM) and executor (EventsExecutor, spun as the nodes spin it): a "simulator"
@@ -11,7 +11,8 @@ stamp; the simulator takes both raw and starts the next tick when both are in. A
 "recorder" takes the four topics raw and only counts them. No physics, no encoding
 beyond patching the stamp: what remains is rclpy, rmw and Fast DDS. Prints the wall time
 per tick and the CPU per tick of each process (``--composed``: the three nodes in one
-process, one executor). ``--controller-clock``: the controller also subscribes to
+process, one executor; with ``--intra`` the messages between them delivered in-process as
+the composed service delivers them, `esail_ros.nodes.intra`). ``--controller-clock``: the controller also subscribes to
 /clock as rclpy's TimeSource does under use_sim_time (typed, best effort, depth 1).
 """
 
@@ -165,16 +166,24 @@ def make_nodes(roles: list[str], ticks: int, controller_clock: bool):
     return nodes
 
 
-def run_roles(roles: list[str], ticks: int, controller_clock: bool) -> int:
+def run_roles(roles: list[str], ticks: int, controller_clock: bool, intra: bool) -> int:
     from esail_ros.nodes import init_ros, make_executor, spin_until
+    from esail_ros.nodes.intra import IntraProcess
 
     _, stop = init_ros([sys.argv[0]])
     nodes = make_nodes(roles, ticks, controller_clock)
     ex = make_executor("events")
+    delivery = IntraProcess() if intra else None
     for n in nodes.values():
+        if delivery is not None:
+            delivery.adopt(n)
         ex.add_node(n)
     sim = nodes.get("simulator")
-    spin_until(ex, stop, done=(lambda: sim.done) if sim is not None else None)
+    done = (lambda: sim.done) if sim is not None else None
+    if delivery is None:
+        spin_until(ex, stop, done=done)
+    else:
+        delivery.spin(ex, stop, done=done)
     if sim is not None:
         deadline = time.monotonic() + 1.0
         while time.monotonic() < deadline:
@@ -189,10 +198,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--composed", action="store_true")
     ap.add_argument("--no-recorder", action="store_true")
     ap.add_argument("--controller-clock", action="store_true")
+    ap.add_argument("--intra", action="store_true",
+                    help="composed: in-process delivery (esail_ros.nodes.intra)")
     ap.add_argument("--role", action="append", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.role:
-        return run_roles(args.role, args.ticks, args.controller_clock)
+        return run_roles(args.role, args.ticks, args.controller_clock, args.intra)
     from esail_ros.ros_tools import loopback_env
     from esail_ros.ros_tools.domain import reserve_domain_id
 
@@ -207,11 +218,14 @@ def main(argv: list[str] | None = None) -> int:
         roles.remove("recorder")
     else:
         env["FLOOR_RECORDER"] = "1"
-    extra = ["--ticks", str(args.ticks)] + (["--controller-clock"] if args.controller_clock
-                                            else [])
+    extra = (["--ticks", str(args.ticks)] + (["--controller-clock"] if args.controller_clock
+                                             else [])
+             + (["--intra"] if args.intra and args.composed else []))
     groups = [roles] if args.composed else [[r] for r in roles]
     print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}; "
-          f"{'composed' if args.composed else 'separate processes'}: {', '.join(roles)}")
+          f"{'composed' if args.composed else 'separate processes'}"
+          f"{', in-process delivery' if args.intra and args.composed else ''}: "
+          f"{', '.join(roles)}")
     procs = []
     try:
         for group in groups:
