@@ -98,24 +98,9 @@ def kinematic_matrix_rows(euler):
 
 
 @njit(cache=True)
-def kinematic_matrix_inverse(euler):
-    """J₁(Θ) = J(Θ)⁻¹, shape (3, 3), with ω = J₁(Θ) Θ̇."""
-    phi, theta = euler[0], euler[1]
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct, st = np.cos(theta), np.sin(theta)
-    J1 = np.zeros((3, 3), dtype=euler.dtype)
-    J1[0, 0] = 1.0
-    J1[0, 2] = -st
-    J1[1, 1] = cf
-    J1[1, 2] = ct * sf
-    J1[2, 1] = -sf
-    J1[2, 2] = ct * cf
-    return J1
-
-
-@njit(cache=True)
 def kinematic_matrix_inverse_rate_into(D, euler, euler_rate):
-    """D = J̇₁ = dJ₁/dt for the Euler rates Θ̇, shape (3, 3), in place (no allocation)."""
+    """D = J̇₁ = dJ₁/dt for the Euler rates Θ̇, shape (3, 3), in place (no allocation);
+    J₁(Θ) = J(Θ)⁻¹ is the matrix with ω = J₁(Θ) Θ̇."""
     phi, theta = euler[0], euler[1]
     dphi, dtheta = euler_rate[0], euler_rate[1]
     cf, sf = np.cos(phi), np.sin(phi)
