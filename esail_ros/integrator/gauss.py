@@ -76,7 +76,9 @@ NEWTON_INCREMENT_TOLERANCE = 1e-6
 #: at 0.01 s: θ ≈ 4e-4 to 5e-4 per step since the factorization), so the last measured
 #: η is scaled by the steps since the factorization, now over then (docs/model.md §7).
 #: After this many steps in a row stopped on their first increment, a step measures θ
-#: again (a second iteration) before the next may stop on its first.
+#: again before the next may stop on its first: from its second increment, which a
+#: step whose residual test passes after one correction solves for the measurement
+#: alone (docs/model.md §7).
 FIRST_ITERATION_STOPS_MAX = 4
 #: adaptive steps of equal size where the tension law is smooth: the predictor is this
 #: share of the last step's stage polynomial extrapolated, the rest the linear
@@ -123,6 +125,9 @@ STEP_STATS = np.dtype([
     # adaptive: the largest estimated iteration error η‖Δ‖ (error scales) of a step
     # whose Newton iteration stopped on its increment (NEWTON_INCREMENT_TOLERANCE)
     ("newton_increment_max", np.float64),
+    # adaptive: steps whose Newton iteration stopped on its increment (the others
+    # stopped on the residual test)
+    ("increment_stops", np.int64),
 ])
 
 #: Why a step failed (NewtonMemory.fail_reason), for the stop reason's detail.
@@ -163,7 +168,8 @@ class NewtonMemory(NamedTuple):
     start_factorization: Factorization  # the mass matrix (equations at τ = 0), 1 stage
     start_age: np.ndarray  # (1,) int64 steps since start_factorization was evaluated
     #: adaptive: η = θ/(1 − θ) of the last Newton iteration (θ its contraction of the
-    #: increments), for the increment test of the next step's first iteration
+    #: increments), for the increment test of the next step's first iteration; ≥ 1:
+    #: none measured since the tension regime last changed (the next step measures θ)
     contraction: np.ndarray  # (1,)
     #: adaptive: the Jacobian's age (jacobian_age, ≥ 2) when `contraction` was measured
     contraction_age: np.ndarray  # (1,)
@@ -516,12 +522,14 @@ def _increment_size(A, A2, du_a, du_h, p, node_start, node_count, sc, dt):
 
 @njit(cache=True, inline="always")
 def _keep_contraction(memory, eta):
-    """Keep η measured in a step (from its second iteration on) with the Jacobian's age,
-    for the first-iteration test of the next steps; not at the factorization's own step
-    (age 1), where θ is that of Newton with a fresh Jacobian."""
+    """Keep η measured in a step (from its second increment) with the Jacobian's age,
+    for the first-iteration test of the next steps, which may then stop on their first
+    increment again (the count of such stops restarts); not at the factorization's own
+    step (age 1), where θ is that of Newton with a fresh Jacobian."""
     if memory.jacobian_age[0] >= 2:
         memory.contraction[0] = eta
         memory.contraction_age[0] = memory.jacobian_age[0]
+        memory.first_iteration_stops[0] = 0
 
 
 @njit(cache=True)
@@ -640,7 +648,6 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
                 if it == 1:
                     memory.first_iteration_stops[0] += 1
                 else:
-                    memory.first_iteration_stops[0] = 0
                     _keep_contraction(memory, eta)
                 return True, it, -eta * size  # < 0: stopped on the increment
         assemble(setup, state, controls, t, dt, RESIDUAL_ONLY, work.assembly)
@@ -648,6 +655,23 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
         if rms <= newton.tolerance:
             if increment_test and it > 1 and np.isfinite(eta):
                 _keep_contraction(memory, eta)
+            elif (increment_test and it == 1 and memory.jacobian_age[0] >= 2
+                  and (memory.first_iteration_stops[0] >= FIRST_ITERATION_STOPS_MAX
+                       or memory.contraction[0] >= 1.0)):
+                # θ is due to be measured and one correction sufficed: its second
+                # increment, from the residual just evaluated, measures it (solved for
+                # that alone, not applied; Hairer & Wanner IV.8 measure θ from two
+                # successive increments). Without it no θ is kept, the counter stays
+                # at its maximum, and every later step evaluates this residual
+                # (measured, Case E: 64,304 of 75,000 steps)
+                solve(res_a, res_h, node_start, node_count, factorization, scratch,
+                      du_a, du_h)
+                size = _increment_size(setup.tableau.A, setup.tableau.A2, du_a, du_h,
+                                       state.p, node_start, node_count,
+                                       setup.step_control, dt)
+                if size < size_prev:
+                    theta = size / size_prev
+                    _keep_contraction(memory, theta / (1.0 - theta))
             return True, it, rms
         if not np.isfinite(rms) or rms > DIVERGENCE_RATIO * max(rms0, newton.tolerance):
             break
@@ -835,6 +859,7 @@ def _record_step(stats, it, rms, dt, err):
         st.residual_max = max(st.residual_max, rms)
     else:
         st.newton_increment_max = max(st.newton_increment_max, -rms)
+        st.increment_stops += 1
     if st.dt_smallest_s == 0.0 or dt < st.dt_smallest_s:
         st.dt_smallest_s = dt
     st.error_max = max(st.error_max, err)
@@ -1270,6 +1295,7 @@ def add_stats(total, part):
     a.energy_change_max = max(a.energy_change_max, b.energy_change_max)
     a.events_located += b.events_located
     a.newton_increment_max = max(a.newton_increment_max, b.newton_increment_max)
+    a.increment_stops += b.increment_stops
 
 
 @njit(cache=True)
@@ -1292,6 +1318,7 @@ def _zero_stats(stats):
     st.energy_change_max = 0.0
     st.events_located = 0
     st.newton_increment_max = 0.0
+    st.increment_stops = 0
 
 
 def kernel_state(state) -> KernelState:

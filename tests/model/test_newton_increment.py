@@ -166,3 +166,29 @@ def test_a_step_stopped_on_its_increment_is_within_the_tolerance(case, start_s):
                 iterations, distance, -rms)
         sim.advance_periods(1)
     assert stopped >= 20
+
+
+@pytest.mark.timeout(300)
+def test_steps_keep_stopping_on_their_first_increment():
+    # The first iteration may stop on its increment with the last measured contraction
+    # θ scaled by the Jacobian's age, for at most FIRST_ITERATION_STOPS_MAX steps in a
+    # row; then a step measures θ again and the count restarts. Case E's taut tethers
+    # need one correction a step, so in a stretch between divisions at most one step in
+    # FIRST_ITERATION_STOPS_MAX + 1 evaluates the residual after its correction; each
+    # division starts a new memory with no θ measured. Reproduces the defect of a
+    # measuring step that passed the residual test after one correction, kept no θ and
+    # left the count at its maximum: every later step evaluated that residual (measured,
+    # 750 s: 64,304 of 75,000 steps) and no more stopped on their first increment.
+    params = load_parameter_file("E").replace(step_control="adaptive", dt_max_s=0.01)
+    sim = Simulation(params)
+    sim.advance_periods(int(round(50.0 / params.control_period_s)))
+    before = sim.stats.copy()
+    divisions = sim.divisions
+    sim.advance_periods(int(round(50.0 / params.control_period_s)))
+    steps = int(sim.stats[0]["steps"] - before[0]["steps"])
+    stops = int(sim.stats[0]["increment_stops"] - before[0]["increment_stops"])
+    iterations = int(sim.stats[0]["newton_iterations"] - before[0]["newton_iterations"])
+    assert iterations <= 1.1 * steps  # one correction a step (the premise)
+    share = gauss.FIRST_ITERATION_STOPS_MAX / (gauss.FIRST_ITERATION_STOPS_MAX + 1.0)
+    # less what the divisions cost: each restarts θ's measurement (a few steps)
+    assert stops >= share * steps - 10 * (sim.divisions - divisions + 1), (stops, steps)
