@@ -170,7 +170,7 @@ def pieces(args) -> None:
                                            sc.atol_m, sc.rtol, dt)
             elif which == 4:
                 acc += _guard_failure(sc, setup.tableau.A2, setup.model, st, work.x_save,
-                                      work.p_save, work.Ua_pred, dt, -1.0, stats)
+                                      work.p_save, work.Ua_pred, dt, -1.0, stats, -1.0)
             elif which == 5:
                 acc += _energy_before(sc, setup.model, st, controls)
             elif which == 6:

@@ -67,7 +67,19 @@ def first_transition(x0, v0, p0, x1, v1, p1, node_start, node_count, h, fraction
     first sign change bisected. It matters when KINK_ERROR · h² · EA ε⁺ / m (ε⁺ the
     largest strain sampled, m = ρA L_p / 2 the lighter bound of the element's node
     masses) is at least KINK_ERROR_MIN error scales atol_m + rtol · L of the tether."""
+    return transition_and_strain_jump(x0, v0, p0, x1, v1, p1, node_start, node_count, h,
+                                      fraction_min, ea_n, rho_a_kg_m, atol_m, rtol)[0]
+
+
+@njit(cache=True, error_model="numpy")  # IEEE division, no zero test (kernels.assemble)
+def transition_and_strain_jump(x0, v0, p0, x1, v1, p1, node_start, node_count, h,
+                               fraction_min, ea_n, rho_a_kg_m, atol_m, rtol):
+    """(first_transition's τ, the largest change of an element's strain over the step).
+    The interpolant is the start and end state at τ = 0 and 1 exactly, so the second is
+    what guard (a) computes from them (`gauss._strain_jump_exceeded`), bit for bit: an
+    adaptive step's guard takes it from here instead of evaluating both strains again."""
     best = 1.0
+    jump = 0.0
     hi_limit = 1.0 - fraction_min
     for jt in range(node_start.shape[0]):
         n1 = node_start[jt]
@@ -77,6 +89,7 @@ def first_transition(x0, v0, p0, x1, v1, p1, node_start, node_count, h, fraction
             e0 = _strain_at(x0, v0, p0, x1, v1, p1, n, h, 0.0)
             em = _strain_at(x0, v0, p0, x1, v1, p1, n, h, 0.5)
             e1 = _strain_at(x0, v0, p0, x1, v1, p1, n, h, 1.0)
+            jump = max(jump, abs(e1 - e0))
             if (e0 > 0.0) == (e1 > 0.0) == (em > 0.0):
                 continue
             eps_plus = max(e0, em, e1)
@@ -100,4 +113,4 @@ def first_transition(x0, v0, p0, x1, v1, p1, node_start, node_count, h, fraction
             tau = 0.5 * (lo + hi)
             if fraction_min < tau < hi_limit and tau < best:
                 best = tau
-    return best
+    return best, jump

@@ -60,7 +60,7 @@ from .block_solve import (
     factor,
     solve,
 )
-from .events import first_transition
+from .events import transition_and_strain_jump
 from .sampling import sample_outputs
 
 JACOBIAN_REFRESH_RATIO = 0.1  # refresh the Jacobian when rms_new > ratio * rms_old
@@ -815,17 +815,22 @@ def _energy_before(sc, model, state, controls):
                            state.node_start, state.node_count, state.p1_initial)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # its records field by field cost more than its work
 def _guard_failure(sc, A2, model, state, x_save, p_save, Ua_pred, dt, energy_before,
-                   stats):
+                   stats, strain_jump):
     """The guards on a committed step (state before it in x_save, p_save; Ua_pred the
     predictor): FAIL_NONE, or the FAIL_* of the first that fails, in the order (a)
     strain jump, (b) predictor distance, (c) energy (when energy_before ≥ 0). An
-    accepted step's values of (b) and (c) go into stats (their largest)."""
+    accepted step's values of (b) and (c) go into stats (their largest). strain_jump:
+    the step's largest strain change when event location found it (≥ 0), else −1."""
     x, p, node_start, node_count = state.x, state.p, state.node_start, state.node_count
-    if sc.strain_jump_max > 0.0 and _strain_jump_exceeded(
-            x_save, p_save, x, p, node_start, node_count, sc.strain_jump_max):
-        return FAIL_STRAIN_JUMP
+    if sc.strain_jump_max > 0.0:
+        if strain_jump >= 0.0:
+            if strain_jump > sc.strain_jump_max:
+                return FAIL_STRAIN_JUMP
+        elif _strain_jump_exceeded(x_save, p_save, x, p, node_start, node_count,
+                                   sc.strain_jump_max):
+            return FAIL_STRAIN_JUMP
     distance = 0.0
     if sc.predictor_distance_max > 0.0:
         distance = _predictor_distance(A2, state.Ua, Ua_pred, p_save, node_start,
@@ -922,7 +927,8 @@ def advance_steps(held, state, controls, t, dt, n_steps, stats):
         _commit(setup, state, dt, it, memory, work)
         if guards:
             reason = _guard_failure(sc, setup.tableau.A2, setup.model, state, work.x_save,
-                                    work.p_save, work.Ua_pred, dt, energy_before, stats)
+                                    work.p_save, work.Ua_pred, dt, energy_before, stats,
+                                    -1.0)
             if reason != FAIL_NONE:
                 _undo_guarded_step(setup, state, memory, work, stats, reason)
                 return STATUS_FAILED, steps
@@ -1022,9 +1028,10 @@ def _transition_in_step(setup, state, h, work):
     """Event location (adaptive; docs/model.md §18, integrator/events.py): the fraction
     of the step just solved (stage values in state.Ua/Uh, start state untouched) at
     which an element first goes taut or slack, or 1.0 (none, or within
-    event_fraction_min of an end). The step's end state is built in the guards' save
-    arrays (work.x_save, ...); advance_interval exchanges it with the state when the step
-    is committed (then the save arrays hold the start state)."""
+    event_fraction_min of an end), and the largest strain change over the step (for
+    guard (a)). The step's end state is built in the guards' save arrays (work.x_save,
+    ...); advance_interval exchanges it with the state when the step is committed (then
+    the save arrays hold the start state)."""
     _save_state(state.x, state.v, state.p, state.hub, work.x_save, work.v_save,
                 work.p_save, work.hub_save)
     end = KernelState(work.hub_save, work.x_save, work.v_save, work.p_save, state.pdot,
@@ -1032,11 +1039,12 @@ def _transition_in_step(setup, state, h, work):
                       state.Uh)
     _accept(setup.tableau, end, h)
     _place_moving_nodes(setup.model, end, h)
-    return first_transition(state.x, state.v, state.p, work.x_save, work.v_save,
-                            work.p_save, state.node_start, state.node_count, h,
-                            setup.step_control.event_fraction_min, setup.model.ea_n,
-                            setup.model.rho_a_kg_m, setup.step_control.atol_m,
-                            setup.step_control.rtol)
+    return transition_and_strain_jump(state.x, state.v, state.p, work.x_save,
+                                      work.v_save, work.p_save, state.node_start,
+                                      state.node_count, h,
+                                      setup.step_control.event_fraction_min,
+                                      setup.model.ea_n, setup.model.rho_a_kg_m,
+                                      setup.step_control.atol_m, setup.step_control.rtol)
 
 
 @njit(cache=True, nogil=True)
@@ -1103,8 +1111,9 @@ def advance_interval(held, state, controls, t_start, t_end, stats):
             stats[0].rejected_newton += 1
             level += 1
             continue
+        strain_jump = -1.0  # guard (a) evaluates it (without event location)
         if sc.event_fraction_min > 0.0:
-            tau = _transition_in_step(setup, state, h, work)
+            tau, strain_jump = _transition_in_step(setup, state, h, work)
             if tau < 1.0 and min(tau, 1.0 - tau) * h >= EVENT_STEP_MIN * sc.dt_min_s:
                 state.Ua[:] = work.Ua_save  # not a failure: the same step, shortened
                 state.Uh[:] = work.Uh_save
@@ -1151,7 +1160,8 @@ def advance_interval(held, state, controls, t_start, t_end, stats):
             _commit(setup, state, h, it, memory, work)
         if sc.guards:
             reason = _guard_failure(sc, setup.tableau.A2, setup.model, state, work.x_save,
-                                    work.p_save, work.Ua_pred, h, energy_before, stats)
+                                    work.p_save, work.Ua_pred, h, energy_before, stats,
+                                    strain_jump)
             if reason != FAIL_NONE:
                 _undo_guarded_step(setup, state, memory, work, stats, reason)
                 level += 1

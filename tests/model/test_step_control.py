@@ -213,6 +213,33 @@ def test_first_transition_finds_where_an_element_goes_taut_or_slack(length0_m, s
                             *kink[1:]) == 1.0
 
 
+def test_event_location_gives_guard_a_its_strain_jump_bit_for_bit():
+    # adaptive steps with event location take guard (a)'s strain change from the event
+    # scan (the Hermite interpolant is the start and end state at τ = 0 and 1), so it
+    # must equal the guard's own evaluation from the two states exactly: random
+    # perturbed tethers of two layouts, element strains from slack to taut
+    from esail_ros.integrator import gauss
+    from esail_ros.integrator.events import transition_and_strain_jump
+
+    rng = np.random.default_rng(13)
+    start, count = np.array([0, 5]), np.array([5, 4])
+    for _ in range(20):
+        p0 = np.concatenate([np.cumsum(rng.uniform(5.0, 20.0, 5)),
+                             np.cumsum(rng.uniform(5.0, 20.0, 4))])
+        p1 = p0 + rng.normal(scale=1e-3, size=p0.size)
+        x0 = np.stack([p0 + rng.normal(scale=0.02, size=p0.size),
+                       rng.normal(scale=0.5, size=p0.size), np.zeros(p0.size)], axis=1)
+        x1 = x0 + rng.normal(scale=0.01, size=x0.shape)
+        v0, v1 = rng.normal(size=x0.shape), rng.normal(size=x0.shape)
+        jump = transition_and_strain_jump(x0, v0, p0, x1, v1, p1, start, count, 0.01,
+                                          0.02, 300.0, 6e-6, 1e-6, 1e-6)[1]
+        assert jump > 0.0
+        # the guard's answer on either side of it, from its own strains
+        assert gauss._strain_jump_exceeded(x0, p0, x1, p1, start, count,
+                                           np.nextafter(jump, 0.0))
+        assert not gauss._strain_jump_exceeded(x0, p0, x1, p1, start, count, jump)
+
+
 @pytest.mark.timeout(300)
 def test_event_location_keeps_the_energy_of_snatching_tethers():
     # conservative Case E (nothing does work) with the remote units kicked along and
