@@ -941,7 +941,9 @@ def advance_steps(held, state, controls, t, dt, n_steps, stats):
     return STATUS_OK, steps
 
 
-@njit(cache=True, error_model="numpy")  # IEEE division, no zero test (kernels.assemble)
+# inlined: its records (setup, memory, work) passed field by field cost more than its
+# small loops (measured, Case J: every step after the jam makes the estimate)
+@njit(cache=True, inline="always")
 def error_estimate(setup, state, controls, t, dt, memory, work):
     """The scaled local error of the step just solved (stage values in state.Ua/Uh,
     start state untouched): ≤ 1 passes. See kernels.StepControl.
