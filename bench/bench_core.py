@@ -1,13 +1,15 @@
 """Benchmark of the compiled core (issue #9): this checkout against a baseline checkout
 of the project (e.g. the commit before the core rewrite), side by side in one run.
 
-    python bench/bench_core.py [--baseline DIR] [--quick]
+    python bench/bench_core.py [--baseline DIR] [--quick] [--repeat N] [--rows LIST]
 
 For each code base, in a fresh process each (numba caches warm, compilation outside
 the timing): Case E over 750 s at dt 0.01 s and at the paper's 0.0005 s (real-time factor), and
 the cost per element-step with long initial tethers (100, 300 and 1000 elements in
 all, dt 0.01 s, no control). CPU time of the process (time.process_time), so that
-other load on the machine counts less; compare the ratios.
+other load on the machine counts less; compare the ratios. With --repeat N each row is
+measured N times, the two code bases alternating, and the median is shown (the machine's
+noise between two identical code bases: ~10 % in one measurement).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -69,6 +72,10 @@ def main() -> None:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--baseline", type=Path, help="a checkout of the code to compare with")
     ap.add_argument("--quick", action="store_true", help="shorter spans")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="measurements per row and code base, alternating (median shown)")
+    ap.add_argument("--rows", default="",
+                    help="comma-separated row numbers to run (1-based; default: all)")
     args = ap.parse_args()
     bases = [("this", HERE)] + ([("baseline", args.baseline.resolve())] if args.baseline
                                 else [])
@@ -82,14 +89,18 @@ def main() -> None:
     for n in (100, 300, 1000):
         rows.append((f"{n} elements, us per element-step", "elements", n, 20.0 * span,
                      "us_per_element_step"))
-    print(f"bench_core {time.strftime('%Y-%m-%d %H:%M')}, CPU time per process")
+    if args.rows:
+        rows = [rows[int(k) - 1] for k in args.rows.split(",")]
+    print(f"bench_core {time.strftime('%Y-%m-%d %H:%M')}, CPU time per process, "
+          f"load {os.getloadavg()[0]:.1f}, median of {args.repeat}")
     head = "".join(f"{name:>14}" for name, _ in bases)
     print(f"{'':42}{head}{'ratio':>10}")
     for label, kind, a, b, key in rows:
-        vals = []
-        for _, code in bases:
-            r = _measure(code, kind, a, b)
-            vals.append(r.get(key, float("nan")))
+        runs = [[] for _ in bases]
+        for _ in range(args.repeat):
+            for k, (_, code) in enumerate(bases):
+                runs[k].append(_measure(code, kind, a, b).get(key, float("nan")))
+        vals = [statistics.median(r) for r in runs]
         cells = "".join(f"{v:14.2f}" for v in vals)
         ratio = ""
         if len(vals) == 2 and vals[1] and vals[0]:

@@ -84,6 +84,13 @@ FIRST_ITERATION_STOPS_MAX = 4
 #: first increment in Cases E and J, docs/step_control.md)
 PREDICTOR_BLEND = 0.3
 DIVERGENCE_RATIO = 1e6  # give up when the residual grows this much over its start
+#: fixed steps: an iteration's residual check (a residual evaluation) is skipped when the
+#: residual predicted for its iterate, κ̂ times the residual its correction came from, is
+#: at most this share of newton_tolerance (κ̂: the last measured contraction
+#: rms_k / rms_(k−1) of the Jacobian in use, scaled by its age, `_predicted_residual`)
+RESIDUAL_CHECK_MARGIN = 0.1
+#: fixed steps: after this many skipped checks in a row a step checks (and measures κ)
+RESIDUAL_CHECK_SKIPS_MAX = 4
 STATUS_END = 4  # advance_periods: the end time was reached
 #: an element "reached" L_max within this (m): adaptive steps land on the division time,
 #: where the reeled length is L_max up to rounding
@@ -123,6 +130,12 @@ STEP_STATS = np.dtype([
     # adaptive: the largest estimated iteration error η‖Δ‖ (error scales) of a step
     # whose Newton iteration stopped on its increment (NEWTON_INCREMENT_TOLERANCE)
     ("newton_increment_max", np.float64),
+    # fixed steps: iterations accepted without their residual check (RESIDUAL_CHECK_*),
+    # and the largest residual, in units of newton_tolerance, of the checks made where
+    # the prediction allowed the skip (the one in RESIDUAL_CHECK_SKIPS_MAX + 1 that
+    # checks): ≤ 1 means every such check passed, i.e. a skip there was harmless
+    ("residual_checks_skipped", np.int64),
+    ("residual_check_max", np.float64),
 ])
 
 #: Why a step failed (NewtonMemory.fail_reason), for the stop reason's detail.
@@ -178,6 +191,11 @@ class NewtonMemory(NamedTuple):
     #: made (inf when it was not made at the largest step); see ESTIMATE_SKIP_ERROR
     estimate_skips: np.ndarray  # (1,) int64
     error_last: np.ndarray  # (1,)
+    #: fixed steps: the residual contraction κ = rms_k / rms_(k−1) last measured and the
+    #: Jacobian's age then (≥ 2; 0: none yet), for `_predicted_residual`
+    residual_contraction: np.ndarray  # (2,)
+    #: fixed steps: residual checks skipped in a row (RESIDUAL_CHECK_SKIPS_MAX)
+    residual_checks_skipped: np.ndarray  # (1,) int64
 
 
 class StepWork(NamedTuple):
@@ -215,7 +233,8 @@ def allocate_memory(stages: int, node_total: int, tether_count: int,
                         np.full(1, reuse_limit, dtype=np.int64), np.ones(1),
                         np.full(1, 2.0), np.zeros(1, dtype=np.int64),
                         np.zeros(node_total, dtype=np.bool_), np.zeros(1, dtype=np.bool_),
-                        np.zeros(1, dtype=np.int64), np.full(1, np.inf))
+                        np.zeros(1, dtype=np.int64), np.full(1, np.inf), np.zeros(2),
+                        np.zeros(1, dtype=np.int64))
 
 
 def copy_memory(memory: NewtonMemory, into: NewtonMemory | None = None) -> NewtonMemory:
@@ -524,12 +543,45 @@ def _keep_contraction(memory, eta):
         memory.contraction_age[0] = memory.jacobian_age[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _predicted_residual(memory, rms_from):
+    """Fixed steps: the RMS residual expected after a correction computed from a residual
+    of RMS rms_from, κ_m (a − 1)/(a_m − 1) · rms_from, with κ_m the contraction last
+    measured (at the Jacobian's age a_m) and a the age now: the mismatch J − J̃ of
+    simplified Newton, hence κ, grows with the steps since the factorization, as θ
+    does (docs/model.md §7). inf with a Jacobian evaluated in this step (age 1: there
+    the contraction is Newton's, quadratic, not this model's) or none measured."""
+    age = memory.jacobian_age[0]
+    kappa, age_m = memory.residual_contraction[0], memory.residual_contraction[1]
+    if age < 2 or age_m < 2.0:
+        return np.inf
+    return kappa * (age - 1.0) / (age_m - 1.0) * rms_from
+
+
+@njit(cache=True, inline="always")
+def _keep_residual_contraction(memory, rms, rms_from, tolerance, stats):
+    """Fixed steps, after a residual check: κ = rms / rms_from measured with a Jacobian
+    from an earlier step (age ≥ 2), for `_predicted_residual`; where the prediction
+    allowed the skip, rms / tolerance into stats.residual_check_max (the sample that
+    tests the skips). Restarts the count of skips in a row."""
+    if _predicted_residual(memory, rms_from) <= RESIDUAL_CHECK_MARGIN * tolerance:
+        st = stats[0]
+        st.residual_check_max = max(st.residual_check_max, rms / tolerance)
+    if memory.jacobian_age[0] >= 2 and rms_from > 0.0:
+        memory.residual_contraction[0] = rms / rms_from
+        memory.residual_contraction[1] = memory.jacobian_age[0]
+    memory.residual_checks_skipped[0] = 0
+
+
+# inlined: a call passes every array of its records as separate arguments, ~150 arrays
+# here (measured, perf on Case E at dt 0.0005 s: 1.6 µs a step in advance_steps, 13 %)
+@njit(cache=True, inline="always")
 def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
     """Predict and solve one step's stage equations by simplified Newton.
 
     Returns (converged, iterations, final RMS residual, or minus the estimated
-    iteration error η‖Δ‖ when an adaptive step stopped on its increment). The stage
+    iteration error η‖Δ‖ when an adaptive step stopped on its increment, or 0.0 when a
+    fixed step skipped its residual check, RESIDUAL_CHECK_MARGIN). The stage
     values before the step are kept in work.Ua_save/Uh_save; on failure they are
     restored.
     """
@@ -643,8 +695,18 @@ def _solve_stages(setup, state, controls, t, dt, memory, work, stats):
                     memory.first_iteration_stops[0] = 0
                     _keep_contraction(memory, eta)
                 return True, it, -eta * size  # < 0: stopped on the increment
+        if (not adaptive and memory.residual_checks_skipped[0] < RESIDUAL_CHECK_SKIPS_MAX
+                and _predicted_residual(memory, rms_prev)
+                <= RESIDUAL_CHECK_MARGIN * newton.tolerance):
+            # fixed steps: the check would pass with a margin; accepted unchecked (the
+            # same iterate as with the check wherever the prediction holds)
+            memory.residual_checks_skipped[0] += 1
+            stats[0].residual_checks_skipped += 1
+            return True, it, 0.0
         assemble(setup, state, controls, t, dt, RESIDUAL_ONLY, work.assembly)
         rms = _rms(res_a, res_h, node_start, node_count)
+        if not adaptive:
+            _keep_residual_contraction(memory, rms, rms_prev, newton.tolerance, stats)
         if rms <= newton.tolerance:
             if increment_test and it > 1 and np.isfinite(eta):
                 _keep_contraction(memory, eta)
@@ -1270,6 +1332,8 @@ def add_stats(total, part):
     a.energy_change_max = max(a.energy_change_max, b.energy_change_max)
     a.events_located += b.events_located
     a.newton_increment_max = max(a.newton_increment_max, b.newton_increment_max)
+    a.residual_checks_skipped += b.residual_checks_skipped
+    a.residual_check_max = max(a.residual_check_max, b.residual_check_max)
 
 
 @njit(cache=True)
@@ -1292,6 +1356,8 @@ def _zero_stats(stats):
     st.energy_change_max = 0.0
     st.events_located = 0
     st.newton_increment_max = 0.0
+    st.residual_checks_skipped = 0
+    st.residual_check_max = 0.0
 
 
 def kernel_state(state) -> KernelState:
