@@ -89,7 +89,8 @@ def sample_outputs(setup, state, thrust_n, torque, jammed, period_stats, t, out)
 
     thrust_n, torque: the commands held over the period just ended (torque ignored with
     the continuous law, which is evaluated at t); period_stats: that period's STEP_STATS
-    (Newton's largest iteration count and final residual)."""
+    (Newton's largest iteration count and final residual: the largest evaluated, 0 when
+    every step of the period skipped its residual check, gauss.RESIDUAL_CHECK_MARGIN)."""
     r = out.rows[0]
     hub = state.hub
     model = setup.model

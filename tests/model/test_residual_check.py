@@ -27,35 +27,38 @@ def test_the_prediction_scales_the_measured_contraction_with_the_jacobian_age():
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("dt_s, start_s", [(0.01, 150.0), (0.0005, 20.0)])
-def test_an_iterate_accepted_without_its_check_meets_the_tolerance(dt_s, start_s):
+@pytest.mark.parametrize("dt_s, start_s, periods", [(0.01, 150.0, 60), (0.0005, 20.0, 6)])
+def test_an_iterate_accepted_without_its_check_meets_the_tolerance(dt_s, start_s, periods):
     # Case E with several elements a tether (1.75 Newton iterations a step at 0.01 s,
-    # one at 0.0005 s): each step solved on a fork; where it skipped its last residual
-    # check (returned residual 0), the residual at the accepted stage values is
-    # evaluated here and must meet newton_tolerance
+    # one at 0.0005 s): every step of a period solved on a fork of the simulation; where
+    # a step skipped its residual check (returned residual 0), the residual at its
+    # accepted stage values is evaluated here and must meet newton_tolerance
     params = load_parameter_file("E").replace(dt_s=dt_s)
     sim = Simulation(params)
     sim.advance_periods(int(round(start_s / params.control_period_s)))
     h = sim.dt_s
+    per_period = int(round(params.control_period_s / h))
     tolerance = params.newton_tolerance
     skipped = 0
-    steps = 60
     worst = 0.0
-    for _ in range(steps):
+    for _ in range(periods):
         fork = sim.fork()
         st = gauss.kernel_state(fork.state)
         controls = Controls(fork.last_thrust_n, fork.last_torque_body_nm)
-        converged, _, rms = gauss._solve_stages(fork.setup, st, controls, fork.t_s, h,
-                                                fork._memory, fork._work, gauss.new_stats())
-        assert converged
-        if rms == 0.0:  # the check skipped
-            skipped += 1
-            work = fork._work.assembly
-            assemble(fork.setup, st, controls, fork.t_s, h, gauss.RESIDUAL_ONLY, work)
-            rms_now = gauss._rms(work.res_a, work.res_h, st.node_start, st.node_count)
-            worst = max(worst, rms_now / tolerance)
-        # the next step from the simulation's own state (a step of the period at 0.01 s,
-        # the whole period of 20 steps at 0.0005 s)
-        sim.advance_periods(1)
+        t = fork.t_s
+        for _ in range(per_period):
+            converged, iterations, rms = gauss._solve_stages(
+                fork.setup, st, controls, t, h, fork._memory, fork._work, gauss.new_stats())
+            assert converged
+            if rms == 0.0:  # the check skipped
+                skipped += 1
+                work = fork._work.assembly
+                assemble(fork.setup, st, controls, t, h, gauss.RESIDUAL_ONLY, work)
+                rms_now = gauss._rms(work.res_a, work.res_h, st.node_start, st.node_count)
+                worst = max(worst, rms_now / tolerance)
+            gauss._commit(fork.setup, st, h, iterations, fork._memory, fork._work)
+            t += h
+        sim.advance_periods(1)  # the next period from the simulation's own state
     assert worst <= 1.0
-    assert skipped >= steps // 3
+    # most steps skip the check (measured over 750 s: 87 % at 0.01 s, 80 % at 0.0005 s)
+    assert skipped >= periods * per_period // 2
