@@ -7,7 +7,9 @@ returns to Python only at an event (a division, a wrap, a failed step, the end t
 after the periods asked for. Both release the GIL.
 
 A step is a transaction: the state arrays are written only when Newton has converged
-(RMS residual ≤ tolerance after at least one correction), and a written step that fails
+(RMS residual ≤ tolerance after at least one correction; fixed steps skip that check
+where the residual predicted from the last measured contraction lies far below it,
+RESIDUAL_CHECK_MARGIN), and a written step that fails
 a guard against non-physical roots (strain jump, predictor–corrector distance, energy
 of a conservative configuration: docs/model.md §18) is undone. The Jacobian is evaluated at
 the predicted stage values and its factorization reused over the iterations and over up
