@@ -11,9 +11,10 @@ stamp; the simulator takes both raw and starts the next tick when both are in. A
 "recorder" takes the four topics raw and only counts them. No physics, no encoding
 beyond patching the stamp: what remains is rclpy, rmw and Fast DDS. Prints the wall time
 per tick and the CPU per tick of each process (``--composed``: the three nodes in one
-process, one executor; with ``--intra`` the messages between them delivered in-process as
-the composed service delivers them, `esail_ros.nodes.intra`). ``--controller-clock``: the controller also subscribes to
-/clock as rclpy's TimeSource does under use_sim_time (typed, best effort, depth 1).
+process, one executor; with ``--intra`` the messages between them delivered in-process
+as the composed service delivers them, `esail_ros.nodes.intra`). ``--controller-clock``:
+the controller also subscribes to /clock as rclpy's TimeSource does under use_sim_time
+(typed, best effort, depth 1).
 """
 
 from __future__ import annotations

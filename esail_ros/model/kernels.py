@@ -371,8 +371,9 @@ def borrowed(typingctx, record):
 
     Safe while the caller's own (counted) records stay alive, that is for the duration
     of the call that borrows them: the entry points called from Python (advance_steps,
-    advance_interval, advance_periods) borrow their arguments at their start, and no
-    borrowed array is stored anywhere or returned.
+    advance_interval) borrow their arguments at their start, and no borrowed array is
+    stored anywhere or returned. advance_periods borrows nothing itself: it calls the two
+    entries with its records as Python gave them, so each entry compiles once.
     """
     def codegen(context, builder, signature, args):
         return _without_reference_counts(context, builder, signature.args[0],
