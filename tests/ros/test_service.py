@@ -432,9 +432,14 @@ def test_step_waits_for_the_commands_of_its_own_tick(tmp_path, procs, peer):
     pause, step, _ = _simulator_clients(peer)
     call = functools.partial(_call, peer)
 
-    # kill the controller, then pause: the current tick's commands never arrive
+    # kill the controller, then pause: the current tick's commands never arrive. An
+    # answer it wrote just before the kill can still land more than a second later (it
+    # did once in a cold suite, 2026-12-17: the held step ran without a controller; a
+    # likely path, not verified, is the shared-memory transport's recovery of a port
+    # the killed writer held, see SharedMemTransportDescriptor.healthy_check_timeout_ms),
+    # so the test waits 3 s before pausing
     procs.stop("controller", signal.SIGKILL)
-    peer.spin(0.5)
+    peer.spin(3.0)
     assert call(pause, SetBool.Request(data=True)).success
     peer.spin(0.5)
     t0 = watch.t_s
