@@ -531,7 +531,7 @@ class SimulatorNode(Node):
             return
         if self.run.paused and not self.step_pending:
             return
-        if not self.step_pending:  # a ~/step goes at once
+        if self.pacer.real_time_factor > 0 and not self.step_pending:  # a ~/step: at once
             wait = self.pacer.wait_s(time.monotonic(), float(self.sim.t_s))
             if wait > 0.0:
                 self._pace_timer.timer_period_ns = max(1, int(wait * 1e9))
