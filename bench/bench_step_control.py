@@ -16,6 +16,10 @@ half the paper's step, 0.00025 s fixed, is the fine reference; "Δlib fine" is e
 run's libration error against it, so that the paper's step has an error of its own, and
 an adaptive run is "at equal accuracy" when its Δlib fine is no larger than the paper
 step's. The summary names, for E and J, the cheapest such adaptive run and its ratio.
+The --fine cases also run fixed steps of 1/3000 and 0.0004 s; the summary then gives
+the cost of a fixed step at the default adaptive run's own error: between the costliest
+fixed run less accurate than it and the cheapest one at least as accurate, and
+interpolated log-log between the two.
 """
 
 from __future__ import annotations
@@ -34,6 +38,11 @@ TOLERANCES = (1e-5, 1e-6, 1e-7)  # rtol; atol_m = rtol x 1 m
 REFERENCE = "fixed 0.0005"
 FINE_DT_S = 0.00025  # the fine reference of the cases of --fine
 FINE = f"fixed {FINE_DT_S:g}"
+#: the cases of --fine also run these fixed steps, between the fine reference and the
+#: paper step (each divides the 0.01-s control period): the fixed-step work–precision
+#: curve where the adaptive run's error lies, for the cost of a fixed step at equal error
+FINE_BRACKET_DTS_S = (0.01 / 30, 0.0004)
+DEFAULT_ADAPTIVE = "adaptive 1e-06"
 
 
 def _label(kind: str, value: float) -> str:
@@ -136,11 +145,49 @@ def _equal_accuracy(rows: list[dict], case: str) -> str | None:
             f"{ref['cpu_s'] / best['cpu_s']:.1f}x")
 
 
+def _equal_error(rows: list[dict], case: str) -> str | None:
+    """The CPU time a fixed step of `case` needs for the default adaptive run's libration
+    error against the fine reference: bracketed by the costliest fixed run with a larger
+    error and the cheapest with an error no larger, interpolated log-log between them."""
+    ada = next((r for r in rows if r["case"] == case and r["config"] == DEFAULT_ADAPTIVE),
+               None)
+    if ada is None or "err_fine_libration_deg" not in ada:
+        return None
+    err = ada["err_fine_libration_deg"]
+    fixed = [r for r in rows if r["case"] == case and r["kind"] == "fixed"
+             and r["config"] != FINE and "err_fine_libration_deg" in r]
+    worse = [r for r in fixed if r["err_fine_libration_deg"] > err]
+    better = [r for r in fixed if r["err_fine_libration_deg"] <= err]
+    if not worse or not better:
+        return None
+    lo = max(worse, key=lambda r: r["cpu_s"])
+    hi = min(better, key=lambda r: r["cpu_s"])
+    e_lo, e_hi = lo["err_fine_libration_deg"], max(hi["err_fine_libration_deg"], 1e-15)
+    share = np.log(err / e_lo) / np.log(e_hi / e_lo) if e_hi != e_lo else 1.0
+    cpu = lo["cpu_s"] * (hi["cpu_s"] / lo["cpu_s"]) ** float(np.clip(share, 0.0, 1.0))
+    a = ada["cpu_s"]
+    return (f"Case {case}: a fixed step at {DEFAULT_ADAPTIVE}'s error {err:.2e} deg "
+            f"(against {FINE}) costs {lo['cpu_s'] / a:.1f}x to {hi['cpu_s'] / a:.1f}x its "
+            f"CPU ({lo['config']}: {e_lo:.2e} deg, {lo['cpu_s']:.1f} s; {hi['config']}: "
+            f"{hi['err_fine_libration_deg']:.2e} deg, {hi['cpu_s']:.1f} s), "
+            f"{cpu / a:.1f}x interpolated log-log")
+
+
+def _tick_label(value: float, _pos: int) -> str:
+    return f"{value:g}"
+
+
+def _minor_tick_label(value: float, _pos: int) -> str:
+    mantissa = value / 10.0 ** np.floor(np.log10(value))
+    return f"{value:g}" if round(mantissa) in (2, 3, 5) else ""
+
+
 def _plots(rows: list[dict], histories: dict, out: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     cases = [c for c in ("E", "J") if any(r["case"] == c for r in rows)]
     if cases:
@@ -165,6 +212,9 @@ def _plots(rows: list[dict], histories: dict, out: Path) -> None:
             ax.set_xlabel("CPU time (s)")
             ax.set_ylabel(f"|tether-1 libration at the end − {against} s| (deg)")
             ax.grid(True, which="both", alpha=0.3)
+            # plain numbers; of the minor ticks 2, 3 and 5 only (sci notation overlapped)
+            ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(_tick_label))
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.FuncFormatter(_minor_tick_label))
             ax.legend()
         fig.tight_layout()
         fig.savefig(out / "work_precision.png", dpi=110)
@@ -196,6 +246,8 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(c, "fixed", FINE_DT_S) for c in args.fine if c in args.cases]
+    jobs += [(c, "fixed", dt) for c in args.fine if c in args.cases
+             for dt in FINE_BRACKET_DTS_S]
     jobs += [(c, "fixed", dt) for c in args.cases for dt in FIXED_DTS_S]
     jobs += [(c, "adaptive", tol) for c in args.cases for tol in TOLERANCES]
     rows: list[dict] = []
@@ -219,15 +271,15 @@ def main() -> None:
     _plots(rows, histories, out)
     for case in "EJ":
         ref = next((r for r in rows if r["case"] == case and r["config"] == REFERENCE), None)
-        ada = next((r for r in rows if r["case"] == case and r["config"] == "adaptive 1e-06"),
+        ada = next((r for r in rows if r["case"] == case and r["config"] == DEFAULT_ADAPTIVE),
                    None)
         if ref and ada:
             print(f"Case {case}: adaptive (rtol 1e-6) {ada['cpu_s']:.1f} s CPU against "
                   f"fixed 0.0005 s {ref['cpu_s']:.1f} s: {ref['cpu_s'] / ada['cpu_s']:.1f}x, "
                   f"libration error {ada['err_libration_deg']:.2e} deg")
-        line = _equal_accuracy(rows, case)
-        if line:
-            print(line)
+        for line in (_equal_accuracy(rows, case), _equal_error(rows, case)):
+            if line:
+                print(line)
     print(f"written: {out}/study.md, study.csv, work_precision.png, step_history.png")
 
 

@@ -3,7 +3,10 @@ case in one process, advanced alternately in 5-s chunks of simulated time, so th
 see the same machine: CPU time of each (time.process_time) and their ratio
 (docs/step_control.md).
 
-    python bench/bench_step_pair.py [CASE [END_S]]
+    python bench/bench_step_pair.py [CASE [END_S [DT,DT...]]]
+
+DT,DT...: further fixed steps (s) advanced alongside, e.g. the steps at which a fixed run
+matches the adaptive run's error (docs/step_control.md, "at equal error").
 """
 import sys
 import time
@@ -16,6 +19,8 @@ end_s = float(sys.argv[2]) if len(sys.argv) > 2 else 750.0
 base = load_parameter_file(case)
 configs = {"paper": dict(step_control="fixed", dt_s=0.0005),
            "adaptive": dict(step_control="adaptive", rtol=1e-6, atol_m=1e-6, dt_max_s=0.01)}
+for dt in (sys.argv[3].split(",") if len(sys.argv) > 3 else []):
+    configs[f"fixed {float(dt):g}"] = dict(step_control="fixed", dt_s=float(dt))
 sims, cpu = {}, {}
 for name, kw in configs.items():
     warm = Simulation(base.replace(end_time_s=0.05, **kw))  # load the compiled code
@@ -34,4 +39,6 @@ for name, sim in sims.items():
     steps = int(sim.stats[0]["steps"])
     print(f"{case} {name}: {cpu[name]:.2f} s CPU, {steps} steps, "
           f"{1e6 * cpu[name] / steps:.1f} us a step")
-print(f"{case} ratio paper / adaptive: {cpu['paper'] / cpu['adaptive']:.2f}")
+for name in configs:
+    if name != "adaptive":
+        print(f"{case} ratio {name} / adaptive: {cpu[name] / cpu['adaptive']:.2f}")
