@@ -47,7 +47,9 @@ def pytest_sessionstart(session) -> None:
     is called once, a few control periods of Case A. Each entry has one compiled
     overload for every caller (`integrator.held`), so the work splits on two cores:
     adaptive steps in a child, fixed steps and the sampler here; then the period loop
-    here, which calls both and loads the child's from the on-disk cache."""
+    here, which calls both and loads the child's from the on-disk cache. A second child,
+    at a lower priority, compiles the inner kernels that tests call from Python
+    (tests/warm_kernels.py), on the core the other two leave idle."""
     import subprocess
     import sys
 
@@ -59,13 +61,24 @@ def pytest_sessionstart(session) -> None:
     from esail_ros.simulation import Simulation
 
     child = subprocess.Popen([sys.executable, "-c", _WARM_UP_ADAPTIVE], env=child_env())
-    sim = Simulation(load_parameter_file("A").replace(dt_s=0.01), control="external")
-    sim.advance(np.zeros(3), np.zeros(sim.params.tether_count))
-    sim.sample_outputs(allocate_output_series(1, sim.params.tether_count, every=1))
-    if child.wait() != 0:
-        raise RuntimeError("the warm-up of adaptive steps (a child process) failed")
-    for control in ("sampled", "continuous"):
-        run_case("A", duration_s=0.03, dt_s=0.01, control=control, progress=False)
-    # the feedback thrust law's entries from Python (the compiled loop is the same)
-    run_case("A", duration_s=0.03, dt_s=0.01, control="sampled", progress=False,
-             thrust_law="feedback")
+    # Started now, not after `child`: its ~2 min of compiling is one chain that would
+    # outlast the period loop's phase; niced (tests/warm_kernels.py), it takes the
+    # cores' leftovers first, then the core the period loop leaves idle.
+    inner = subprocess.Popen([sys.executable, "-m", "tests.warm_kernels"], env=child_env())
+    try:
+        sim = Simulation(load_parameter_file("A").replace(dt_s=0.01), control="external")
+        sim.advance(np.zeros(3), np.zeros(sim.params.tether_count))
+        sim.sample_outputs(allocate_output_series(1, sim.params.tether_count, every=1))
+        if child.wait() != 0:
+            raise RuntimeError("the warm-up of adaptive steps (a child process) failed")
+        for control in ("sampled", "continuous"):
+            run_case("A", duration_s=0.03, dt_s=0.01, control=control, progress=False)
+        # the feedback thrust law's entries from Python (the compiled loop is the same)
+        run_case("A", duration_s=0.03, dt_s=0.01, control="sampled", progress=False,
+                 thrust_law="feedback")
+        if inner.wait() != 0:
+            raise RuntimeError("the warm-up of the tests' inner kernels (a child process) "
+                               "failed")
+    finally:
+        inner.kill()  # (a no-op once it has ended)
+        inner.wait()
