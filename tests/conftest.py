@@ -61,10 +61,16 @@ def pytest_sessionstart(session) -> None:
     from esail_ros.simulation import Simulation
 
     child = subprocess.Popen([sys.executable, "-c", _WARM_UP_ADAPTIVE], env=child_env())
-    # Started now, not after `child`: its ~2 min of compiling is one chain that would
-    # outlast the period loop's phase; niced (tests/warm_kernels.py), it takes the
-    # cores' leftovers first, then the core the period loop leaves idle.
-    inner = subprocess.Popen([sys.executable, "-m", "tests.warm_kernels"], env=child_env())
+    # The tests' inner kernels at their Python-side types, which the entries above do
+    # not compile (else each compiles in a test worker). Started now, not after
+    # `child`: its compiling is one chain (`_solve_stages`, 83 s alone cold) longer than
+    # the period loop's phase (28 s). Niced (tests/warm_kernels.py), it takes the
+    # leftovers of the two processes above, then the core the period loop leaves idle
+    # (measured cold: it ended 2.5 s after the period loop, the warm-up 170 -> 201 s).
+    # In an xdist worker (after the main process's warm-up) it would only load them into
+    # a process that exits (measured: the two workers' warm-up 2.1 s without it, 3.6 with).
+    inner = None if os.environ.get("PYTEST_XDIST_WORKER") else subprocess.Popen(
+        [sys.executable, "-m", "tests.warm_kernels"], env=child_env())
     try:
         sim = Simulation(load_parameter_file("A").replace(dt_s=0.01), control="external")
         sim.advance(np.zeros(3), np.zeros(sim.params.tether_count))
@@ -76,9 +82,10 @@ def pytest_sessionstart(session) -> None:
         # the feedback thrust law's entries from Python (the compiled loop is the same)
         run_case("A", duration_s=0.03, dt_s=0.01, control="sampled", progress=False,
                  thrust_law="feedback")
-        if inner.wait() != 0:
+        if inner is not None and inner.wait() != 0:
             raise RuntimeError("the warm-up of the tests' inner kernels (a child process) "
                                "failed")
     finally:
-        inner.kill()  # (a no-op once it has ended)
-        inner.wait()
+        if inner is not None:
+            inner.kill()  # (a no-op once it has ended)
+            inner.wait()

@@ -3,9 +3,10 @@ each with the argument types those callers pass, so that the warm-up compiles th
 the on-disk cache (tests/conftest.py). Python arguments type differently from the ones
 these kernels receive inside the compiled loop, so the warm-up's entry points leave them
 uncompiled; each would otherwise compile in a test worker, on the suite's critical path
-(measured cold: `gauss._solve_stages` and what it calls ~110 s in
-test_newton_increment.py). The values do not matter, only the types: tiny problems, no
-integration. Run as `python -m tests.warm_kernels` (a warm-up child process)."""
+(measured in two cold suites: `gauss._solve_stages` and what it calls 110 and 143 s in
+test_newton_increment.py; 27 signatures in all, 91 s when compiled here alone). The
+values do not matter, only the types: tiny problems, no integration. Run as
+`python -m tests.warm_kernels` (a warm-up child process)."""
 
 from __future__ import annotations
 
