@@ -4,7 +4,8 @@ the on-disk cache (tests/conftest.py). Python arguments type differently from th
 these kernels receive inside the compiled loop, so the warm-up's entry points leave them
 uncompiled; each would otherwise compile in a test worker, on the suite's critical path
 (measured in two cold suites: `gauss._solve_stages` and what it calls 110 and 143 s in
-test_newton_increment.py; 27 signatures in all, 91 s when compiled here alone). The
+test_newton_increment.py; 27 signatures in all, 91 s when compiled here alone; tests/model
+on 2 workers after the warm-up 159.5 s without this, 30.4 s with). The
 values do not matter, only the types: tiny problems, no integration. Run as
 `python -m tests.warm_kernels` (a warm-up child process)."""
 
