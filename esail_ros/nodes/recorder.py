@@ -209,9 +209,7 @@ def make_node(argv: Sequence[str]):
                 sub = self._subs.get(topic)
                 if sub is None:
                     continue  # not recordable here (warned at start)
-                # a publisher of another type is another DDS topic: it never matches
-                infos = [i for i in self.get_publishers_info_by_topic(topic)
-                         if i.topic_type == self._types[topic]]
+                infos = self._publishers_of_type(topic)
                 # the service's nodes: by name, in this namespace (not another service's)
                 nodes = {i.node_name for i in infos if i.node_namespace == ns}
                 if ((rel in names.SIMULATOR_TOPICS or rel == tf.TF_TOPIC)
@@ -240,15 +238,19 @@ def make_node(argv: Sequence[str]):
                                 else names.recorder_ready_message(self.command_publishers()))
             return response
 
+        def _publishers_of_type(self, topic: str) -> list:
+            """The graph's publishers of ``topic`` with the type recorded there (one of
+            another type is another DDS topic: it never matches)."""
+            return [i for i in self.get_publishers_info_by_topic(topic)
+                    if i.topic_type == self._types.get(topic)]
+
         def command_publishers(self) -> dict[str, list[str]]:
             """Relative command topic -> full names of its publishers (all matched when
             `unmatched` is empty), for the simulator to check its controller is there."""
             out = {}
             for rel in names.CONTROLLER_TOPICS:
-                topic = self.resolve_topic_name(rel)
                 out[rel] = [names.full_name(i.node_namespace, i.node_name)
-                            for i in self.get_publishers_info_by_topic(topic)
-                            if i.topic_type == self._types.get(topic)]
+                            for i in self._publishers_of_type(self.resolve_topic_name(rel))]
             return out
 
         def decide_tf_source(self) -> str:
